@@ -1,0 +1,87 @@
+r"""The ideal screw path between two poses and how far a planned path strays from it.
+
+The screw path from ``T_start`` to ``T_goal`` is ScLERP (report eq. (1)):
+
+.. math:: T(s) = T_{start} \exp\big(s \log(T_{start}^{-1} T_{goal})\big), \quad s \in [0, 1],
+
+computed with :func:`planner.dualquat.sclerp`. Poses are (4, 4) matrices in the base frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planner import dualquat
+
+__all__ = ["screw_path", "screw_positions", "screw_length", "path_deviation"]
+
+
+def screw_path(start: np.ndarray, goal: np.ndarray, samples: int = 101) -> np.ndarray:
+    """Poses along the screw path, shape (samples, 4, 4), at evenly spaced s ∈ [0, 1]."""
+    a = dualquat.from_matrix(start, check=False)
+    b = dualquat.from_matrix(goal, check=False)
+    return np.array([dualquat.to_matrix(dualquat.sclerp(a, b, s)) for s in np.linspace(0.0, 1.0, samples)])
+
+
+def screw_positions(start: np.ndarray, goal: np.ndarray, samples: int = 257) -> np.ndarray:
+    r"""Tip positions along the screw path, shape (samples, 3), m.
+
+    With the body twist ξ = (v, ω) = log(T_start⁻¹ T_goal), θ = ‖ω‖, the position of
+    exp(sξ) is :math:`(sI + \frac{1 - \cos s\theta}{\theta^2}\hat\omega
+    + \frac{s\theta - \sin s\theta}{\theta^3}\hat\omega^2) v` (Lynch–Park eq. 3.88), mapped
+    by T_start; vectorised over s (series for small θ).
+    """
+    a = dualquat.from_matrix(start, check=False)
+    b = dualquat.from_matrix(goal, check=False)
+    twist = dualquat.log(dualquat.mul(dualquat.conj(a), b))
+    v, w = twist[:3], twist[3:]
+    theta = float(np.linalg.norm(w))
+    s = np.linspace(0.0, 1.0, samples)
+    st = s * theta
+    if theta < 1e-6:  # series: (1-cos)/θ² → s²/2, (sθ - sin sθ)/θ³ → s³/6
+        c1, c2 = s * s / 2.0, s**3 / 6.0
+    else:
+        c1 = (1.0 - np.cos(st)) / theta**2
+        c2 = (st - np.sin(st)) / theta**3
+    wv = np.cross(w, v)
+    wwv = np.cross(w, wv)
+    local = s[:, None] * v + c1[:, None] * wv + c2[:, None] * wwv
+    return local @ start[:3, :3].T + start[:3, 3]
+
+
+def screw_length(start: np.ndarray, goal: np.ndarray, samples: int = 65) -> tuple[float, float]:
+    """Length of the screw path: (tip position arc length in m, rotation angle in rad)."""
+    a = dualquat.from_matrix(start, check=False)
+    b = dualquat.from_matrix(goal, check=False)
+    twist = dualquat.log(dualquat.mul(dualquat.conj(a), b))
+    points = screw_positions(start, goal, samples)
+    return float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1))), float(np.linalg.norm(twist[3:]))
+
+
+def path_deviation(positions: np.ndarray, start: np.ndarray, goal: np.ndarray, samples: int = 257) -> np.ndarray:
+    """Distance from each position to the screw path's tip curve, m.
+
+    The curve is sampled at ``samples`` points and the distance is to the polyline through
+    them: for a half turn of radius 1 m and 257 samples the chords are within 0.02 mm of the
+    curve.
+
+    Args:
+        positions: tip positions of a planned path, shape (k, 3), m.
+        start, goal: the screw path's end poses, (4, 4).
+        samples: points on the ideal curve.
+
+    Returns:
+        Shape (k,) distances, m.
+    """
+    curve = screw_positions(start, goal, samples)
+    a, ab = curve[:-1], np.diff(curve, axis=0)
+    length2 = np.einsum("ij,ij->i", ab, ab)
+    length2[length2 == 0.0] = 1.0
+    points = np.asarray(positions, dtype=float).reshape(-1, 3)
+    out = np.empty(len(points))
+    for lo in range(0, len(points), 256):  # chunks bound the (chunk, samples, 3) temporaries
+        p = points[lo : lo + 256, None, :]
+        t = np.clip(np.einsum("kij,ij->ki", p - a, ab) / length2, 0.0, 1.0)
+        gap = p - (a + t[..., None] * ab)
+        out[lo : lo + 256] = np.sqrt(np.min(np.einsum("kij,kij->ki", gap, gap), axis=1))
+    return out

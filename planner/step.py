@@ -1,0 +1,219 @@
+r"""Joint-step rules: turn a small pose step into a joint step.
+
+Two rules live here, both without loops over iterations (the loop is in :mod:`planner.plan`):
+
+* :func:`report_step`, the report's rule (Section 3.2, eqs. (2)–(7)):
+
+  .. math:: \Delta\Theta = \beta\, J^T (J J^T)^{-1} J_2\, (\gamma(t+1) - \gamma(t)),
+            \qquad J_2 = \begin{bmatrix} I & 2\hat p J_1 \\ 0 & 2 J_1 \end{bmatrix}
+
+  with :math:`J_1` in its **spatial** form (:func:`spatial_quat_jacobian`): the matrix
+  printed as eq. (2) is the body-frame map (see ``reference/NOTES.md``; checked by finite
+  differences in ``tests/test_step.py``).
+
+* :func:`limited_step`, the default rule: damped least squares with damping that grows only
+  near singular configurations, a null-space term, and saturation of joints at their limits
+  (the "saturation in the null space" idea of Flacco, De Luca, Khatib, ICRA 2012, in the
+  simple form of clamping a joint and solving again for the others).
+
+Conventions: Jacobians are spatial, (6, n), rows [v; ω] in the base frame; twists are (6,)
+[v; ω] (m, rad); γ is (7,) [p; Q] with Q = (w, x, y, z).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "body_quat_jacobian",
+    "spatial_quat_jacobian",
+    "gamma_jacobian",
+    "report_step",
+    "StepResult",
+    "limited_step",
+    "SingularJacobianError",
+]
+
+
+class SingularJacobianError(ArithmeticError):
+    """J Jᵀ is not invertible (to working precision) in the report's rule."""
+
+
+def body_quat_jacobian(Q: np.ndarray) -> np.ndarray:
+    r"""The matrix printed as J₁ in the report's eq. (2): ``ω_b = 2 J₁ Q̇`` (body frame).
+
+    .. math:: J_1 = \begin{bmatrix} -q_1 & q_0 & q_3 & -q_2 \\ -q_2 & -q_3 & q_0 & q_1 \\
+                                   -q_3 & q_2 & -q_1 & q_0 \end{bmatrix}
+
+    It is the vector part of ``Q* ⊗ Q̇``, i.e. the *body* angular velocity. Kept for
+    reference and tests; the planner uses :func:`spatial_quat_jacobian`.
+
+    Args:
+        Q: unit quaternion (w, x, y, z), shape (4,).
+
+    Returns:
+        (3, 4) matrix.
+    """
+    q0, q1, q2, q3 = Q
+    return np.array([[-q1, q0, q3, -q2], [-q2, -q3, q0, q1], [-q3, q2, -q1, q0]])
+
+
+def spatial_quat_jacobian(Q: np.ndarray) -> np.ndarray:
+    r"""J₁ such that ``ω_s = 2 J₁ Q̇``, the spatial angular velocity (vector part of ``Q̇ ⊗ Q*``).
+
+    .. math:: J_1 = \begin{bmatrix} -q_1 & q_0 & -q_3 & q_2 \\ -q_2 & q_3 & q_0 & -q_1 \\
+                                   -q_3 & -q_2 & q_1 & q_0 \end{bmatrix}
+
+    This is the form eqs. (3)–(5) of the report need (they pair it with the spatial Jacobian).
+
+    Args:
+        Q: unit quaternion (w, x, y, z), shape (4,).
+
+    Returns:
+        (3, 4) matrix.
+    """
+    q0, q1, q2, q3 = Q
+    return np.array([[-q1, q0, -q3, q2], [-q2, q3, q0, -q1], [-q3, -q2, q1, q0]])
+
+
+def gamma_jacobian(gamma: np.ndarray) -> np.ndarray:
+    r"""J₂ of the report's eq. (4): the spatial twist ``[v^s; ω^s] = J₂ γ̇`` for γ = [p; Q].
+
+    .. math:: J_2 = \begin{bmatrix} I_3 & 2\hat p J_1 \\ 0 & 2 J_1 \end{bmatrix}
+
+    from eqs. (2) and (3): ``ω^s = 2 J₁ Q̇`` and ``v^s = ṗ + p̂ ω^s`` (= ṗ − ω^s × p), with
+    J₁ from :func:`spatial_quat_jacobian`.
+
+    Args:
+        gamma: [p; Q], shape (7,), p in m, Q = (w, x, y, z).
+
+    Returns:
+        (6, 7) matrix.
+    """
+    px, py, pz = gamma[:3]
+    J1 = 2.0 * spatial_quat_jacobian(gamma[3:])
+    p_hat = np.array([[0.0, -pz, py], [pz, 0.0, -px], [-py, px, 0.0]])
+    J2 = np.zeros((6, 7))
+    J2[0, 0] = J2[1, 1] = J2[2, 2] = 1.0
+    J2[:3, 3:] = p_hat @ J1
+    J2[3:, 3:] = J1
+    return J2
+
+
+def report_step(J: np.ndarray, gamma: np.ndarray, gamma_next: np.ndarray, beta: float) -> np.ndarray:
+    r"""The report's joint step (Section 3.3, step 5; eqs. (5)–(7)).
+
+    .. math:: \Delta\Theta = \beta\, J^T (J J^T)^{-1} J_2(\gamma)\, (\gamma_{next} - \gamma)
+
+    Args:
+        J: spatial Jacobian, shape (6, n).
+        gamma: current [p; Q], shape (7,).
+        gamma_next: next [p; Q] on the ScLERP step, same quaternion hemisphere, shape (7,).
+        beta: step length β (dimensionless, report: 0.1).
+
+    Returns:
+        ΔΘ, shape (n,), rad or m.
+
+    Raises:
+        SingularJacobianError: when J Jᵀ is singular (rank < 6 or condition number > 1e12).
+    """
+    JJt = J @ J.T
+    if np.linalg.cond(JJt) > 1e12:
+        raise SingularJacobianError(f"J Jᵀ has condition number {np.linalg.cond(JJt):.3g}")
+    twist = gamma_jacobian(gamma) @ (gamma_next - gamma)
+    return beta * (J.T @ np.linalg.solve(JJt, twist))
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """A joint step of :func:`limited_step`.
+
+    Attributes:
+        dq: the joint step, shape (n,), rad or m.
+        saturated: joints clamped at a limit in this step, bool (n,).
+        sigma_min: smallest singular value of J (units mix m and rad: a conditioning cue).
+        scale: factor (≤ 1) applied to respect the joint step bound.
+    """
+
+    dq: np.ndarray
+    saturated: np.ndarray
+    sigma_min: float
+    scale: float
+
+
+def limited_step(
+    J: np.ndarray,
+    twist: np.ndarray,
+    room_low: np.ndarray,
+    room_high: np.ndarray,
+    max_joint_step: float,
+    singular_threshold: float = 0.04,
+    max_damping: float = 0.04,
+    null_velocity: np.ndarray | None = None,
+) -> StepResult:
+    r"""Damped least-squares step, saturating joints at their limits, bounded in size.
+
+    Solves :math:`J\,\Delta q \approx \xi` with the damped pseudo-inverse
+
+    .. math:: J^{\#} = V \operatorname{diag}\Big(\frac{\sigma_i}{\sigma_i^2 + \lambda^2}\Big) U^T,
+              \quad \lambda^2 = \begin{cases} 0 & \sigma_{min} \ge \epsilon \\
+              \big(1 - (\sigma_{min}/\epsilon)^2\big)\,\lambda_{max}^2 & \text{otherwise}\end{cases}
+
+    (Nakamura–Hanafusa 1986; Chiaverini 1997 for the damping that only acts near
+    singularities), computed as :math:`J^T (J J^T + \lambda^2 I)^{-1}` from the
+    eigen-decomposition of :math:`J J^T` (eigenvalues :math:`\sigma_i^2`), plus :math:`(I - J^{\#}J)\,\dot q_0` for a null-space motion
+    :math:`\dot q_0`. A joint whose step would cross its limit is clamped at the limit and
+    the others solve again for the rest of the task (at most n rounds). Finally the whole
+    step is scaled down so that no joint moves more than ``max_joint_step``; since
+    ``room_low ≤ 0 ≤ room_high``, the scaled step still respects the limits.
+
+    Args:
+        J: spatial Jacobian, shape (6, n).
+        twist: desired spatial twist ξ = [v; ω] for this step, shape (6,), m and rad.
+        room_low: lower limit minus q, shape (n,), ≤ 0 (−inf for unbounded joints).
+        room_high: upper limit minus q, shape (n,), ≥ 0.
+        max_joint_step: bound on |Δq_i|, rad or m.
+        singular_threshold: ε, the σ_min below which damping starts.
+        max_damping: λ_max, the damping at σ_min = 0.
+        null_velocity: q̇₀ for the null space, shape (n,), or None.
+
+    Returns:
+        A :class:`StepResult`.
+    """
+    n = J.shape[1]
+    free = np.ones(n, dtype=bool)
+    dq = np.zeros(n)
+    sigma_min = 0.0
+    eps2 = singular_threshold * singular_threshold
+    for _ in range(n):
+        Jf = J if free.all() else J * free  # clamped joints' columns zeroed
+        residual = twist - J @ dq
+        # (Jf Jfᵀ + λ²I)⁻¹ from the eigen-decomposition of Jf Jfᵀ (eigenvalues σ_i²).
+        e, V = np.linalg.eigh(Jf @ Jf.T)
+        sigma2 = max(float(e[0]), 0.0)
+        sigma_min = math.sqrt(sigma2)
+        lam2 = (1.0 - sigma2 / eps2) * max_damping * max_damping if sigma2 < eps2 else 0.0
+        W = (V / (e + lam2)) @ V.T
+        if null_velocity is None:
+            x = Jf.T @ (W @ residual)
+        else:
+            z = null_velocity * free
+            x = z + Jf.T @ (W @ (residual - Jf @ z))
+        trial = np.where(free, x, dq)
+        over = np.where(free, np.maximum(trial - room_high, room_low - trial), -np.inf)
+        worst = int(np.argmax(over))
+        if over[worst] <= 0.0:
+            dq = trial
+            break
+        # Clamp the joint that crosses its limit the most; the others solve again.
+        dq[worst] = room_high[worst] if trial[worst] > room_high[worst] else room_low[worst]
+        free[worst] = False
+        if not free.any():
+            break
+    dq = np.minimum(np.maximum(dq, room_low), room_high)
+    largest = float(np.max(np.abs(dq)))
+    scale = 1.0 if largest <= max_joint_step else max_joint_step / largest
+    return StepResult(dq * scale if scale < 1.0 else dq, ~free, sigma_min, scale)
