@@ -85,6 +85,7 @@ class PlanOptions:
     leave_path: bool = True
     null_space_gain: float = 0.2
     ik_restarts: int = 8
+    printed_j1: bool = False
 
     @classmethod
     def make(cls, mode: str = "default", **given: Any) -> PlanOptions:
@@ -140,12 +141,13 @@ def plan(robot: Kinematics, q0: Any, goal: Any, mode: str = "default", **options
         **options: any field of :class:`PlanOptions`:
             ``position_tolerance`` (m; default 1e-3, report 0.01), ``rotation_tolerance``
             (eq. 9 metric; default 1e-3, report 0.01), ``max_iterations`` (default 5000,
-            report 2000), ``max_time`` (s); report mode: ``tau`` (0.5), ``beta`` (0.1);
+            report 2000), ``max_time`` (s); report mode: ``tau`` (0.5), ``beta`` (0.1),
+            ``printed_j1`` (False; True runs eq. (2)'s J₁ as printed, the body-frame map);
             default mode: ``max_joint_step`` (rad or m per iteration, 0.05),
             ``max_position_step`` (m, 0.005) and ``max_rotation_step`` (rad, 0.02) along the
             screw path, ``patience`` (iterations without progress before stopping, 40),
             ``leave_path`` (head straight for the goal when the path is blocked, True),
-            ``null_space_gain`` (0.2).
+            ``null_space_gain`` (0.2), ``ik_restarts`` (random IK seeds when the path is blocked, 8).
 
     Returns:
         A :class:`planner.result.Plan`; ``plan.status`` says how the loop ended.
@@ -267,7 +269,7 @@ class _ReportLoop(_Loop):
             gamma = dualquat.to_gamma(A, reference=gamma_prev)
             gamma_next = dualquat.to_gamma(dualquat.sclerp(A, self.goal_dq, opts.tau), reference=gamma)
             try:
-                dq = report_step(J, gamma, gamma_next, opts.beta)
+                dq = report_step(J, gamma, gamma_next, opts.beta, opts.printed_j1)
             except (SingularJacobianError, np.linalg.LinAlgError) as err:
                 return "singular", f"singular Jacobian at iteration {iteration}: {err}"
             if not np.all(np.isfinite(dq)):
@@ -296,9 +298,9 @@ class _DefaultLoop(_Loop):
         self.lower = np.asarray(robot.lower, dtype=float)
         self.upper = np.asarray(robot.upper, dtype=float)
         finite = np.isfinite(self.lower) & np.isfinite(self.upper)
-        self.middle = np.where(finite, 0.5 * (self.lower + self.upper), 0.0)
-        half = np.where(finite, 0.5 * (self.upper - self.lower), np.inf)
-        self.inv_half2 = np.where(finite, 1.0 / np.maximum(half, 1e-9) ** 2, 0.0)
+        lo, hi = np.where(finite, self.lower, -1.0), np.where(finite, self.upper, 1.0)
+        self.middle = np.where(finite, 0.5 * (lo + hi), 0.0)
+        self.inv_half2 = np.where(finite, 1.0 / np.maximum(0.5 * (hi - lo), 1e-9) ** 2, 0.0)
         self.redundant = robot.nq > 6
         self.q0 = q0
 

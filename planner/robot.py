@@ -89,8 +89,9 @@ def example_urdf_path(name: str) -> tuple[Path, Path]:
     except OSError as err:
         raise RobotError(f"example robot {name!r}: {subpath} is not installed ({err})") from err
     urdf = (robots_dir / subpath).resolve()
-    # package://example-robot-data/robots/... resolves against <share>/.
-    return urdf, urdf.parents[3]
+    # Meshes are package://example-robot-data/robots/...: they resolve against <share>/,
+    # the folder above example-robot-data/robots/<robot>/<subpath>/.
+    return urdf, urdf.parents[len(Path(subpath).parts) + 1]
 
 
 @dataclass(frozen=True)

@@ -79,22 +79,24 @@ def spatial_quat_jacobian(Q: np.ndarray) -> np.ndarray:
     return np.array([[-q1, q0, -q3, q2], [-q2, q3, q0, -q1], [-q3, -q2, q1, q0]])
 
 
-def gamma_jacobian(gamma: np.ndarray) -> np.ndarray:
+def gamma_jacobian(gamma: np.ndarray, printed_j1: bool = False) -> np.ndarray:
     r"""J₂ of the report's eq. (4): the spatial twist ``[v^s; ω^s] = J₂ γ̇`` for γ = [p; Q].
 
     .. math:: J_2 = \begin{bmatrix} I_3 & 2\hat p J_1 \\ 0 & 2 J_1 \end{bmatrix}
 
     from eqs. (2) and (3): ``ω^s = 2 J₁ Q̇`` and ``v^s = ṗ + p̂ ω^s`` (= ṗ − ω^s × p), with
-    J₁ from :func:`spatial_quat_jacobian`.
+    J₁ from :func:`spatial_quat_jacobian` (or, with ``printed_j1``, the report's printed
+    :func:`body_quat_jacobian`, which makes the rule diverge once the tool is rotated).
 
     Args:
         gamma: [p; Q], shape (7,), p in m, Q = (w, x, y, z).
+        printed_j1: use eq. (2) as printed instead of the spatial J₁.
 
     Returns:
         (6, 7) matrix.
     """
     px, py, pz = gamma[:3]
-    J1 = 2.0 * spatial_quat_jacobian(gamma[3:])
+    J1 = 2.0 * (body_quat_jacobian if printed_j1 else spatial_quat_jacobian)(gamma[3:])
     p_hat = np.array([[0.0, -pz, py], [pz, 0.0, -px], [-py, px, 0.0]])
     J2 = np.zeros((6, 7))
     J2[0, 0] = J2[1, 1] = J2[2, 2] = 1.0
@@ -103,7 +105,9 @@ def gamma_jacobian(gamma: np.ndarray) -> np.ndarray:
     return J2
 
 
-def report_step(J: np.ndarray, gamma: np.ndarray, gamma_next: np.ndarray, beta: float) -> np.ndarray:
+def report_step(
+    J: np.ndarray, gamma: np.ndarray, gamma_next: np.ndarray, beta: float, printed_j1: bool = False
+) -> np.ndarray:
     r"""The report's joint step (Section 3.3, step 5; eqs. (5)–(7)).
 
     .. math:: \Delta\Theta = \beta\, J^T (J J^T)^{-1} J_2(\gamma)\, (\gamma_{next} - \gamma)
@@ -113,6 +117,7 @@ def report_step(J: np.ndarray, gamma: np.ndarray, gamma_next: np.ndarray, beta: 
         gamma: current [p; Q], shape (7,).
         gamma_next: next [p; Q] on the ScLERP step, same quaternion hemisphere, shape (7,).
         beta: step length β (dimensionless, report: 0.1).
+        printed_j1: use the report's printed (body-frame) J₁, for studies of the slip.
 
     Returns:
         ΔΘ, shape (n,), rad or m.
@@ -123,7 +128,7 @@ def report_step(J: np.ndarray, gamma: np.ndarray, gamma_next: np.ndarray, beta: 
     JJt = J @ J.T
     if np.linalg.cond(JJt) > 1e12:
         raise SingularJacobianError(f"J Jᵀ has condition number {np.linalg.cond(JJt):.3g}")
-    twist = gamma_jacobian(gamma) @ (gamma_next - gamma)
+    twist = gamma_jacobian(gamma, printed_j1) @ (gamma_next - gamma)
     return beta * (J.T @ np.linalg.solve(JJt, twist))
 
 

@@ -1,0 +1,250 @@
+"""Pictures of a plan (matplotlib): the tip path against the screw path, joints, errors.
+
+Three figures, each saved as a PNG file by :func:`save_plots`:
+
+* ``path``: the tip positions in 3D (base frame, m) with the start and goal frames as
+  triads and the ideal ScLERP screw path (:func:`planner.path.screw_path`, report eq. (1))
+  for comparison;
+* ``joints``: each planned joint along the plan (rad, or m for prismatic joints) with its
+  lower and upper limits;
+* ``errors``: position error (report eq. 8, m) and rotation error φ (eq. 9) per iteration,
+  log scale, with the tolerances the plan ran with.
+
+Figures are made with :class:`matplotlib.figure.Figure` and the Agg canvas (no pyplot, no
+global backend change). Needs the ``[plot]`` extra (``pip install 'sclerp-planner[plot]'``).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from planner.errors import InvalidOptionError, MissingExtraError
+from planner.result import Plan
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["save_plots", "path_figure", "joints_figure", "errors_figure", "FIGURES"]
+
+#: The figures :func:`save_plots` writes, by name, in order.
+FIGURES = ("path", "joints", "errors")
+
+_PLOT_HINT = "pip install 'sclerp-planner[plot]'"
+_PATH_COLOR = "#ff7f0e"
+_SCREW_COLOR = "#2ca02c"
+_AXIS_COLORS = ("#d62728", "#2ca02c", "#1f77b4")  # x red, y green, z blue
+
+
+def _figure(width: float, height: float):
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+    except ImportError as err:
+        raise MissingExtraError(f"plots need matplotlib: {_PLOT_HINT}") from err
+    fig = Figure(figsize=(width, height), dpi=100, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _check_plan(plan: Plan) -> None:
+    if not isinstance(plan, Plan):
+        raise InvalidOptionError(f"plan must be a planner.result.Plan, got {type(plan).__name__}")
+    if len(plan.path) == 0:
+        raise InvalidOptionError("the plan has an empty path: nothing to plot")
+
+
+def _triad(ax, T: np.ndarray, scale: float, label: str) -> None:
+    origin = T[:3, 3]
+    for k, color in enumerate(_AXIS_COLORS):
+        d = T[:3, k] * scale
+        ax.quiver(*origin, *d, color=color, linewidth=1.8, arrow_length_ratio=0.15)
+    ax.text(*(origin + 0.25 * scale * np.ones(3)), label, fontsize=10)
+
+
+def path_figure(plan: Plan, *, screw_samples: int = 201):
+    """The tip path in 3D with start and goal frames and the ideal screw path.
+
+    Args:
+        plan: the plan; ``plan.poses`` (m+1, 4, 4) and ``plan.goal`` in the base frame.
+        screw_samples: points on the screw path.
+
+    Returns:
+        A matplotlib Figure.
+    """
+    _check_plan(plan)
+    from planner.path import screw_path
+
+    poses = np.asarray(plan.poses, dtype=float)
+    tip = poses[:, :3, 3]
+    screw = screw_path(poses[0], np.asarray(plan.goal, dtype=float), screw_samples)[:, :3, 3]
+    fig = _figure(7.5, 6.5)
+    ax = fig.add_subplot(projection="3d")
+    ax.plot(*tip.T, color=_PATH_COLOR, linewidth=3.0, label=f"planned tip path ({plan.iterations} steps)")
+    ax.plot(*screw.T, color=_SCREW_COLOR, linestyle="--", linewidth=1.8, label="ideal screw path (ScLERP)")
+    ax.scatter(*tip[0], color="black", s=25, label="start")
+    ax.scatter(*np.asarray(plan.goal)[:3, 3], color="purple", marker="*", s=80, label="goal")
+    pts = np.vstack([tip, screw, np.asarray(plan.goal)[None, :3, 3]])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    span = float(max(np.max(hi - lo), 0.02))
+    _triad(ax, poses[0], 0.25 * span, "start")
+    _triad(ax, np.asarray(plan.goal, dtype=float), 0.25 * span, "goal")
+    center = 0.5 * (lo + hi)
+    half = 0.6 * span
+    ax.set_xlim(center[0] - half, center[0] + half)
+    ax.set_ylim(center[1] - half, center[1] + half)
+    ax.set_zlim(center[2] - half, center[2] + half)
+    ax.set_box_aspect((1, 1, 1))
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.set_title(
+        f"Tip path ({plan.status}; final error {plan.position_error:.2e} m, φ {plan.rotation_error:.2e})\n"
+        "frames: x red, y green, z blue (base frame)"
+    )
+    ax.legend(loc="upper left", fontsize=9)
+    return fig
+
+
+def joints_figure(plan: Plan, robot: Any = None):
+    """Each joint along the plan with its limits (from ``robot.lower``/``robot.upper``).
+
+    Args:
+        plan: the plan; ``plan.path`` is (m+1, n).
+        robot: the robot, for limits and joint types; None draws no limits.
+
+    Returns:
+        A matplotlib Figure.
+    """
+    _check_plan(plan)
+    path = np.asarray(plan.path, dtype=float)
+    n = path.shape[1]
+    lower = np.asarray(getattr(robot, "lower", np.full(n, np.inf)), dtype=float) if robot is not None else None
+    upper = np.asarray(getattr(robot, "upper", np.full(n, np.inf)), dtype=float) if robot is not None else None
+    types = tuple(getattr(robot, "joint_types", ())) or ("revolute",) * n
+    cols = 2 if n > 3 else 1
+    rows = int(np.ceil(n / cols))
+    fig = _figure(5.0 * cols, 1.9 * rows + 0.8)
+    axes = fig.subplots(rows, cols, sharex=True, squeeze=False)
+    steps = np.arange(len(path))
+    for i in range(rows * cols):
+        ax = axes[i // cols][i % cols]
+        if i >= n:
+            ax.set_visible(False)
+            continue
+        unit = "m" if i < len(types) and types[i] == "prismatic" else "rad"
+        ax.plot(steps, path[:, i], color="#1f77b4", linewidth=1.8, label="joint value")
+        if lower is not None and upper is not None:
+            if np.isfinite(lower[i]):
+                ax.axhline(lower[i], color="#d62728", linestyle="--", linewidth=1.2, label="lower limit")
+            if np.isfinite(upper[i]):
+                ax.axhline(upper[i], color="#9467bd", linestyle="--", linewidth=1.2, label="upper limit")
+        name = plan.joint_names[i] if i < len(plan.joint_names) else f"joint {i}"
+        ax.set_title(name, fontsize=10)
+        ax.set_ylabel(f"[{unit}]")
+        ax.grid(True, alpha=0.3)
+        if i == 0:
+            ax.legend(fontsize=8, loc="best")
+    for c in range(cols):
+        axes[rows - 1][c].set_xlabel("iteration")
+    fig.suptitle(f"Joints along the plan ({len(path) - 1} steps) and their limits")
+    return fig
+
+
+def errors_figure(plan: Plan):
+    """Position error (m, eq. 8) and rotation error φ (eq. 9) per iteration, log scale.
+
+    Returns:
+        A matplotlib Figure.
+    """
+    _check_plan(plan)
+    steps = np.arange(len(plan.position_errors))
+    fig = _figure(7.5, 5.5)
+    ax_p, ax_r = fig.subplots(2, 1, sharex=True)
+    floor = 1e-16  # log scale: exact zeros are drawn at this floor
+    ax_p.semilogy(
+        steps,
+        np.maximum(np.asarray(plan.position_errors, float), floor),
+        color="#1f77b4",
+        linewidth=1.8,
+        label="‖p − p_goal‖",
+    )
+    ax_r.semilogy(
+        steps,
+        np.maximum(np.asarray(plan.rotation_errors, float), floor),
+        color="#d62728",
+        linewidth=1.8,
+        label="φ(Q, Q_goal)",
+    )
+    tol_p = plan.options.get("position_tolerance") if isinstance(plan.options, dict) else None
+    tol_r = plan.options.get("rotation_tolerance") if isinstance(plan.options, dict) else None
+    if isinstance(tol_p, (int, float)) and tol_p > 0:
+        ax_p.axhline(tol_p, color="gray", linestyle="--", label=f"tolerance {tol_p:g} m")
+    if isinstance(tol_r, (int, float)) and tol_r > 0:
+        ax_r.axhline(tol_r, color="gray", linestyle="--", label=f"tolerance {tol_r:g}")
+    ax_p.set_ylabel("position error [m]")
+    ax_r.set_ylabel("rotation error φ [–]")
+    ax_r.set_xlabel("iteration")
+    for ax in (ax_p, ax_r):
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=9, loc="upper right")
+    ax_p.set_title(f"Convergence ({plan.status}, {plan.iterations} iterations, {plan.mode} mode)")
+    return fig
+
+
+def _targets(out: str | os.PathLike) -> dict[str, Path]:
+    out = Path(out)
+    if out.suffix.lower() == ".png":
+        return {name: out.with_name(f"{out.stem}_{name}.png") for name in FIGURES}
+    if out.suffix and not out.is_dir():
+        raise InvalidOptionError(f"plot output {str(out)!r} must be a .png file name or a folder")
+    return {name: out / f"{name}.png" for name in FIGURES}
+
+
+def _save(fig, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png", dir=path.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, format="png")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def save_plots(plan: Plan, robot: Any, out: str | os.PathLike) -> list[Path]:
+    """Save the path, joints and errors figures of ``plan`` as PNG files.
+
+    Args:
+        plan: the plan.
+        robot: the robot (joint limits and types for the joints figure); may be None.
+        out: a ``.png`` file name, used as a stem (``out.png`` → ``out_path.png``,
+            ``out_joints.png``, ``out_errors.png``), or a folder (``path.png``, ``joints.png``,
+            ``errors.png`` inside it; created if missing).
+
+    Returns:
+        The files written, in :data:`FIGURES` order (each written atomically).
+
+    Raises:
+        MissingExtraError: matplotlib is not installed (``pip install 'sclerp-planner[plot]'``).
+        InvalidOptionError: ``out`` is neither a .png name nor a folder, or the plan is empty.
+    """
+    _check_plan(plan)
+    targets = _targets(out)
+    makers = {
+        "path": lambda: path_figure(plan),
+        "joints": lambda: joints_figure(plan, robot),
+        "errors": lambda: errors_figure(plan),
+    }
+    written = []
+    for name in FIGURES:
+        fig = makers[name]()
+        _save(fig, targets[name])
+        written.append(targets[name])
+        logger.info("wrote %s (%d bytes)", targets[name], targets[name].stat().st_size)
+    return written
