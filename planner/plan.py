@@ -219,12 +219,12 @@ class _Loop:
         return time.perf_counter() - started > self.opts.max_time
 
     def result(self, status: str, message: str, elapsed: float) -> Plan:
+        while len(self.poses) < len(self.path):  # the loop stopped right after a step
+            self.record_pose(self.robot.fk(self.path[len(self.poses)]))
         path = np.array(self.path)
         poses = np.array(self.poses)
         e_p = np.array(self.position_errors)
         e_r = np.array(self.rotation_errors)
-        if len(poses) > len(path):  # a pose computed for a step that was not taken
-            poses, e_p, e_r = poses[: len(path)], e_p[: len(path)], e_r[: len(path)]
         # Best configuration: smallest error, position (m) and rotation (≈ rad/2) together.
         best = int(np.argmin(e_p + e_r))
         deviation = float(np.max(path_deviation(poses[:, :3, 3], poses[0], self.goal))) if len(poses) else 0.0

@@ -1,0 +1,665 @@
+"""Reading goals and writing plans: ``.json``, ``.csv`` and ``.npz`` files, written atomically.
+
+Every writer builds the file in a temporary file in the target's folder and moves it into
+place with :func:`os.replace`, so a failure (a value that cannot be serialised, a full disk,
+an interrupt) never leaves a half-written plan, nor the temporary file, and an existing file
+of the same name is left untouched.
+
+File formats (all carry the same information; quaternions are ``(w, x, y, z)``, real part
+first; lengths in metres, angles in radians):
+
+``.json``
+    One object: ``"format": "sclerp-planner/plan"``, ``"version": 1``, ``"robot"`` (the
+    :func:`robot_spec` of the robot, or ``null``), every :class:`~planner.result.Plan` field
+    by name (``path`` (m+1, n), ``poses`` (m+1, 4, 4), ``goal`` (4, 4), ``position_errors``,
+    ``rotation_errors``, ``status``, ``message``, ...) and, for readers' convenience only,
+    ``converged``, ``iterations``, ``position_error`` and ``rotation_error`` (ignored on
+    load). JSON has no NaN or infinity: in the numeric fields they are written as the
+    strings ``"NaN"``, ``"Infinity"`` and ``"-Infinity"`` (what Python's ``float()`` and
+    JavaScript's ``Number()`` read back). In the free-form dicts ``options`` and ``extra``
+    a non-finite float is written as ``{"__float__": "NaN"}`` and a numpy array as
+    ``{"__ndarray__": nested lists, "dtype": "float64"}``, so that strings stay strings and
+    arrays come back as arrays. Tuples come back as lists.
+
+``.npz``
+    Float arrays ``path``, ``poses``, ``goal``, ``position_errors``, ``rotation_errors``, and
+    two 0-d unicode arrays of JSON text: ``meta`` (the other Plan fields, encoded as in the
+    json file) and ``robot`` (the robot spec or ``null``). Readable with
+    ``np.load(path, allow_pickle=False)``.
+
+``.csv``
+    Comment lines first, each ``# key: <json>``: ``# format: "sclerp-planner/plan"``,
+    ``# version: 1``, ``# robot: {...}`` and ``# plan: {...}`` (every Plan field except the
+    per-step arrays, as in the json file, including the goal). Then a header row and one row
+    per step: ``step``, the n joint values, the tip pose ``x, y, z, qw, qx, qy, qz``, then
+    ``position_error`` and ``rotation_error``. Numbers are written with ``repr`` (exact round
+    trip; ``nan``/``inf`` for non-finite values). :func:`load_plan` rebuilds the poses from
+    the position and quaternion columns (exact to rounding, ~1e-16).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import json
+import logging
+import math
+import os
+import tempfile
+import zipfile
+import zlib
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+import numpy.typing as npt
+
+from planner import dualquat
+from planner.errors import InvalidPoseError, PlanFileError
+from planner.result import Plan
+
+logger = logging.getLogger(__name__)
+
+__all__ = [
+    "PLAN_FORMATS",
+    "FORMAT_NAME",
+    "FORMAT_VERSION",
+    "GOAL_TOLERANCE",
+    "check_plan_path",
+    "save_plan",
+    "load_plan",
+    "robot_spec",
+    "robot_from_spec",
+    "parse_goal",
+    "load_goal",
+]
+
+#: File suffixes :func:`save_plan` and :func:`load_plan` understand.
+PLAN_FORMATS: tuple[str, ...] = (".json", ".csv", ".npz")
+#: The ``format`` tag every plan file carries.
+FORMAT_NAME = "sclerp-planner/plan"
+#: Version of the file layout.
+FORMAT_VERSION = 1
+#: How far a typed goal may be from a rigid transform and still be accepted (then projected
+#: onto SE(3)): 1e-3 lets through a matrix or quaternion typed with 4 decimals, as printed in
+#: the report (0.7071 for √2/2), and rejects anything visibly wrong.
+GOAL_TOLERANCE = 1e-3
+
+_SPEC_KEYS = ("example", "urdf", "tip", "base", "joints", "locked", "package_dirs")
+_CSV_POSE_COLUMNS = ("x", "y", "z", "qw", "qx", "qy", "qz")
+_CSV_ERROR_COLUMNS = ("position_error", "rotation_error")
+_ARRAY_FIELDS = ("path", "poses", "goal", "position_errors", "rotation_errors")
+_NONFINITE_NAMES = {"nan": "NaN", "inf": "Infinity", "-inf": "-Infinity"}
+_NONFINITE_VALUES = {"NaN": math.nan, "Infinity": math.inf, "-Infinity": -math.inf}
+
+
+# ---------------------------------------------------------------------------------------------
+# robots
+# ---------------------------------------------------------------------------------------------
+def robot_spec(robot: Any) -> dict[str, Any]:
+    """Describe how to rebuild ``robot``, as a JSON-friendly dict.
+
+    Args:
+        robot: a :class:`~planner.robot.Robot`.
+
+    Returns:
+        ``{"example": name or None, "urdf": absolute path or None, "tip": ..., "base": ...,
+        "joints": [...], "locked": {name: value (rad or m)}, "package_dirs": [...]}``.
+        ``example`` is set (and ``urdf`` None) when the robot's URDF is the installed
+        example-robot-data file of that name, so the spec works on another machine.
+    """
+    from planner.robot import example_names, example_urdf_path
+
+    example = None
+    name = getattr(robot, "name", None)
+    urdf_path = Path(robot.urdf_path)
+    if name in example_names():
+        with contextlib.suppress(Exception):
+            if example_urdf_path(name)[0] == urdf_path.resolve():
+                example = name
+    return {
+        "example": example,
+        "urdf": None if example else str(urdf_path.resolve()),
+        "tip": robot.tip,
+        "base": robot.base,
+        "joints": list(robot.joint_names),
+        "locked": {k: float(v) for k, v in robot.locked.items()},
+        "package_dirs": [] if example else [str(p) for p in robot.package_dirs],
+    }
+
+
+def robot_from_spec(spec: Mapping[str, Any]) -> Any:
+    """Rebuild the robot a :func:`robot_spec` dict describes.
+
+    Args:
+        spec: as returned by :func:`robot_spec` (or read from a plan file).
+
+    Returns:
+        The :class:`~planner.robot.Robot`.
+
+    Raises:
+        PlanFileError: if ``spec`` is not such a dict (unknown keys, neither ``example`` nor
+            ``urdf``, wrong types).
+        RobotError: if the robot cannot be built (unknown example, missing URDF or frame).
+    """
+    from planner.robot import Robot
+
+    if not isinstance(spec, Mapping):
+        raise PlanFileError(f"robot spec must be a dict with keys {', '.join(_SPEC_KEYS)}; got {spec!r}")
+    unknown = sorted(set(spec) - set(_SPEC_KEYS))
+    if unknown:
+        raise PlanFileError(f"robot spec has unknown keys {unknown}; valid keys are: {', '.join(_SPEC_KEYS)}")
+    example, urdf = spec.get("example"), spec.get("urdf")
+    if not example and not urdf:
+        raise PlanFileError(f"robot spec names neither an example robot nor a URDF file: {dict(spec)!r}")
+    joints = spec.get("joints")
+    locked = spec.get("locked") or None
+    if joints is not None and (not isinstance(joints, Sequence) or isinstance(joints, str)):
+        raise PlanFileError(f"robot spec 'joints' must be a list of joint names; got {joints!r}")
+    if locked is not None and not isinstance(locked, Mapping):
+        raise PlanFileError(f"robot spec 'locked' must be a dict of joint values; got {locked!r}")
+    if example:
+        return Robot.from_example(
+            str(example), tip=spec.get("tip"), base=spec.get("base"), joints=joints, locked=locked
+        )
+    if not spec.get("tip"):
+        raise PlanFileError(f"robot spec for URDF {urdf!r} has no 'tip' frame")
+    return Robot.from_urdf(
+        urdf,
+        tip=spec["tip"],
+        base=spec.get("base"),
+        joints=joints,
+        package_dirs=spec.get("package_dirs") or None,
+        locked=locked,
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# goals
+# ---------------------------------------------------------------------------------------------
+def parse_goal(values: npt.ArrayLike, tol: float = GOAL_TOLERANCE) -> np.ndarray:
+    """Turn 7 or 16 numbers into a goal pose.
+
+    Accepted forms:
+        * 7 numbers ``x, y, z, qw, qx, qy, qz``: position [m] and unit quaternion, real part
+          first. A quaternion whose norm is within ``tol`` of 1 is normalised; otherwise it
+          is rejected.
+        * 16 numbers, a row-major 4x4 homogeneous matrix (or a (4, 4) array). It is checked
+          with :func:`planner.dualquat.check_transform` at tolerance ``tol`` and its rotation
+          block is then replaced by the nearest rotation matrix (polar decomposition by SVD),
+          so a matrix typed with 4 decimals is accepted and made exactly rigid.
+
+    Args:
+        values: the numbers, any array-like of 7 or 16 elements (or shape (4, 4)).
+        tol: accepted deviation from a rigid transform (quaternion norm, ‖RᵀR − I‖).
+
+    Returns:
+        The goal ``oMgoal``, shape (4, 4), in the robot's base frame.
+
+    Raises:
+        InvalidPoseError: wrong count, non-numeric, NaN or infinite values, a quaternion far
+            from unit norm, or a matrix that is not a rigid transform.
+    """
+    try:
+        arr = np.asarray(values, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as err:
+        raise InvalidPoseError(
+            f"goal {values!r} is not a list of numbers; expected 7 (x, y, z, qw, qx, qy, qz) or 16 (row-major 4x4)"
+        ) from err
+    if arr.size not in (7, 16):
+        raise InvalidPoseError(
+            f"goal has {arr.size} numbers {arr.tolist()}; expected 7 (x, y, z, qw, qx, qy, qz) "
+            "or 16 (a row-major 4x4 matrix)"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise InvalidPoseError(f"goal has NaN or infinite values: {arr.tolist()}")
+    if arr.size == 7:
+        p, q = arr[:3], arr[3:]
+        norm = float(np.linalg.norm(q))
+        if abs(norm - 1.0) > tol:
+            raise InvalidPoseError(
+                f"goal quaternion (qw, qx, qy, qz) = {q.tolist()} has norm {norm:.6g}; expected a unit quaternion "
+                f"(norm within {tol:g} of 1)"
+            )
+        T = np.eye(4)
+        T[:3, :3] = dualquat.quat_to_matrix(q / norm)
+        T[:3, 3] = p
+    else:
+        T = arr.reshape(4, 4)
+        try:
+            T = dualquat.check_transform(T, tol=tol)
+        except InvalidPoseError as err:
+            raise InvalidPoseError(f"goal {T.tolist()}: {err}") from err
+        u, _, vt = np.linalg.svd(T[:3, :3])
+        T[:3, :3] = u @ vt
+        T[3] = (0.0, 0.0, 0.0, 1.0)
+    return dualquat.check_transform(T)
+
+
+def load_goal(path: str | os.PathLike) -> np.ndarray:
+    """Read a goal pose from a file.
+
+    The file is JSON (a list of 7 or 16 numbers, a 4x4 nested list, or an object whose
+    ``"goal"`` entry is one of these, so a saved ``.json`` plan is a valid goal file), or
+    plain text holding 7 or 16 numbers separated by commas and/or white space (``#``
+    starts a comment).
+
+    Args:
+        path: the file.
+
+    Returns:
+        The goal, shape (4, 4), as :func:`parse_goal` makes it.
+
+    Raises:
+        PlanFileError: the file cannot be read or holds no goal.
+        InvalidPoseError: the numbers are not a valid goal.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        raise PlanFileError(f"cannot read goal file {str(path)!r}: {err}") from err
+    if path.suffix.lower() == ".json" or text.lstrip().startswith(("[", "{")):
+        try:
+            doc = json.loads(text)
+        except json.JSONDecodeError as err:
+            raise PlanFileError(f"goal file {str(path)!r} is not valid JSON: {err}") from err
+        if isinstance(doc, dict):
+            if "goal" not in doc:
+                raise PlanFileError(f"goal file {str(path)!r} is a JSON object without a 'goal' entry")
+            doc = doc["goal"]
+        return parse_goal(_decode_numbers(doc))
+    tokens = []
+    for line in text.splitlines():
+        tokens += line.split("#", 1)[0].replace(",", " ").split()
+    try:
+        numbers = [float(t) for t in tokens]
+    except ValueError as err:
+        raise PlanFileError(f"goal file {str(path)!r} holds something other than numbers: {err}") from err
+    return parse_goal(numbers)
+
+
+# ---------------------------------------------------------------------------------------------
+# saving
+# ---------------------------------------------------------------------------------------------
+def check_plan_path(path: str | os.PathLike) -> str:
+    """Return the format (``".json"``, ``".csv"`` or ``".npz"``) of a plan file name.
+
+    Raises:
+        PlanFileError: if the suffix is none of :data:`PLAN_FORMATS`.
+    """
+    suffix = Path(path).suffix.lower()
+    if suffix not in PLAN_FORMATS:
+        raise PlanFileError(
+            f"plan file {str(path)!r} has suffix {suffix or '(none)'!r}; valid suffixes are: {', '.join(PLAN_FORMATS)}"
+        )
+    return suffix
+
+
+def save_plan(plan: Plan, path: str | os.PathLike, robot: Any = None) -> Path:
+    """Write a plan to ``path``, in the format its suffix names, atomically.
+
+    Args:
+        plan: the plan.
+        path: ``.json``, ``.csv`` or ``.npz`` file (see the module docstring for the layouts).
+        robot: the robot the plan is for; its :func:`robot_spec` is stored so that
+            ``planner replay`` can rebuild it. Either a Robot or a spec dict; None stores none.
+
+    Returns:
+        The path written.
+
+    Raises:
+        PlanFileError: unknown suffix, a value in ``options``/``extra`` that cannot be
+            serialised, or an OS error while writing. Nothing is left behind on failure.
+    """
+    path = Path(path)
+    fmt = check_plan_path(path)
+    spec = None if robot is None else (dict(robot) if isinstance(robot, Mapping) else robot_spec(robot))
+    meta = _plan_meta(plan)
+    if spec is not None:
+        spec = _encode_free(spec, "robot spec")
+    arrays = {name: np.asarray(getattr(plan, name), dtype=float) for name in _ARRAY_FIELDS}
+    _check_shapes(f"cannot save plan to {str(path)!r}", arrays, len(plan.joint_names))
+    if fmt == ".json":
+        doc: dict[str, Any] = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "robot": spec}
+        doc.update(
+            {
+                "converged": plan.converged,
+                "iterations": plan.iterations,
+                "position_error": _encode_numbers(plan.position_error),
+                "rotation_error": _encode_numbers(plan.rotation_error),
+            }
+        )
+        doc.update(meta)
+        doc.update({name: _encode_numbers(arr) for name, arr in arrays.items()})
+        data = _dump_json(doc).encode("utf-8")
+        _atomic_write(path, lambda f: f.write(data))
+    elif fmt == ".npz":
+        meta_text = _json_line(meta)
+        robot_text = _json_line(spec)
+
+        def write_npz(f: IO[bytes]) -> None:
+            np.savez_compressed(
+                f,
+                format=np.array(FORMAT_NAME),
+                version=np.array(FORMAT_VERSION),
+                meta=np.array(meta_text),
+                robot=np.array(robot_text),
+                **arrays,
+            )
+
+        _atomic_write(path, write_npz)
+    else:
+        data = _csv_text(plan, arrays, meta, spec).encode("utf-8")
+        _atomic_write(path, lambda f: f.write(data))
+    logger.info("wrote plan (%d steps, status %s) to %s", plan.iterations, plan.status, path)
+    return path
+
+
+def _plan_meta(plan: Plan) -> dict[str, Any]:
+    """Every Plan field that is not a per-step array, JSON-encoded, plus the goal."""
+    return {
+        "status": plan.status,
+        "message": plan.message,
+        "mode": plan.mode,
+        "joint_names": list(plan.joint_names),
+        "elapsed": _encode_numbers(float(plan.elapsed)),
+        "path_deviation": _encode_numbers(float(plan.path_deviation)),
+        "progress": _encode_numbers(float(plan.progress)),
+        "blocked_joints": list(plan.blocked_joints),
+        "best_index": int(plan.best_index),
+        "options": _encode_free(plan.options, "plan options"),
+        "extra": _encode_free(plan.extra, "plan extra"),
+    }
+
+
+def _atomic_write(path: Path, write: Callable[[IO[bytes]], Any]) -> None:
+    """Write through ``write(file)`` into a temp file beside ``path``, then rename it onto ``path``."""
+    directory = path.parent
+    if path.is_dir():
+        raise PlanFileError(f"cannot write plan file {str(path)!r}: it is a folder")
+    try:
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+    except FileNotFoundError as err:
+        raise PlanFileError(f"cannot write plan file {str(path)!r}: folder {str(directory)!r} does not exist") from err
+    except OSError as err:
+        raise PlanFileError(f"cannot write plan file {str(path)!r}: {err}") from err
+    tmp = Path(tmp_name)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, _file_mode(path))
+        os.replace(tmp, path)
+    except BaseException as err:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        if isinstance(err, OSError):
+            raise PlanFileError(f"cannot write plan file {str(path)!r}: {err}") from err
+        raise
+
+
+def _file_mode(path: Path) -> int:
+    """Mode for the new file: the existing file's, else 0o666 minus the umask."""
+    with contextlib.suppress(OSError):
+        return path.stat().st_mode & 0o7777
+    umask = os.umask(0o022)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+def _dump_json(doc: Mapping[str, Any]) -> str:
+    """JSON text with one top-level entry per line and one row per line for 2-D+ arrays."""
+    lines = []
+    for key, value in doc.items():
+        if isinstance(value, list) and value and isinstance(value[0], list):
+            rows = ",\n    ".join(_json_line(row) for row in value)
+            text = f"[\n    {rows}\n  ]"
+        else:
+            text = _json_line(value)
+        lines.append(f"  {json.dumps(key)}: {text}")
+    return "{\n" + ",\n".join(lines) + "\n}\n"
+
+
+def _json_line(value: Any) -> str:
+    try:
+        return json.dumps(value, allow_nan=False, ensure_ascii=False, separators=(", ", ": "))
+    except (TypeError, ValueError) as err:  # pragma: no cover - the encoders catch these first
+        raise PlanFileError(f"cannot encode plan as JSON: {err}") from err
+
+
+def _csv_text(plan: Plan, arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any], spec: Any) -> str:
+    path, poses = arrays["path"], arrays["poses"]
+    header = dict(meta)
+    header["goal"] = _encode_numbers(arrays["goal"])
+    out = io.StringIO()
+    out.write(f"# format: {_json_line(FORMAT_NAME)}\n")
+    out.write(f"# version: {FORMAT_VERSION}\n")
+    out.write(f"# robot: {_json_line(spec)}\n")
+    out.write(f"# plan: {_json_line(header)}\n")
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(["step", *plan.joint_names, *_CSV_POSE_COLUMNS, *_CSV_ERROR_COLUMNS])
+    for k, (q, T) in enumerate(zip(path, poses, strict=True)):
+        quat = dualquat.quat_from_matrix(T[:3, :3]) if np.all(np.isfinite(T)) else np.full(4, np.nan)
+        row = [*q, *T[:3, 3], *quat, arrays["position_errors"][k], arrays["rotation_errors"][k]]
+        writer.writerow([k, *(repr(float(v)) for v in row)])
+    return out.getvalue()
+
+
+# ---------------------------------------------------------------------------------------------
+# loading
+# ---------------------------------------------------------------------------------------------
+def load_plan(path: str | os.PathLike) -> tuple[Plan, dict[str, Any] | None]:
+    """Read a plan written by :func:`save_plan`.
+
+    Args:
+        path: a ``.json``, ``.csv`` or ``.npz`` plan file.
+
+    Returns:
+        ``(plan, robot_spec)``; ``robot_spec`` is None when the file records no robot.
+        json and npz give back every Plan field; csv rebuilds the poses from the position and
+        quaternion columns.
+
+    Raises:
+        PlanFileError: unknown suffix, unreadable file, or a file that is not a plan.
+    """
+    path = Path(path)
+    fmt = check_plan_path(path)
+    try:
+        if fmt == ".json":
+            return _load_json(path)
+        if fmt == ".npz":
+            return _load_npz(path)
+        return _load_csv(path)
+    except PlanFileError:
+        raise
+    except (OSError, ValueError, KeyError, TypeError, IndexError, EOFError, zipfile.BadZipFile, zlib.error) as err:
+        raise PlanFileError(f"cannot read plan file {str(path)!r}: {type(err).__name__}: {err}") from err
+
+
+def _check_format(path: Path, fmt: Any, version: Any) -> None:
+    if fmt != FORMAT_NAME:
+        raise PlanFileError(f"{str(path)!r} is not a plan file (format {fmt!r}; expected {FORMAT_NAME!r})")
+    if version != FORMAT_VERSION:
+        raise PlanFileError(
+            f"plan file {str(path)!r} has version {version!r}; this planner reads version {FORMAT_VERSION}"
+        )
+
+
+def _load_json(path: Path) -> tuple[Plan, dict[str, Any] | None]:
+    doc = json.loads(path.read_text(encoding="utf-8"))
+    if not isinstance(doc, dict):
+        raise PlanFileError(f"{str(path)!r} is not a plan file (a JSON {type(doc).__name__}, not an object)")
+    _check_format(path, doc.get("format"), doc.get("version"))
+    arrays = {name: _decode_numbers(doc[name]) for name in _ARRAY_FIELDS}
+    return _make_plan(path, arrays, doc), _decode_free(doc.get("robot"))
+
+
+def _load_npz(path: Path) -> tuple[Plan, dict[str, Any] | None]:
+    with open(path, "rb") as f, np.load(f, allow_pickle=False) as npz:  # our handle: closed even on a bad zip
+        files = set(npz.files)
+        if "format" not in files:
+            raise PlanFileError(f"{str(path)!r} is not a plan file (no 'format' entry; it has {sorted(files)})")
+        _check_format(path, str(npz["format"].item()), int(npz["version"].item()))
+        arrays = {name: np.array(npz[name], dtype=float) for name in _ARRAY_FIELDS}
+        meta = json.loads(str(npz["meta"].item()))
+        spec = json.loads(str(npz["robot"].item()))
+    return _make_plan(path, arrays, meta), _decode_free(spec)
+
+
+def _load_csv(path: Path) -> tuple[Plan, dict[str, Any] | None]:
+    text = path.read_text(encoding="utf-8")
+    header: dict[str, Any] = {}
+    body = []
+    for line in text.splitlines():
+        if line.startswith("#"):
+            key, sep, value = line[1:].partition(":")
+            if sep:
+                header[key.strip()] = json.loads(value)
+        elif line.strip():
+            body.append(line)
+    _check_format(path, header.get("format"), header.get("version"))
+    if "plan" not in header:
+        raise PlanFileError(f"plan file {str(path)!r} has no '# plan:' header line")
+    meta = header["plan"]
+    n = len(meta["joint_names"])
+    rows = list(csv.reader(body))
+    if not rows:
+        raise PlanFileError(f"plan file {str(path)!r} has no column header row")
+    expected = 1 + n + len(_CSV_POSE_COLUMNS) + len(_CSV_ERROR_COLUMNS)
+    values = []
+    for k, row in enumerate(rows[1:]):
+        if len(row) != expected:
+            raise PlanFileError(f"plan file {str(path)!r}: row {k} has {len(row)} columns; expected {expected}")
+        values.append([float(v) for v in row[1:]])
+    table = np.array(values, dtype=float).reshape(len(values), expected - 1)
+    poses = np.tile(np.eye(4), (len(table), 1, 1))
+    for k, row in enumerate(table):
+        x, quat = row[n : n + 3], row[n + 3 : n + 7]
+        poses[k, :3, 3] = x
+        poses[k, :3, :3] = dualquat.quat_to_matrix(quat) if np.all(np.isfinite(quat)) else np.nan
+    arrays = {
+        "path": table[:, :n],
+        "poses": poses,
+        "goal": _decode_numbers(meta["goal"]),
+        "position_errors": table[:, n + 7],
+        "rotation_errors": table[:, n + 8],
+    }
+    return _make_plan(path, arrays, meta), _decode_free(header.get("robot"))
+
+
+def _check_shapes(where: str, a: Mapping[str, np.ndarray], n: int) -> None:
+    """Check the per-step arrays agree: path (m+1, n), poses (m+1, 4, 4), errors (m+1,), goal (4, 4)."""
+    m1 = len(a["path"]) if a["path"].ndim else 0
+    shapes = {
+        "path": (m1, n),
+        "poses": (m1, 4, 4),
+        "goal": (4, 4),
+        "position_errors": (m1,),
+        "rotation_errors": (m1,),
+    }
+    for name, shape in shapes.items():
+        if a[name].shape != shape:
+            raise PlanFileError(
+                f"{where}: {name} has shape {a[name].shape}; expected {shape} (path is {a['path'].shape})"
+            )
+
+
+def _make_plan(path: Path, arrays: Mapping[str, Any], meta: Mapping[str, Any]) -> Plan:
+    a = {name: np.array(value, dtype=float) for name, value in arrays.items()}
+    _check_shapes(f"plan file {str(path)!r}", a, len(meta["joint_names"]))
+    return Plan(
+        path=a["path"],
+        poses=a["poses"],
+        goal=a["goal"],
+        position_errors=a["position_errors"],
+        rotation_errors=a["rotation_errors"],
+        status=str(meta["status"]),
+        message=str(meta["message"]),
+        joint_names=tuple(meta["joint_names"]),
+        mode=str(meta["mode"]),
+        options=_decode_free(meta.get("options", {})),
+        elapsed=float(_decode_numbers(meta["elapsed"])),
+        path_deviation=float(_decode_numbers(meta.get("path_deviation", "NaN"))),
+        progress=float(_decode_numbers(meta.get("progress", "NaN"))),
+        blocked_joints=tuple(meta.get("blocked_joints", ())),
+        best_index=int(meta.get("best_index", -1)),
+        extra=_decode_free(meta.get("extra", {})),
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# JSON encoding of numbers and free-form values
+# ---------------------------------------------------------------------------------------------
+def _encode_numbers(value: Any) -> Any:
+    """Numbers (scalar or array) → JSON-ready nested lists, non-finite floats as strings."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        x = float(arr)
+        return x if math.isfinite(x) else _NONFINITE_NAMES[repr(x)]
+    if np.all(np.isfinite(arr)):
+        return arr.tolist()
+    return [_encode_numbers(v) for v in arr]
+
+
+def _decode_numbers(value: Any) -> Any:
+    """Inverse of :func:`_encode_numbers` (strings ``"NaN"``, ``"Infinity"``, ``"-Infinity"``)."""
+    if isinstance(value, list):
+        return [_decode_numbers(v) for v in value]
+    if isinstance(value, str):
+        if value not in _NONFINITE_VALUES:
+            raise PlanFileError(f"expected a number; got the string {value!r}")
+        return _NONFINITE_VALUES[value]
+    return value
+
+
+def _encode_free(value: Any, where: str) -> Any:
+    """Encode a free-form value (``options``, ``extra``) for JSON, tagging arrays and non-finite floats."""
+    if value is None or isinstance(value, (bool, str)):
+        return value
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        x = float(value)
+        return x if math.isfinite(x) else {"__float__": _NONFINITE_NAMES[repr(x)]}
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind not in "biuf":
+            raise PlanFileError(f"cannot save {where}: numpy array of dtype {value.dtype} (only numbers are stored)")
+        if value.dtype.kind == "f":
+            data = _encode_numbers(value)
+        else:
+            data = value.tolist()
+        return {"__ndarray__": data, "dtype": str(value.dtype)}
+    if isinstance(value, Mapping):
+        out = {}
+        for key, item in value.items():
+            if not isinstance(key, str):
+                raise PlanFileError(f"cannot save {where}: key {key!r} is not a string")
+            out[key] = _encode_free(item, f"{where}[{key!r}]")
+        return out
+    if isinstance(value, (list, tuple)):
+        return [_encode_free(item, f"{where}[{i}]") for i, item in enumerate(value)]
+    raise PlanFileError(
+        f"cannot save {where}: a {type(value).__name__} is not serialisable "
+        "(plan files store numbers, strings, booleans, None, lists, dicts and numpy arrays)"
+    )
+
+
+def _decode_free(value: Any) -> Any:
+    """Inverse of :func:`_encode_free`."""
+    if isinstance(value, list):
+        return [_decode_free(v) for v in value]
+    if isinstance(value, dict):
+        if set(value) == {"__float__"}:
+            return _NONFINITE_VALUES[value["__float__"]]
+        if set(value) == {"__ndarray__", "dtype"}:
+            data = value["__ndarray__"]
+            dtype = np.dtype(value["dtype"])
+            return np.array(_decode_numbers(data) if dtype.kind == "f" else data, dtype=dtype)
+        return {k: _decode_free(v) for k, v in value.items()}
+    return value
