@@ -1,8 +1,9 @@
 """planner: ScLERP motion planning for URDF robot arms, on Pinocchio.
 
 The entry point is :func:`plan`; :class:`Robot` loads a URDF chain; :mod:`planner.dualquat`
-holds the unit dual quaternion algebra (ScLERP). Visualization (:mod:`planner.replay`,
-:mod:`planner.plot`) is optional and never imported here.
+holds the unit dual quaternion algebra (ScLERP); :mod:`planner.poe` the product-of-exponentials
+twin of a robot. Visualization (:mod:`planner.replay`, :mod:`planner.plot`) is optional and
+never imported here.
 """
 
 from planner.errors import (
@@ -14,16 +15,26 @@ from planner.errors import (
     PlannerError,
     RobotError,
 )
+from planner.io import load_plan, save_plan
+from planner.plan import PlanOptions, plan
+from planner.result import STATUSES, Plan
 from planner.robot import Robot
 
 __all__ = [
+    "STATUSES",
     "InvalidConfigurationError",
     "InvalidOptionError",
     "InvalidPoseError",
     "MissingExtraError",
+    "Plan",
     "PlanFileError",
+    "PlanOptions",
     "PlannerError",
     "Robot",
+    "RobotError",
+    "load_plan",
+    "plan",
+    "save_plan",
 ]
 
 __version__ = "0.1.0"

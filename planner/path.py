@@ -67,7 +67,8 @@ def path_deviation(positions: np.ndarray, start: np.ndarray, goal: np.ndarray, s
 
     Args:
         positions: tip positions of a planned path, shape (k, 3), m.
-        start, goal: the screw path's end poses, (4, 4).
+        start: the screw path's start pose, (4, 4).
+        goal: the screw path's end pose, (4, 4).
         samples: points on the ideal curve.
 
     Returns:

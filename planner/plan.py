@@ -30,13 +30,12 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
-import pinocchio as pin
 
 from planner import dualquat
 from planner.errors import InvalidConfigurationError, InvalidOptionError
+from planner.ik import solve_ik, tip_error, tip_jacobian
 from planner.path import path_deviation, screw_length
 from planner.result import Plan
-from planner.ik import solve_ik, tip_error, tip_jacobian
 from planner.step import SingularJacobianError, limited_step, report_step
 
 logger = logging.getLogger(__name__)
@@ -95,7 +94,9 @@ class PlanOptions:
         fields = set(cls.__dataclass_fields__) - {"mode"}
         unknown = sorted(set(given) - fields)
         if unknown:
-            raise InvalidOptionError(f"unknown option(s) {', '.join(unknown)}; options are: {', '.join(sorted(fields))}")
+            raise InvalidOptionError(
+                f"unknown option(s) {', '.join(unknown)}; options are: {', '.join(sorted(fields))}"
+            )
         values: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
         if mode == "report":
             values.setdefault("position_tolerance", 0.01)
@@ -116,8 +117,14 @@ class PlanOptions:
                 bound = f"(0, {upper}]" if closed else f"(0, {upper})"
                 raise InvalidOptionError(f"{name} = {value!r} is out of range; expected a number in {bound}")
 
-        for name in ("position_tolerance", "rotation_tolerance", "max_joint_step", "max_position_step",
-                     "max_rotation_step", "max_time"):
+        for name in (
+            "position_tolerance",
+            "rotation_tolerance",
+            "max_joint_step",
+            "max_position_step",
+            "max_rotation_step",
+            "max_time",
+        ):
             positive(name, closed=name == "max_time")
         positive("tau", 1.0, closed=True)
         positive("beta", 1.0, closed=True)
@@ -351,7 +358,9 @@ class _DefaultLoop(_Loop):
                 delta = q_goal - self.q
                 largest = float(np.max(np.abs(delta)))
                 if largest > 1e-12:
-                    self.q = self.q + (delta if largest <= opts.max_joint_step else delta * (opts.max_joint_step / largest))
+                    self.q = self.q + (
+                        delta if largest <= opts.max_joint_step else delta * (opts.max_joint_step / largest)
+                    )
                     self.path.append(self.q.copy())
                     continue
                 phase = "final"

@@ -106,9 +106,7 @@ def _load_urdf(path: Path):
     if not path.is_file():
         raise RobotError(f"URDF file {str(path)!r} does not exist")
     try:
-        urdf = yourdfpy.URDF.load(
-            str(path), load_meshes=False, build_scene_graph=False, load_collision_meshes=False
-        )
+        urdf = yourdfpy.URDF.load(str(path), load_meshes=False, build_scene_graph=False, load_collision_meshes=False)
     except Exception as err:  # yourdfpy/lxml raise many kinds
         raise RobotError(f"cannot read URDF {str(path)!r}: {err}") from err
     if not urdf.robot.links:
@@ -297,7 +295,9 @@ class Robot:
         Args:
             name: ``"baxter"``, ``"panda"``, ``"ur5"``, ... (see :func:`example_names`).
             tip: tip frame; default from :data:`DEFAULT_TIPS` (Baxter: ``"left_gripper"``).
-            base, joints, locked: as in :meth:`from_urdf`.
+            base: as in :meth:`from_urdf`.
+            joints: as in :meth:`from_urdf`.
+            locked: as in :meth:`from_urdf`.
         """
         urdf, package_dir = example_urdf_path(name)
         if tip is None:
@@ -379,7 +379,8 @@ class Robot:
         q_pin = self.to_pinocchio(np.asarray(q, dtype=float))
         pin.computeJointJacobians(self.model, self.data, q_pin)
         oMtip = pin.updateFramePlacement(self.model, self.data, self.tip_frame_id)
-        jac = pin.getFrameJacobian(self.model, self.data, self.tip_frame_id, pin.WORLD)
+        # Pinocchio returns a flat (6,) array for a one-joint model.
+        jac = pin.getFrameJacobian(self.model, self.data, self.tip_frame_id, pin.WORLD).reshape(6, self.n)
         if self._baseAdo is not None:
             jac = self._baseAdo @ jac
         return self._in_base(oMtip).homogeneous, jac

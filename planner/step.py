@@ -169,10 +169,10 @@ def limited_step(
 
     (Nakamura–Hanafusa 1986; Chiaverini 1997 for the damping that only acts near
     singularities), computed as :math:`J^T (J J^T + \lambda^2 I)^{-1}` from the
-    eigen-decomposition of :math:`J J^T` (eigenvalues :math:`\sigma_i^2`), plus :math:`(I - J^{\#}J)\,\dot q_0` for a null-space motion
-    :math:`\dot q_0`. A joint whose step would cross its limit is clamped at the limit and
-    the others solve again for the rest of the task (at most n rounds). Finally the whole
-    step is scaled down so that no joint moves more than ``max_joint_step``; since
+    eigen-decomposition of :math:`J J^T` (eigenvalues :math:`\sigma_i^2`), plus
+    :math:`(I - J^{\#}J)\,\dot q_0` for a null-space motion :math:`\dot q_0`. A joint
+    whose step would cross its limit is clamped at the limit and the others solve again for
+    the rest of the task (at most n rounds). Finally the whole step is scaled down so that no joint moves more than ``max_joint_step``; since
     ``room_low ≤ 0 ≤ room_high``, the scaled step still respects the limits.
 
     Args:
@@ -196,17 +196,27 @@ def limited_step(
     for _ in range(n):
         Jf = J if free.all() else J * free  # clamped joints' columns zeroed
         residual = twist - J @ dq
-        # (Jf Jfᵀ + λ²I)⁻¹ from the eigen-decomposition of Jf Jfᵀ (eigenvalues σ_i²).
-        e, V = np.linalg.eigh(Jf @ Jf.T)
+        z = None if null_velocity is None else null_velocity * free
+        rhs = residual if z is None else residual - Jf @ z
+        m = int(free.sum())
+        if m >= J.shape[0]:
+            # (Jf Jfᵀ + λ²I)⁻¹ from the eigen-decomposition of Jf Jfᵀ (eigenvalues σ_i²).
+            e, V = np.linalg.eigh(Jf @ Jf.T)
+        else:
+            # Fewer free joints than task rows: the σ_i² are those of the m free columns.
+            Jm = J[:, free]
+            e, V = np.linalg.eigh(Jm.T @ Jm)
         sigma2 = max(float(e[0]), 0.0)
         sigma_min = math.sqrt(sigma2)
         lam2 = (1.0 - sigma2 / eps2) * max_damping * max_damping if sigma2 < eps2 else 0.0
-        W = (V / (e + lam2)) @ V.T
-        if null_velocity is None:
-            x = Jf.T @ (W @ residual)
+        if m >= J.shape[0]:
+            x = Jf.T @ (((V / (e + lam2)) @ V.T) @ rhs)
         else:
-            z = null_velocity * free
-            x = z + Jf.T @ (W @ (residual - Jf @ z))
+            # Jmᵀ(Jm Jmᵀ + λ²)⁺ = (JmᵀJm + λ²)⁻¹Jmᵀ on the free joints.
+            x = np.zeros(n)
+            x[free] = V @ ((V.T @ (Jm.T @ rhs)) / (e + lam2))
+        if z is not None:
+            x = x + z
         trial = np.where(free, x, dq)
         over = np.where(free, np.maximum(trial - room_high, room_low - trial), -np.inf)
         worst = int(np.argmax(over))

@@ -39,11 +39,21 @@ from planner.plan import plan
 
 #: The report's printed matrices (Section 4.1).
 REPORT_FK_PI3 = np.array(
-    [[-0.4881, -0.8727, -0.0163, -0.0068], [-0.1422, 0.0979, -0.9850, 1.2868], [0.8611, -0.4784, -0.1719, 0.0528], [0, 0, 0, 1]]
+    [
+        [-0.4881, -0.8727, -0.0163, -0.0068],
+        [-0.1422, 0.0979, -0.9850, 1.2868],
+        [0.8611, -0.4784, -0.1719, 0.0528],
+        [0, 0, 0, 1],
+    ]
 )
 REPORT_GOAL_1 = np.array([[0.7071, 0, 0.7071, 0.25], [0, 1, 0, 0.8044], [-0.7071, 0, 0.7071, 0.7297], [0, 0, 0, 1]])
 REPORT_START_2 = np.array(
-    [[-0.5403, -0.8080, -0.2350, -0.5977], [-0.2791, 0.4355, -0.8558, 0.6037], [0.7939, -0.3968, -0.4608, -0.2519], [0, 0, 0, 1]]
+    [
+        [-0.5403, -0.8080, -0.2350, -0.5977],
+        [-0.2791, 0.4355, -0.8558, 0.6037],
+        [0.7939, -0.3968, -0.4608, -0.2519],
+        [0, 0, 0, 1],
+    ]
 )
 REPORT_GOAL_2 = np.array([[1, 0, 0, 0], [0, 1, 0, -0.2096], [0, 0, 1, 0.2499], [0, 0, 0, 1]])
 
@@ -54,7 +64,9 @@ def _orthonormal(R: np.ndarray) -> np.ndarray:
     return U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
 
 
-def to_urdf(report_pose: np.ndarray, R0: np.ndarray, p_start_urdf: np.ndarray, p_start_report: np.ndarray) -> np.ndarray:
+def to_urdf(
+    report_pose: np.ndarray, R0: np.ndarray, p_start_urdf: np.ndarray, p_start_report: np.ndarray
+) -> np.ndarray:
     """Map a report pose to the URDF: R = R_report · R0, p = p_start_urdf + (p − p_start_report)."""
     T = np.eye(4)
     T[:3, :3] = _orthonormal(report_pose[:3, :3]) @ R0
@@ -76,7 +88,11 @@ def reachable_goal(robot: Robot, goal_report, start_report, g0, R0) -> tuple[np.
     seeds = [robot.random_configuration(rng, 0.05) for _ in range(40)]
     ik = solve_ik(robot, target, seeds)
     goal = robot.fk(ik.q)
-    return goal, {"target": target.tolist(), "position_offset_m": ik.position_error, "rotation_offset_rad": ik.rotation_error}
+    return goal, {
+        "target": target.tolist(),
+        "position_offset_m": ik.position_error,
+        "rotation_offset_rad": ik.rotation_error,
+    }
 
 
 def run_cases() -> dict:
@@ -121,7 +137,9 @@ def run_cases() -> dict:
                     "position_error_m": result.position_error,
                     "rotation_error": result.rotation_error,
                     "max_joint_step_rad": result.max_joint_step,
-                    "within_limits": bool(robot.within_limits(result.path.min(0)) and robot.within_limits(result.path.max(0))),
+                    "within_limits": bool(
+                        robot.within_limits(result.path.min(0)) and robot.within_limits(result.path.max(0))
+                    ),
                     "path_deviation_m": result.path_deviation,
                     "desired": goal.tolist(),
                     "obtained": obtained.tolist(),
@@ -153,19 +171,27 @@ def main() -> None:
     print("FK(π/3) rotation in the report's convention (R_urdf · R_urdf(0)ᵀ):")
     print(np.array2string(np.array(results["fk_pi3_rotation_report_convention"]), precision=4, suppress_small=True))
     print(f"largest difference from the report's printed rotation: {results['fk_pi3_rotation_max_difference']:.2e}")
-    print(f"FK(π/3) position: URDF {np.round(results['fk_pi3_position_urdf'], 4)} m, "
-          f"report {np.round(results['fk_pi3_position_report'], 4)} m (different frame and link lengths)")
+    print(
+        f"FK(π/3) position: URDF {np.round(results['fk_pi3_position_urdf'], 4)} m, "
+        f"report {np.round(results['fk_pi3_position_report'], 4)} m (different frame and link lengths)"
+    )
     for name, offset in results["goal_offsets"].items():
-        print(f"{name}: the report's goal (its orientation, its displacement from the start) is out of reach; "
-              f"the nearest reachable goal found is {offset['position_offset_m']:.3f} m and "
-              f"{offset['rotation_offset_rad']:.3f} rad away from it")
+        print(
+            f"{name}: the report's goal (its orientation, its displacement from the start) is out of reach; "
+            f"the nearest reachable goal found is {offset['position_offset_m']:.3f} m and "
+            f"{offset['rotation_offset_rad']:.3f} rad away from it"
+        )
     for row in results["cases"]:
-        print(f"\n{row['case']} — {row['rule']}: {row['status']} after {row['iterations']} iterations; "
-              f"position error {row['position_error_m']:.4g} m, rotation error (eq. 9) {row['rotation_error']:.4g}, "
-              f"largest joint step {row['max_joint_step_rad']:.3g} rad, within limits: {row['within_limits']}, "
-              f"screw-path deviation {1e3 * row['path_deviation_m']:.1f} mm")
+        print(
+            f"\n{row['case']} — {row['rule']}: {row['status']} after {row['iterations']} iterations; "
+            f"position error {row['position_error_m']:.4g} m, rotation error (eq. 9) {row['rotation_error']:.4g}, "
+            f"largest joint step {row['max_joint_step_rad']:.3g} rad, within limits: {row['within_limits']}, "
+            f"screw-path deviation {1e3 * row['path_deviation_m']:.1f} mm"
+        )
         if row["status"] == "converged":
-            print(_side_by_side(np.array(row["desired_report_convention"]), np.array(row["obtained_report_convention"])))
+            print(
+                _side_by_side(np.array(row["desired_report_convention"]), np.array(row["obtained_report_convention"]))
+            )
     if args.json:
         folder = os.path.dirname(os.path.abspath(args.json))
         with tempfile.NamedTemporaryFile("w", dir=folder, delete=False, suffix=".tmp") as tmp:

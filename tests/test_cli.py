@@ -546,21 +546,23 @@ def test_failed_write_leaves_nothing_and_keeps_old_file(baxter, tmp_path, capsys
 
 
 def test_interrupt_and_internal_error(baxter, capsys, monkeypatch):
-    import planner.plan
+    import importlib
+
+    planning = importlib.import_module("planner.plan")  # the module; `planner.plan` is the function
 
     args = ["plan", "--robot", "baxter", "--q0", words(Q0), "--goal", words(nearby_goal(baxter, Q0))]
 
     def interrupt(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(planner.plan, "plan", interrupt)
+    monkeypatch.setattr(planning, "plan", interrupt)
     code, _, err = run(capsys, *args)
     assert code == 130 and err.strip() == "planner: error: interrupted"
 
     def bug(*a, **k):
         raise RuntimeError("something broke")
 
-    monkeypatch.setattr(planner.plan, "plan", bug)
+    monkeypatch.setattr(planning, "plan", bug)
     code, _, err = run(capsys, *args)
     assert code == 3
     assert err.strip().startswith("planner: internal error: RuntimeError: something broke") and "\n" not in err.strip()

@@ -1,0 +1,273 @@
+"""Tests of planner.step against independent references.
+
+References: central finite differences of quaternion and pose curves built from our own
+Hamilton product and Pinocchio's exp6; ``np.linalg.pinv`` / ``np.linalg.svd`` for the
+pseudo-inverse and the damped least-squares formula.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from planner.step import (
+    SingularJacobianError,
+    body_quat_jacobian,
+    gamma_jacobian,
+    limited_step,
+    report_step,
+    spatial_quat_jacobian,
+)
+
+H = 1e-6
+
+
+def _unit(rng, n=4):
+    v = rng.normal(size=n)
+    return v / np.linalg.norm(v)
+
+
+def _matrix_with_singular_values(rng, sigmas, n):
+    """A (6, n) matrix U diag(σ) Vᵀ with random orthonormal U, V."""
+    U, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+    V, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    S = np.zeros((6, n))
+    S[: len(sigmas), : len(sigmas)] = np.diag(sigmas)
+    return U @ S @ V.T
+
+
+def test_reference_quaternion_product_matches_pinocchio(ref):
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        a, b = _unit(rng), _unit(rng)
+        p = pin.Quaternion(*a) * pin.Quaternion(*b)  # (w, x, y, z) constructor
+        np.testing.assert_allclose(ref.qmul(a, b), [p.w, p.x, p.y, p.z], atol=1e-14)
+
+
+def test_spatial_quat_jacobian_by_finite_differences(ref):
+    """Q(t) = exp(ω t) ⊗ Q rotates with spatial angular velocity ω: 2 J₁(Q) Q̇ = ω."""
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        Q, w = _unit(rng), rng.normal(size=3)
+        Qdot = (ref.qmul(ref.qexp(w * H), Q) - ref.qmul(ref.qexp(-w * H), Q)) / (2 * H)
+        np.testing.assert_allclose(2 * spatial_quat_jacobian(Q) @ Qdot, w, atol=1e-8)
+        # and the rotation matrix agrees: Ṙ Rᵀ = ω̂ (pin.exp3 is independent of quaternions)
+        R = pin.Quaternion(*Q).toRotationMatrix()
+        Rdot = (pin.exp3(w * H) @ R - pin.exp3(-w * H) @ R) / (2 * H)
+        np.testing.assert_allclose(Rdot @ R.T, ref.hat(w), atol=1e-8)
+
+
+def test_body_quat_jacobian_is_the_body_velocity_map(ref):
+    """The report's printed eq. (2) matrix maps Q̇ to the *body* angular velocity."""
+    rng = np.random.default_rng(2)
+    mismatch = []
+    for _ in range(50):
+        Q, w = _unit(rng), rng.normal(size=3)
+        Qdot_body = (ref.qmul(Q, ref.qexp(w * H)) - ref.qmul(Q, ref.qexp(-w * H))) / (2 * H)
+        np.testing.assert_allclose(2 * body_quat_jacobian(Q) @ Qdot_body, w, atol=1e-8)
+        Qdot_spatial = (ref.qmul(ref.qexp(w * H), Q) - ref.qmul(ref.qexp(-w * H), Q)) / (2 * H)
+        mismatch.append(np.linalg.norm(2 * body_quat_jacobian(Q) @ Qdot_spatial - w))
+    # the slip: with a rotated tool the printed J₁ does not give the spatial ω
+    assert min(mismatch) > 1e-3
+
+
+def test_quat_jacobians_annihilate_q(ref):
+    rng = np.random.default_rng(3)
+    for _ in range(10):
+        Q = _unit(rng)
+        np.testing.assert_allclose(spatial_quat_jacobian(Q) @ Q, 0, atol=1e-15)
+        np.testing.assert_allclose(body_quat_jacobian(Q) @ Q, 0, atol=1e-15)
+        np.testing.assert_allclose(spatial_quat_jacobian(Q), ref.spatial_J1(Q), atol=1e-15)
+
+
+def test_gamma_jacobian_by_finite_differences(ref):
+    """A pose moving with spatial twist ξ: T(t) = exp6(ξ t) T₀ ⇒ J₂(γ) γ̇ = ξ = twist of Ṫ T⁻¹."""
+    rng = np.random.default_rng(4)
+    for _ in range(30):
+        T0 = pin.SE3(pin.exp3(rng.normal(size=3)), rng.normal(size=3)).homogeneous
+        xi = rng.normal(size=6)
+
+        def pose(t, T0=T0, xi=xi):
+            return pin.exp6(xi * t).homogeneous @ T0
+
+        Q0 = ref.quat_of(T0[:3, :3])
+
+        def gamma(T, Q0=Q0):
+            return np.concatenate([T[:3, 3], ref.quat_of(T[:3, :3], Q0)])
+
+        gdot = (gamma(pose(H)) - gamma(pose(-H))) / (2 * H)
+        twist = ref.twist_from_dT((pose(H) - pose(-H)) / (2 * H), T0)
+        np.testing.assert_allclose(twist, xi, atol=1e-7)
+        J2 = gamma_jacobian(gamma(T0))
+        assert J2.shape == (6, 7)
+        np.testing.assert_allclose(J2 @ gdot, xi, atol=1e-7)
+
+
+def test_report_step_equals_pinv_formula(ref):
+    rng = np.random.default_rng(5)
+    for n in (6, 7):
+        for _ in range(10):
+            J = rng.normal(size=(6, n))
+            gamma = np.concatenate([rng.normal(size=3), _unit(rng)])
+            nxt = gamma + 1e-2 * rng.normal(size=7)
+            beta = rng.uniform(0.05, 1.0)
+            expected = beta * np.linalg.pinv(J) @ ref.J2(gamma) @ (nxt - gamma)
+            np.testing.assert_allclose(report_step(J, gamma, nxt, beta), expected, atol=1e-10)
+
+
+def test_report_step_printed_j1_equals_pinv_formula(ref):
+    rng = np.random.default_rng(15)
+    for _ in range(10):
+        J = rng.normal(size=(6, 7))
+        gamma = np.concatenate([rng.normal(size=3), _unit(rng)])
+        nxt = gamma + 1e-2 * rng.normal(size=7)
+        expected = 0.1 * np.linalg.pinv(J) @ ref.J2(gamma, body=True) @ (nxt - gamma)
+        np.testing.assert_allclose(report_step(J, gamma, nxt, 0.1, printed_j1=True), expected, atol=1e-10)
+        np.testing.assert_allclose(body_quat_jacobian(gamma[3:]), ref.body_J1(gamma[3:]), atol=1e-15)
+
+
+def test_report_step_rank_deficient_raises():
+    rng = np.random.default_rng(6)
+    J = rng.normal(size=(6, 7))
+    J[5] = J[4]  # two equal rows: rank 5
+    gamma = np.array([0.1, 0.2, 0.3, 1.0, 0.0, 0.0, 0.0])
+    with pytest.raises(SingularJacobianError, match="condition number"):
+        report_step(J, gamma, gamma + 0.01, 0.1)
+    with pytest.raises(SingularJacobianError):
+        report_step(rng.normal(size=(6, 5)), gamma, gamma + 0.01, 0.1)  # fewer joints than 6
+
+
+# ---------------------------------------------------------------------------------------
+# limited_step
+# ---------------------------------------------------------------------------------------
+
+WIDE = 10.0
+
+
+def test_limited_step_is_pinv_when_well_conditioned():
+    rng = np.random.default_rng(7)
+    checked = 0
+    for _ in range(40):
+        n = int(rng.integers(6, 9))
+        J = rng.normal(size=(6, n))
+        if np.linalg.svd(J, compute_uv=False).min() < 0.1:
+            continue
+        twist = 0.01 * rng.normal(size=6)
+        res = limited_step(J, twist, -WIDE * np.ones(n), WIDE * np.ones(n), max_joint_step=WIDE)
+        np.testing.assert_allclose(res.dq, np.linalg.pinv(J) @ twist, atol=1e-12)
+        np.testing.assert_allclose(J @ res.dq, twist, atol=1e-12)
+        assert res.scale == 1.0 and not res.saturated.any()
+        assert res.sigma_min == pytest.approx(np.linalg.svd(J, compute_uv=False).min(), rel=1e-9)
+        checked += 1
+    assert checked >= 20
+
+
+def test_limited_step_bounds_random_batch():
+    """Whatever J (even singular), the step stays in the room and under max_joint_step."""
+    rng = np.random.default_rng(8)
+    for trial in range(300):
+        n = int(rng.integers(6, 8))
+        rank = int(rng.integers(3, 7))
+        J = rng.normal(size=(6, rank)) @ rng.normal(size=(rank, n)) * rng.uniform(0.01, 3)
+        twist = rng.normal(size=6) * 10.0 ** rng.uniform(-4, 0)
+        low = -rng.uniform(0, 0.2, size=n) * (rng.random(n) > 0.2)  # some rooms exactly 0
+        high = rng.uniform(0, 0.2, size=n) * (rng.random(n) > 0.2)
+        max_step = rng.uniform(0.001, 0.1)
+        null = rng.normal(size=n) * 0.05 if trial % 2 else None
+        res = limited_step(J, twist, low, high, max_step, null_velocity=null)
+        assert np.all(np.isfinite(res.dq))
+        assert np.all(res.dq >= low - 1e-12) and np.all(res.dq <= high + 1e-12)
+        assert np.max(np.abs(res.dq)) <= max_step + 1e-12
+        assert 0 < res.scale <= 1.0
+
+
+def test_limited_step_scales_whole_step():
+    rng = np.random.default_rng(9)
+    J = rng.normal(size=(6, 7))
+    twist = rng.normal(size=6)  # big: needs a big joint step
+    full = limited_step(J, twist, -WIDE * np.ones(7), WIDE * np.ones(7), WIDE)
+    res = limited_step(J, twist, -WIDE * np.ones(7), WIDE * np.ones(7), 0.01)
+    assert res.scale < 1.0
+    assert np.max(np.abs(res.dq)) == pytest.approx(0.01)
+    np.testing.assert_allclose(res.dq, full.dq * (0.01 / np.max(np.abs(full.dq))), atol=1e-14)
+
+
+def test_null_space_term():
+    """dq = J⁺ξ + (I − J⁺J) q̇₀ when nothing saturates or is damped: J dq is unchanged."""
+    rng = np.random.default_rng(10)
+    checked = 0
+    for _ in range(30):
+        J = rng.normal(size=(6, 7))
+        if np.linalg.svd(J, compute_uv=False).min() < 0.1:
+            continue
+        twist = 0.01 * rng.normal(size=6)
+        z = 0.02 * rng.normal(size=7)
+        room = WIDE * np.ones(7)
+        res = limited_step(J, twist, -room, room, WIDE, null_velocity=z)
+        P = np.linalg.pinv(J)
+        np.testing.assert_allclose(res.dq, P @ twist + (np.eye(7) - P @ J) @ z, atol=1e-12)
+        np.testing.assert_allclose(J @ res.dq, twist, atol=1e-12)
+        assert np.linalg.norm(res.dq - P @ twist) > 1e-4  # the null-space motion did something
+        checked += 1
+    assert checked >= 10
+
+
+def test_damping_only_below_threshold():
+    rng = np.random.default_rng(11)
+    eps, lam_max = 0.04, 0.04
+    room = WIDE * np.ones(7)
+    for s_min in (0.2, 0.05, 0.041, 0.039, 0.02, 0.005, 0.0):
+        sigmas = np.array([2.0, 1.5, 1.0, 0.7, 0.4, s_min])
+        J = _matrix_with_singular_values(rng, sigmas, 7)
+        twist = 0.01 * rng.normal(size=6)
+        res = limited_step(J, twist, -room, room, WIDE, singular_threshold=eps, max_damping=lam_max)
+        U, s, Vt = np.linalg.svd(J, full_matrices=False)
+        lam2 = 0.0 if s.min() >= eps else (1 - (s.min() / eps) ** 2) * lam_max**2
+        expected = Vt.T @ ((s / (s**2 + lam2)) * (U.T @ twist))
+        np.testing.assert_allclose(res.dq, expected, atol=1e-10)
+        assert res.sigma_min == pytest.approx(s_min, abs=1e-7)
+        if s_min >= eps:
+            np.testing.assert_allclose(J @ res.dq, twist, atol=1e-12)
+        else:
+            assert np.linalg.norm(J @ res.dq - twist) > 1e-9  # damped: not the exact solution
+
+
+def test_saturated_joint_is_clamped_and_others_compensate():
+    rng = np.random.default_rng(12)
+    done = 0
+    for _ in range(50):
+        J = rng.normal(size=(6, 7))
+        twist = 0.05 * rng.normal(size=6)
+        dq_free = np.linalg.pinv(J) @ twist
+        j = int(np.argmax(np.abs(dq_free)))
+        J_rest = np.delete(J, j, axis=1)
+        if np.linalg.svd(J_rest, compute_uv=False).min() < 0.2:
+            continue
+        low, high = -WIDE * np.ones(7), WIDE * np.ones(7)
+        bound = 0.3 * dq_free[j]  # the joint may only go 30 % of the way
+        if bound > 0:
+            high[j] = bound
+        else:
+            low[j] = bound
+        res = limited_step(J, twist, low, high, WIDE)
+        if np.any(np.abs(np.delete(res.dq, j)) >= WIDE - 1e-9):
+            continue
+        assert res.saturated[j] and res.saturated.sum() == 1
+        assert res.dq[j] == pytest.approx(bound)
+        # the other six joints solve the rest exactly: J dq = ξ
+        np.testing.assert_allclose(J @ res.dq, twist, atol=1e-10)
+        expected_rest = np.linalg.solve(J_rest, twist - J[:, j] * bound)
+        np.testing.assert_allclose(np.delete(res.dq, j), expected_rest, atol=1e-10)
+        done += 1
+    assert done >= 10
+
+
+def test_limited_step_fewer_than_six_joints():
+    rng = np.random.default_rng(13)
+    J = _matrix_with_singular_values(rng, [1.5, 1.0, 0.5], 3)  # (6, 3), well conditioned
+    twist = J @ (0.01 * rng.normal(size=3))  # reachable twist
+    room = WIDE * np.ones(3)
+    res = limited_step(J, twist, -room, room, WIDE)
+    assert res.sigma_min == pytest.approx(0.5, rel=1e-9)
+    np.testing.assert_allclose(res.dq, np.linalg.pinv(J) @ twist, atol=1e-12)
