@@ -172,12 +172,15 @@ def limited_step(
     eigen-decomposition of :math:`J J^T` (eigenvalues :math:`\sigma_i^2`), plus
     :math:`(I - J^{\#}J)\,\dot q_0` for a null-space motion :math:`\dot q_0`. A joint
     whose step would cross its limit is clamped at the limit and the others solve again for
-    the rest of the task (at most n rounds). Finally the whole step is scaled down so that no joint moves more than ``max_joint_step``; since
-    ``room_low ≤ 0 ≤ room_high``, the scaled step still respects the limits.
+    the rest of the task (at most n rounds). Finally the whole step is scaled down so that
+    no joint moves more than ``max_joint_step``; since ``room_low ≤ 0 ≤ room_high``, the
+    scaled step still respects the limits. With fewer free joints m than task rows, the
+    σ_i are those of the m free columns.
 
     Args:
-        J: spatial Jacobian, shape (6, n).
-        twist: desired spatial twist ξ = [v; ω] for this step, shape (6,), m and rad.
+        J: task Jacobian, shape (6, n): the spatial one (rows [v; ω]) or the tip-point one
+            (rows [ṗ; ω], as :mod:`planner.plan` uses).
+        twist: desired task velocity ξ for this step in the same rows, shape (6,), m and rad.
         room_low: lower limit minus q, shape (n,), ≤ 0 (−inf for unbounded joints).
         room_high: upper limit minus q, shape (n,), ≥ 0.
         max_joint_step: bound on |Δq_i|, rad or m.
