@@ -17,6 +17,7 @@ from planner.errors import (
 )
 from planner.io import load_plan, save_plan
 from planner.plan import PlanOptions, plan
+from planner.poe import PoeRobot, report_baxter
 from planner.result import STATUSES, Plan
 from planner.robot import Robot
 
@@ -30,10 +31,12 @@ __all__ = [
     "PlanFileError",
     "PlanOptions",
     "PlannerError",
+    "PoeRobot",
     "Robot",
     "RobotError",
     "load_plan",
     "plan",
+    "report_baxter",
     "save_plan",
 ]
 
