@@ -35,10 +35,7 @@ def tip_jacobian(J: np.ndarray, p: np.ndarray) -> np.ndarray:
     """
     px, py, pz = p
     Jt = J.copy()
-    w = J[3:]
-    Jt[0] += pz * w[1] - py * w[2]
-    Jt[1] += px * w[2] - pz * w[0]
-    Jt[2] += py * w[0] - px * w[1]
+    Jt[:3] -= np.array([[0.0, -pz, py], [pz, 0.0, -px], [-py, px, 0.0]]) @ J[3:]
     return Jt
 
 
@@ -69,6 +66,7 @@ def solve_ik(
     rotation_tolerance: float = 1e-5,
     iterations_per_seed: int = 150,
     max_joint_step: float = 0.3,
+    stall_iterations: int = 10,
 ) -> IkResult:
     """Find q inside the limits with FK(q) = goal, trying each seed in turn.
 
@@ -80,6 +78,7 @@ def solve_ik(
         rotation_tolerance: rad.
         iterations_per_seed: bound on DLS iterations from each seed.
         max_joint_step: bound on each iteration's joint step, rad or m.
+        stall_iterations: a seed is dropped after this many iterations without 1 % progress.
 
     Returns:
         The first configuration within tolerance, or the best one seen.
@@ -92,7 +91,8 @@ def solve_ik(
     total = 0
     for seed in seeds:
         q = np.clip(np.asarray(seed, dtype=float), lower, upper)
-        for _ in range(iterations_per_seed):
+        seed_best, seed_best_at = np.inf, 0
+        for iteration in range(iterations_per_seed):
             T, J = robot.fk_jacobian(q)
             err = tip_error(goal, T)
             e_p, e_r = float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
@@ -100,10 +100,12 @@ def solve_ik(
                 best = (q.copy(), e_p, e_r)
             if e_p <= position_tolerance and e_r <= rotation_tolerance:
                 return IkResult(q, True, e_p, e_r, total)
+            if e_p + e_r < 0.99 * seed_best:
+                seed_best, seed_best_at = e_p + e_r, iteration
+            elif iteration - seed_best_at >= stall_iterations:
+                break  # no 1 % progress: a local minimum or a limit; next seed
             total += 1
             step = limited_step(tip_jacobian(J, T[:3, 3]), err, lower - q, upper - q, max_joint_step)
-            if float(np.max(np.abs(step.dq))) < 1e-10:
-                break  # stuck at a limit or a local minimum: next seed
             q = np.clip(q + step.dq, lower, upper)
     if best is None:
         raise ValueError("solve_ik needs at least one seed")

@@ -210,7 +210,8 @@ class _Loop:
     def record_pose(self, T: np.ndarray) -> tuple[float, float]:
         """Store the pose of the last configuration and its errors (eq. 8, eq. 9)."""
         self.poses.append(T)
-        e_p = float(np.linalg.norm(T[:3, 3] - self.goal_p))
+        gx, gy, gz = self.goal_p
+        e_p = math.sqrt((T[0, 3] - gx) ** 2 + (T[1, 3] - gy) ** 2 + (T[2, 3] - gz) ** 2)
         # eq. (9) from the rotation matrices: |Q·Q_goal| = cos(θ/2) with cos θ = (tr(R_goalᵀR) − 1)/2,
         # and φ = min‖Q ∓ Q_goal‖ = √(2 − 2 cos(θ/2)) = 2 sin(θ/4) (resolution ~1e-8 from acos).
         c = min(1.0, max(-1.0, 0.5 * (float(np.sum(self.goal_R * T[:3, :3])) - 1.0)))
@@ -368,16 +369,18 @@ class _DefaultLoop(_Loop):
             if phase == "path":
                 # Advance along the path while the tip is within one pose step of its target.
                 err = tip_error(target, T)
-                while k < segments and np.all(np.abs(err) <= step_limit):
+                ratio = float((np.abs(err) / step_limit).max())
+                while k < segments and ratio <= 1.0:
                     k += 1
                     point_dq = dualquat.mul(point_dq, step_dq) if k < segments else self.goal_dq
                     target = dualquat.to_matrix(point_dq) if k < segments else self.goal
                     err = tip_error(target, T)
+                    ratio = float((np.abs(err) / step_limit).max())
                 self.progress = k / segments
             else:
                 err = tip_error(self.goal, T)
+                ratio = float((np.abs(err) / step_limit).max())
             # Tip velocity [ṗ; ω] toward the target, scaled to at most one pose step.
-            ratio = float(np.max(np.abs(err) / step_limit))
             if ratio > 1.0:
                 err = err / ratio
             step = limited_step(

@@ -192,46 +192,54 @@ def limited_step(
         A :class:`StepResult`.
     """
     n = J.shape[1]
-    free = np.ones(n, dtype=bool)
-    dq = np.zeros(n)
-    sigma_min = 0.0
+    rows = J.shape[0]
     eps2 = singular_threshold * singular_threshold
+    lam_max2 = max_damping * max_damping
+    free = np.ones(n, dtype=bool)
+    fixed = np.zeros(n)  # steps of the clamped joints, zero elsewhere
+    dq = fixed
+    sigma_min = 0.0
     for _ in range(n):
-        Jf = J if free.all() else J * free  # clamped joints' columns zeroed
-        residual = twist - J @ dq
-        z = None if null_velocity is None else null_velocity * free
-        rhs = residual if z is None else residual - Jf @ z
-        m = int(free.sum())
-        if m >= J.shape[0]:
-            # (Jf Jfᵀ + λ²I)⁻¹ from the eigen-decomposition of Jf Jfᵀ (eigenvalues σ_i²).
+        all_free = bool(free.all())
+        Jf = J if all_free else J * free  # clamped joints' columns zeroed
+        rhs = twist if all_free else twist - J @ fixed
+        z = None if null_velocity is None else (null_velocity if all_free else null_velocity * free)
+        if z is not None:
+            rhs = rhs - Jf @ z
+        m = n if all_free else int(free.sum())
+        if m >= rows:
+            # Jfᵀ(Jf Jfᵀ + λ²I)⁻¹ from the eigen-decomposition of Jf Jfᵀ (eigenvalues σ_i²).
             e, V = np.linalg.eigh(Jf @ Jf.T)
         else:
-            # Fewer free joints than task rows: the σ_i² are those of the m free columns.
+            # Fewer free joints than task rows: (JmᵀJm + λ²I)⁻¹Jmᵀ on the m free columns.
             Jm = J[:, free]
             e, V = np.linalg.eigh(Jm.T @ Jm)
         sigma2 = max(float(e[0]), 0.0)
         sigma_min = math.sqrt(sigma2)
-        lam2 = (1.0 - sigma2 / eps2) * max_damping * max_damping if sigma2 < eps2 else 0.0
-        if m >= J.shape[0]:
-            x = Jf.T @ (((V / (e + lam2)) @ V.T) @ rhs)
+        lam2 = (1.0 - sigma2 / eps2) * lam_max2 if sigma2 < eps2 else 0.0
+        if m >= rows:
+            x = Jf.T @ (V @ ((V.T @ rhs) / (e + lam2)))
         else:
-            # Jmᵀ(Jm Jmᵀ + λ²)⁺ = (JmᵀJm + λ²)⁻¹Jmᵀ on the free joints.
             x = np.zeros(n)
             x[free] = V @ ((V.T @ (Jm.T @ rhs)) / (e + lam2))
         if z is not None:
-            x = x + z
-        trial = np.where(free, x, dq)
-        over = np.where(free, np.maximum(trial - room_high, room_low - trial), -np.inf)
+            x += z
+        if not all_free:
+            x[~free] = fixed[~free]
+        dq = x
+        over = np.maximum(x - room_high, room_low - x)
+        if not all_free:
+            over[~free] = -np.inf
         worst = int(np.argmax(over))
         if over[worst] <= 0.0:
-            dq = trial
             break
         # Clamp the joint that crosses its limit the most; the others solve again.
-        dq[worst] = room_high[worst] if trial[worst] > room_high[worst] else room_low[worst]
+        fixed[worst] = room_high[worst] if x[worst] > room_high[worst] else room_low[worst]
         free[worst] = False
         if not free.any():
+            dq = fixed
             break
     dq = np.minimum(np.maximum(dq, room_low), room_high)
-    largest = float(np.max(np.abs(dq)))
+    largest = float(np.abs(dq).max())
     scale = 1.0 if largest <= max_joint_step else max_joint_step / largest
     return StepResult(dq * scale if scale < 1.0 else dq, ~free, sigma_min, scale)
