@@ -78,12 +78,13 @@ class PlanOptions:
     tau: float = 0.5
     beta: float = 0.1
     max_joint_step: float = 0.05
-    max_position_step: float = 0.005
-    max_rotation_step: float = 0.02
+    max_position_step: float = 0.02
+    max_rotation_step: float = 0.08
     patience: int = 40
     leave_path: bool = True
     null_space_gain: float = 0.2
     ik_restarts: int = 8
+    min_progress: float = 1e-3
     printed_j1: bool = False
 
     @classmethod
@@ -127,6 +128,7 @@ class PlanOptions:
         ):
             positive(name, closed=name == "max_time")
         positive("tau", 1.0, closed=True)
+        positive("min_progress", 1.0)
         positive("beta", 1.0, closed=True)
         for name in ("max_iterations", "patience", "ik_restarts"):
             value = getattr(self, name)
@@ -151,10 +153,11 @@ def plan(robot: Kinematics, q0: Any, goal: Any, mode: str = "default", **options
             report 2000), ``max_time`` (s); report mode: ``tau`` (0.5), ``beta`` (0.1),
             ``printed_j1`` (False; True runs eq. (2)'s J₁ as printed, the body-frame map);
             default mode: ``max_joint_step`` (rad or m per iteration, 0.05),
-            ``max_position_step`` (m, 0.005) and ``max_rotation_step`` (rad, 0.02) along the
+            ``max_position_step`` (m, 0.02) and ``max_rotation_step`` (rad, 0.08) along the
             screw path, ``patience`` (iterations without progress before stopping, 40),
             ``leave_path`` (head straight for the goal when the path is blocked, True),
-            ``null_space_gain`` (0.2), ``ik_restarts`` (random IK seeds when the path is blocked, 8).
+            ``null_space_gain`` (0.2), ``min_progress`` (relative error decrease that counts as
+            progress, 1e-3), ``ik_restarts`` (random IK seeds when the path is blocked, 8).
 
     Returns:
         A :class:`planner.result.Plan`; ``plan.status`` says how the loop ended.
@@ -400,7 +403,7 @@ class _DefaultLoop(_Loop):
 
             # Progress: distance to the goal, plus the path still ahead while on it.
             remaining = e_p + e_r + (segments - k) * opts.max_position_step if phase == "path" else e_p + e_r
-            if remaining < best_error - 1e-6:
+            if remaining < best_error * (1.0 - opts.min_progress):
                 best_error, best_iteration = remaining, iteration
             elif iteration - best_iteration >= opts.patience:
                 if phase == "path" and opts.leave_path:
