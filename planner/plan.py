@@ -16,9 +16,11 @@ r"""The planner: move the tip from its pose at q0 to a goal pose along the screw
     next point with a damped least-squares step (:func:`planner.step.limited_step`) that
     never leaves the joint limits and never moves a joint more than ``max_joint_step``,
     using the null space of 7-joint arms to stay away from the limits. If the path is
-    blocked (a joint pinned at a limit, a singularity), the planner leaves the path and
-    heads straight for the goal, and reports how far the tip strayed
-    (``Plan.path_deviation``). It stops early when no progress is made.
+    blocked (a joint pinned at a limit, a singularity), the planner finds a goal
+    configuration inside the limits (:func:`planner.ik.solve_ik`), tracks the same screw
+    backward from it, and joins the two passes where they are closest by a straight line
+    in joint space; ``Plan.path_deviation`` and ``Plan.extra`` say how far and where the tip
+    left the path. It stops early, with a status that says why, when no progress is made.
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ from planner.step import SingularJacobianError, limited_step, report_step
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["plan", "PlanOptions", "Kinematics", "MODES"]
+__all__ = ["plan", "PlanOptions", "Kinematics", "MODES", "goal_errors"]
 
 MODES = ("default", "report")
 
@@ -84,6 +86,7 @@ class PlanOptions:
     leave_path: bool = True
     null_space_gain: float = 0.2
     ik_restarts: int = 8
+    rejoin_overlap: float = 0.25
     min_progress: float = 1e-3
     printed_j1: bool = False
 
@@ -191,54 +194,53 @@ def plan(robot: Kinematics, q0: Any, goal: Any, mode: str = "default", **options
 # ---------------------------------------------------------------------------------------- loops
 
 
+def goal_errors(poses: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    r"""Position (eq. 8, m) and rotation (eq. 9) errors of poses (k, 4, 4) to the goal (4, 4).
+
+    Eq. (9) is evaluated from the rotation matrices: with θ the angle of R_goalᵀR,
+    cos θ = (tr(R_goalᵀR) − 1)/2 and |Q·Q_goal| = cos(θ/2), so
+    φ = min(‖Q − Q_goal‖, ‖Q + Q_goal‖) = √(2 − 2 cos(θ/2)) = 2 sin(θ/4)
+    (resolution about 1e-8 near 0, from acos).
+    """
+    poses = np.asarray(poses, dtype=float).reshape(-1, 4, 4)
+    e_p = np.linalg.norm(poses[:, :3, 3] - goal[:3, 3], axis=1)
+    c = np.clip(0.5 * (np.einsum("kij,ij->k", poses[:, :3, :3], goal[:3, :3]) - 1.0), -1.0, 1.0)
+    return e_p, 2.0 * np.sin(0.25 * np.arccos(c))
+
+
 class _Loop:
-    """State shared by both step rules: the recorded path and the errors to the goal."""
+    """State shared by both step rules: the recorded path and its poses."""
 
     def __init__(self, robot: Kinematics, q0: np.ndarray, goal: np.ndarray, opts: PlanOptions) -> None:
         self.robot = robot
         self.opts = opts
         self.goal = goal
         self.goal_dq = dualquat.from_matrix(goal, check=False)
-        self.goal_p = goal[:3, 3].copy()
-        self.goal_R = goal[:3, :3].copy()
-        self.q = q0.copy()
-        self.path = [q0.copy()]
+        self.q0 = q0
+        self.path: list[np.ndarray] = [q0.copy()]
         self.poses: list[np.ndarray] = []
-        self.position_errors: list[float] = []
-        self.rotation_errors: list[float] = []
         self.extra: dict[str, Any] = {}
         self.blocked: tuple[str, ...] = ()
         self.progress = float("nan")
 
-    def record_pose(self, T: np.ndarray) -> tuple[float, float]:
-        """Store the pose of the last configuration and its errors (eq. 8, eq. 9)."""
-        self.poses.append(T)
-        gx, gy, gz = self.goal_p
-        e_p = math.sqrt((T[0, 3] - gx) ** 2 + (T[1, 3] - gy) ** 2 + (T[2, 3] - gz) ** 2)
-        # eq. (9) from the rotation matrices: |Q·Q_goal| = cos(θ/2) with cos θ = (tr(R_goalᵀR) − 1)/2,
-        # and φ = min‖Q ∓ Q_goal‖ = √(2 − 2 cos(θ/2)) = 2 sin(θ/4) (resolution ~1e-8 from acos).
-        c = min(1.0, max(-1.0, 0.5 * (float(np.sum(self.goal_R * T[:3, :3])) - 1.0)))
-        e_r = 2.0 * math.sin(0.25 * math.acos(c))
-        self.position_errors.append(e_p)
-        self.rotation_errors.append(e_r)
-        return e_p, e_r
-
-    def reached(self, e_p: float, e_r: float) -> bool:
-        return e_p <= self.opts.position_tolerance and e_r <= self.opts.rotation_tolerance
+    def within_tolerance(self, T: np.ndarray, goal: np.ndarray) -> bool:
+        """Both closeness tests of the report's Step 7 (eqs. 8 and 9) between T and goal."""
+        e_p, e_r = goal_errors(T, goal)
+        return e_p[0] <= self.opts.position_tolerance and e_r[0] <= self.opts.rotation_tolerance
 
     def out_of_time(self, started: float) -> bool:
         return time.perf_counter() - started > self.opts.max_time
 
     def result(self, status: str, message: str, elapsed: float) -> Plan:
-        while len(self.poses) < len(self.path):  # the loop stopped right after a step
-            self.record_pose(self.robot.fk(self.path[len(self.poses)]))
+        while len(self.poses) < len(self.path):  # poses of configurations the loop did not evaluate
+            self.poses.append(self.robot.fk(self.path[len(self.poses)]))
+        del self.poses[len(self.path) :]
         path = np.array(self.path)
         poses = np.array(self.poses)
-        e_p = np.array(self.position_errors)
-        e_r = np.array(self.rotation_errors)
+        e_p, e_r = goal_errors(poses, self.goal)
         # Best configuration: smallest error, position (m) and rotation (≈ rad/2) together.
         best = int(np.argmin(e_p + e_r))
-        deviation = float(np.max(path_deviation(poses[:, :3, 3], poses[0], self.goal))) if len(poses) else 0.0
+        deviation = float(np.max(path_deviation(poses[:, :3, 3], poses[0], self.goal)))
         for array in (path, poses, e_p, e_r):
             array.setflags(write=False)
         return Plan(
@@ -268,40 +270,58 @@ class _ReportLoop(_Loop):
         opts = self.opts
         gamma_prev = None
         for iteration in range(opts.max_iterations + 1):
-            T, J = self.robot.fk_jacobian(self.q)
-            e_p, e_r = self.record_pose(T)
-            if self.reached(e_p, e_r):
+            T, J = self.robot.fk_jacobian(self.q0 if iteration == 0 else self.path[-1])
+            self.poses.append(T)
+            if self.within_tolerance(T, self.goal):  # Step 7
                 return "converged", f"reached the goal in {iteration} iterations"
             if iteration == opts.max_iterations:
                 break
             if self.out_of_time(started):
                 return "max_iterations", f"time bound of {opts.max_time} s reached after {iteration} iterations"
-            A = dualquat.from_matrix(T, check=False)
+            A = dualquat.from_matrix(T, check=False)  # Step 2
             gamma = dualquat.to_gamma(A, reference=gamma_prev)
-            gamma_next = dualquat.to_gamma(dualquat.sclerp(A, self.goal_dq, opts.tau), reference=gamma)
+            gamma_next = dualquat.to_gamma(dualquat.sclerp(A, self.goal_dq, opts.tau), reference=gamma)  # Steps 3-4
             try:
-                dq = report_step(J, gamma, gamma_next, opts.beta, opts.printed_j1)
+                dq = report_step(J, gamma, gamma_next, opts.beta, opts.printed_j1)  # Step 5
             except (SingularJacobianError, np.linalg.LinAlgError) as err:
                 return "singular", f"singular Jacobian at iteration {iteration}: {err}"
             if not np.all(np.isfinite(dq)):
                 return "numerical_failure", f"non-finite joint step at iteration {iteration}"
-            self.q = self.q + dq
-            self.path.append(self.q.copy())
+            self.path.append(self.path[-1] + dq)
             gamma_prev = gamma
+        e_p, e_r = goal_errors(self.poses[-1], self.goal)
         return "max_iterations", (
             f"goal not reached in {opts.max_iterations} iterations "
-            f"(position error {self.position_errors[-1]:.4g} m, rotation error {self.rotation_errors[-1]:.4g})"
+            f"(position error {e_p[0]:.4g} m, rotation error {e_r[0]:.4g})"
         )
+
+
+@dataclass
+class _Track:
+    """What one pass of screw-path tracking produced (see :meth:`_DefaultLoop._track`).
+
+    ``configs[i]`` was tracking path parameter ``s[i]`` (0 at the pass's start pose, 1 at
+    its end pose) and has pose ``poses[i]``.
+    """
+
+    configs: list[np.ndarray]
+    poses: list[np.ndarray]
+    s: list[float]
+    reached: bool = False
+    reason: str = ""  # why the pass stopped: "reached", "stop_s", "blocked", "budget", "time", "nan"
+    saturated: tuple[int, ...] = ()
+    sigma_min: float = math.inf
 
 
 class _DefaultLoop(_Loop):
     """Follow the screw path with bounded, limit-aware damped least-squares steps.
 
-    Phases: ``"path"`` tracks the ScLERP path point by point; if it is blocked for
-    ``patience`` iterations and ``leave_path`` is set, :func:`planner.ik.solve_ik` finds a
-    goal configuration inside the limits and ``"joint"`` moves there along a straight line
-    in joint space (bounded steps), which the box-shaped limits always allow; ``"final"``
-    then closes the last round-off gap with damped steps on the goal pose.
+    1. Track the screw path forward from q0 (:meth:`_track`).
+    2. If it is blocked and ``leave_path`` is set: find a goal configuration inside the limits
+       by inverse kinematics (seeded from where the forward pass stopped), track the same
+       screw backward from it toward the start, and join the two passes where their
+       configurations are closest, by a straight line in joint space (always feasible in the
+       box of joint limits). The tip leaves the screw path only on that line.
     """
 
     def __init__(self, robot: Kinematics, q0: np.ndarray, goal: np.ndarray, opts: PlanOptions) -> None:
@@ -312,136 +332,212 @@ class _DefaultLoop(_Loop):
         lo, hi = np.where(finite, self.lower, -1.0), np.where(finite, self.upper, 1.0)
         self.middle = np.where(finite, 0.5 * (lo + hi), 0.0)
         self.inv_half2 = np.where(finite, 1.0 / np.maximum(0.5 * (hi - lo), 1e-9) ** 2, 0.0)
-        self.redundant = robot.nq > 6
-        self.q0 = q0
-
-    def _null_velocity(self) -> np.ndarray | None:
-        """Null-space motion toward the middle of the joint ranges (gradient of Σ((q−m)/h)²)."""
-        if not self.redundant or self.opts.null_space_gain == 0.0:
-            return None
-        return -self.opts.null_space_gain * self.opts.max_joint_step * (self.q - self.middle) * self.inv_half2
+        self.null_gain = opts.null_space_gain * opts.max_joint_step if robot.nq > 6 else 0.0
+        self.iterations_used = 0
 
     def run(self, started: float) -> tuple[str, str]:
         opts = self.opts
-        start_pose = self.robot.fk(self.q)
-        a = dualquat.from_matrix(start_pose, check=False)
+        start_pose = self.robot.fk(self.q0)
+        start_dq = dualquat.from_matrix(start_pose, check=False)
         length, angle = screw_length(start_pose, self.goal)
         segments = max(1, math.ceil(max(length / opts.max_position_step, angle / opts.max_rotation_step)))
-        # One ScLERP step along the screw: D = (A_start* ⊗ A_goal)^(1/segments); point k is A_start ⊗ D^k.
-        step_dq = dualquat.power(dualquat.mul(dualquat.conj(a), self.goal_dq), 1.0 / segments)
-        k = 0  # index of the path point being tracked
-        point_dq = a
-        target = start_pose
-        phase = "path"
-        q_goal = self.q
         self.extra.update(segments=segments, screw_length_m=length, screw_angle_rad=angle, left_path_at=None)
 
-        best_error = math.inf
-        best_iteration = 0
-        saturated_count = np.zeros(self.robot.nq, dtype=int)
-        last_sigma = math.inf
-        step_limit = np.array([opts.max_position_step] * 3 + [opts.max_rotation_step] * 3)
-        for iteration in range(opts.max_iterations + 1):
-            T, J = self.robot.fk_jacobian(self.q)
-            e_p, e_r = self.record_pose(T)
-            if self.reached(e_p, e_r) and (k == segments or phase != "path"):
-                if phase == "path":
-                    self.progress = 1.0
-                    return "converged", f"reached the goal along the screw path in {iteration} iterations"
-                return "converged", (
-                    f"reached the goal in {iteration} iterations; the screw path was blocked at "
-                    f"{self.progress:.0%} (iteration {self.extra['left_path_at']}), the rest is a joint-space line"
-                )
-            if iteration == opts.max_iterations:
-                break
-            if self.out_of_time(started):
-                return "max_iterations", f"time bound of {opts.max_time} s reached after {iteration} iterations"
+        forward = self._track(self.q0, start_dq, self.goal_dq, self.goal, segments, 1.0, started)
+        self.progress = forward.s[-1]
+        if forward.reached:
+            self._take(forward)
+            return "converged", f"reached the goal along the screw path in {self.iterations} iterations"
+        if forward.reason in ("time", "budget", "nan") or not opts.leave_path:
+            self._take(forward)
+            return self._stopped(forward)
 
-            if phase == "joint":
-                # Straight line in joint space to q_goal, at most max_joint_step per joint.
-                delta = q_goal - self.q
-                largest = float(np.max(np.abs(delta)))
-                if largest > 1e-12:
-                    self.q = self.q + (
-                        delta if largest <= opts.max_joint_step else delta * (opts.max_joint_step / largest)
-                    )
-                    self.path.append(self.q.copy())
-                    continue
-                phase = "final"
-                best_error, best_iteration = math.inf, iteration
-            if phase == "path":
-                # Advance along the path while the tip is within one pose step of its target.
-                err = tip_error(target, T)
-                ratio = float((np.abs(err) / step_limit).max())
-                while k < segments and ratio <= 1.0:
-                    k += 1
-                    point_dq = dualquat.mul(point_dq, step_dq) if k < segments else self.goal_dq
-                    target = dualquat.to_matrix(point_dq) if k < segments else self.goal
-                    err = tip_error(target, T)
-                    ratio = float((np.abs(err) / step_limit).max())
-                self.progress = k / segments
-            else:
-                err = tip_error(self.goal, T)
-                ratio = float((np.abs(err) / step_limit).max())
-            # Tip velocity [ṗ; ω] toward the target, scaled to at most one pose step.
-            if ratio > 1.0:
-                err = err / ratio
-            step = limited_step(
-                tip_jacobian(J, T[:3, 3]),
-                err,
-                self.lower - self.q,
-                self.upper - self.q,
-                opts.max_joint_step,
-                null_velocity=self._null_velocity(),
-            )
-            if not np.all(np.isfinite(step.dq)):
-                return "numerical_failure", f"non-finite joint step at iteration {iteration}"
-            self.q = np.minimum(np.maximum(self.q + step.dq, self.lower), self.upper)
-            self.path.append(self.q.copy())
-            saturated_count = np.where(step.saturated, saturated_count + 1, 0)
-            last_sigma = step.sigma_min
-
-            # Progress: distance to the goal, plus the path still ahead while on it.
-            remaining = e_p + e_r + (segments - k) * opts.max_position_step if phase == "path" else e_p + e_r
-            if remaining < best_error * (1.0 - opts.min_progress):
-                best_error, best_iteration = remaining, iteration
-            elif iteration - best_iteration >= opts.patience:
-                if phase == "path" and opts.leave_path:
-                    found = self._goal_configuration()
-                    if found is not None:
-                        q_goal, phase = found, "joint"
-                        self.extra["left_path_at"] = iteration
-                        logger.debug("path blocked at s = %.3f; joint-space line to an IK solution", k / segments)
-                        continue
-                    self.extra["ik_failed"] = True
-                return self._stuck(iteration, saturated_count, last_sigma)
-        return "max_iterations", (
-            f"goal not reached in {opts.max_iterations} iterations "
-            f"(position error {self.position_errors[-1]:.4g} m, rotation error {self.rotation_errors[-1]:.4g})"
+        q_goal = self._goal_configuration(forward.configs[-1])
+        if q_goal is None:
+            self._take(forward)
+            self.extra["ik_failed"] = True
+            return self._stopped(forward)
+        # Backward along the same screw (ScLERP(goal, start, u) is ScLERP(start, goal, 1 - u)).
+        stop_u = 1.0 - max(0.0, forward.s[-1] - opts.rejoin_overlap)
+        backward = self._track(q_goal, self.goal_dq, start_dq, start_pose, segments, stop_u, started)
+        backward.s = [1.0 - u for u in backward.s]
+        i, j = _closest_pair(forward, backward)
+        self._take(forward, upto=i)
+        left_at = len(self.path) - 1
+        self._joint_line(backward.configs[j])
+        rejoined_at = len(self.path) - 1
+        self.path.extend(backward.configs[j - 1 :: -1] if j > 0 else [])
+        self.poses.extend(backward.poses[j - 1 :: -1] if j > 0 else [])
+        self.extra.update(
+            left_path_at=left_at,
+            rejoined_path_at=rejoined_at,
+            blocked_at_s=forward.s[-1],
+            backward_blocked_at_s=backward.s[-1],
+            joined_at_s=(forward.s[i], backward.s[j]),
+            joint_line_length=float(np.max(np.abs(backward.configs[j] - forward.configs[i]))),
+        )
+        if not self.within_tolerance(self.robot.fk(self.path[-1]), self.goal):  # pragma: no cover - IK tolerance
+            return "stalled", "the backward pass did not start at the goal"
+        return "converged", (
+            f"reached the goal in {self.iterations} iterations; the screw path was blocked at "
+            f"s = {forward.s[-1]:.2f} ({self._blocked_names(forward) or 'no progress'}), so it was also tracked "
+            f"backward from an inverse-kinematics goal configuration and the two passes were joined at "
+            f"s = {forward.s[i]:.2f} by a joint-space line of {self.extra['joint_line_length']:.3g} rad"
         )
 
-    def _goal_configuration(self) -> np.ndarray | None:
+    @property
+    def iterations(self) -> int:
+        return len(self.path) - 1
+
+    # -------------------------------------------------------------------------------- passes
+    def _track(
+        self,
+        q: np.ndarray,
+        from_dq: np.ndarray,
+        to_dq: np.ndarray,
+        to_pose: np.ndarray,
+        segments: int,
+        stop_s: float,
+        started: float,
+    ) -> _Track:
+        """Track the screw from pose ``from_dq`` to ``to_dq`` starting at configuration q.
+
+        The path point k is ``from ⊗ D^k`` with ``D = (from* ⊗ to)^(1/segments)`` (ScLERP,
+        eq. 1); the target advances while the tip is within one pose step of it. Stops on
+        reaching ``to_pose`` within tolerance, on reaching ``s ≥ stop_s`` (before the end),
+        when the remaining distance has not dropped by ``min_progress`` for ``patience``
+        iterations ("blocked"), or on the iteration/time bounds.
+        """
+        opts = self.opts
+        robot = self.robot
+        lower, upper = self.lower, self.upper
+        step_limit = np.array([opts.max_position_step] * 3 + [opts.max_rotation_step] * 3)
+        step_dq = dualquat.power(dualquat.mul(dualquat.conj(from_dq), to_dq), 1.0 / segments)
+        track = _Track(configs=[q], poses=[], s=[0.0])
+        k, point_dq, target = 0, from_dq, dualquat.to_matrix(from_dq)
+        best, best_at = math.inf, 0
+        saturated = np.zeros(len(q), dtype=bool)
+        sigma_min = math.inf
+        for iteration in range(opts.max_iterations - self.iterations_used + 1):
+            T, J = robot.fk_jacobian(q)
+            track.poses.append(T)
+            err = tip_error(target, T)
+            ratio = float((np.abs(err) / step_limit).max())
+            while k < segments and ratio <= 1.0:
+                k += 1
+                point_dq = dualquat.mul(point_dq, step_dq) if k < segments else to_dq
+                target = dualquat.to_matrix(point_dq) if k < segments else to_pose
+                err = tip_error(target, T)
+                ratio = float((np.abs(err) / step_limit).max())
+            track.s[-1] = k / segments
+            if k == segments and self.within_tolerance(T, to_pose):
+                track.reached, track.reason = True, "reached"
+                break
+            if stop_s < 1.0 and k / segments >= stop_s:
+                track.reason = "stop_s"
+                break
+            remaining = (segments - k) + ratio  # in pose steps
+            if remaining < best * (1.0 - opts.min_progress):
+                best, best_at = remaining, iteration
+            elif iteration - best_at >= opts.patience:
+                track.reason = "blocked"
+                break
+            if iteration == opts.max_iterations - self.iterations_used:
+                track.reason = "budget"
+                break
+            if self.out_of_time(started):
+                track.reason = "time"
+                break
+            if ratio > 1.0:
+                err = err / ratio
+            null = None if not self.null_gain else -self.null_gain * (q - self.middle) * self.inv_half2
+            step = limited_step(
+                tip_jacobian(J, T[:3, 3]), err, lower - q, upper - q, opts.max_joint_step, null_velocity=null
+            )
+            if not np.all(np.isfinite(step.dq)):
+                track.reason = "nan"
+                break
+            q = np.minimum(np.maximum(q + step.dq, lower), upper)
+            track.configs.append(q)
+            track.s.append(k / segments)
+            saturated, sigma_min = step.saturated, step.sigma_min
+        self.iterations_used += len(track.configs) - 1
+        self.extra["tracking_iterations"] = self.iterations_used
+        track.saturated = tuple(int(i) for i in np.flatnonzero(saturated))
+        track.sigma_min = sigma_min
+        return track
+
+    def _take(self, track: _Track, upto: int | None = None) -> None:
+        """Append the forward pass (configurations after q0) up to index ``upto`` to the plan."""
+        end = len(track.configs) if upto is None else upto + 1
+        self.path.extend(track.configs[1:end])
+        self.poses.extend(track.poses[:end])
+
+    def _joint_line(self, q_to: np.ndarray) -> None:
+        """Straight line in joint space from the last configuration to q_to, steps ≤ max_joint_step."""
+        q_from = self.path[-1]
+        delta = q_to - q_from
+        steps = max(1, math.ceil(float(np.max(np.abs(delta))) / self.opts.max_joint_step))
+        for t in range(1, steps + 1):
+            q = q_to if t == steps else q_from + delta * (t / steps)
+            self.path.append(q)
+            self.poses.append(self.robot.fk(q))
+
+    def _goal_configuration(self, near: np.ndarray) -> np.ndarray | None:
         """A configuration inside the limits at the goal pose, or None (bounded, seeded IK)."""
         rng = np.random.default_rng(0)
         lo = np.where(np.isfinite(self.lower), self.lower, -np.pi)
         hi = np.where(np.isfinite(self.upper), self.upper, np.pi)
-        seeds = [self.q, self.q0, self.middle] + [rng.uniform(lo, hi) for _ in range(self.opts.ik_restarts)]
+        seeds = [near, self.q0, self.middle] + [rng.uniform(lo, hi) for _ in range(self.opts.ik_restarts)]
         tol = 0.25 * min(self.opts.position_tolerance, self.opts.rotation_tolerance)
         result = solve_ik(self.robot, self.goal, seeds, position_tolerance=tol, rotation_tolerance=tol)
         self.extra["ik_iterations"] = result.iterations
         return result.q if result.found else None
 
-    def _stuck(self, iteration: int, saturated_count: np.ndarray, sigma_min: float) -> tuple[str, str]:
+    # -------------------------------------------------------------------------------- endings
+    def _blocked_names(self, track: _Track) -> str:
+        return ", ".join(self.robot.joint_names[i] for i in track.saturated)
+
+    def _stopped(self, track: _Track) -> tuple[str, str]:
+        e_p, e_r = goal_errors(track.poses[-1], self.goal)
         where = (
-            f"after {iteration} iterations, {self.progress:.0%} along the screw path, "
-            f"{self.position_errors[-1]:.4g} m and {self.rotation_errors[-1]:.4g} from the goal"
+            f"after {self.iterations} iterations, {track.s[-1]:.0%} along the screw path, "
+            f"{e_p[0]:.4g} m and {e_r[0]:.4g} from the goal"
         )
+        if track.reason == "time":
+            return "max_iterations", f"time bound of {self.opts.max_time} s reached {where}"
+        if track.reason == "budget":
+            return "max_iterations", f"iteration bound of {self.opts.max_iterations} reached {where}"
+        if track.reason == "nan":
+            return "numerical_failure", f"non-finite joint step {where}"
         if self.extra.get("ik_failed"):
             where += "; IK found no configuration inside the limits at the goal"
-        blocked = tuple(name for name, c in zip(self.robot.joint_names, saturated_count) if c > 0)
-        if blocked:
-            self.blocked = blocked
-            return "joint_limit", f"joints {', '.join(blocked)} are pinned at their limits {where}"
-        if sigma_min < 1e-3:
-            return "singular", f"the arm is at a singular configuration (σ_min = {sigma_min:.2g}) {where}"
+        if track.saturated:
+            self.blocked = tuple(self.robot.joint_names[i] for i in track.saturated)
+            return "joint_limit", f"joints {', '.join(self.blocked)} are pinned at their limits {where}"
+        if track.sigma_min < 1e-3:
+            return "singular", f"the arm is at a singular configuration (σ_min = {track.sigma_min:.2g}) {where}"
         return "stalled", f"no progress for {self.opts.patience} iterations {where}"
+
+
+def _closest_pair(forward: _Track, backward: _Track) -> tuple[int, int]:
+    """Where to join the passes: indices (i, j) of a forward and a backward configuration.
+
+    Among pairs at about the same path parameter, the one whose joint-space distance (max
+    norm) is smallest; where the passes do not overlap, the two ends.
+    """
+    fs = np.asarray(forward.s)
+    bs = np.asarray(backward.s)  # non-increasing, from 1
+    lowest = bs[-1]
+    candidates = np.flatnonzero(fs >= lowest - 1e-12)
+    if len(candidates) == 0:
+        return len(fs) - 1, len(bs) - 1
+    b_configs = np.asarray(backward.configs)
+    f_configs = np.asarray(forward.configs)
+    # For each candidate, the backward configuration whose s is nearest (bs reversed is sorted).
+    order = bs[::-1]
+    pos = np.clip(np.searchsorted(order, fs[candidates]), 0, len(order) - 1)
+    j = len(bs) - 1 - pos
+    dist = np.max(np.abs(f_configs[candidates] - b_configs[j]), axis=1)
+    best = int(np.argmin(dist))
+    return int(candidates[best]), int(j[best])

@@ -379,11 +379,21 @@ def test_blocked_path_leaves_it_and_converges(baxter_left, ref):
     assert np.all(result.path >= baxter_left.lower) and np.all(result.path <= baxter_left.upper)
     e_p, e_r = _errors(ref, baxter_left.fk(result.path[-1]), goal)
     assert e_p <= 1e-3 and e_r <= 1e-3
-    # after leaving the path: a straight line in joint space (parallel steps)
-    steps = np.diff(result.path, axis=0)[left + 1 :]
-    line = steps[: max(2, len(steps) // 2)]
+    # between leaving and rejoining the path: a straight line in joint space (parallel steps)
+    rejoined = result.extra["rejoined_path_at"]
+    assert left < rejoined <= result.iterations
+    line = np.diff(result.path[left : rejoined + 1], axis=0)
     cosines = line @ line[0] / (np.linalg.norm(line, axis=1) * np.linalg.norm(line[0]))
     np.testing.assert_allclose(cosines, 1.0, atol=1e-9)
+    np.testing.assert_allclose(
+        np.max(np.abs(result.path[rejoined] - result.path[left])), result.extra["joint_line_length"], rtol=1e-12
+    )
+    # off the path only on that line: the rest stays within a few pose steps of the screw
+    curve = np.array([ref.screw_pose(result.poses[0], goal, s)[:3, 3] for s in np.linspace(0, 1, 2001)])
+    tips = np.array([baxter_left.fk(q)[:3, 3] for q in result.path])
+    dev = np.min(np.linalg.norm(tips[:, None, :] - curve[None], axis=2), axis=1)
+    on_path = np.r_[dev[: left + 1], dev[rejoined:]]
+    assert np.max(on_path) < 0.02
     assert result.path_deviation > 5e-3  # it strayed from the screw path and says so
 
 
