@@ -75,14 +75,20 @@ def path_deviation(positions: np.ndarray, start: np.ndarray, goal: np.ndarray, s
         Shape (k,) distances, m.
     """
     curve = screw_positions(start, goal, samples)
-    a, ab = curve[:-1], np.diff(curve, axis=0)
-    length2 = np.einsum("ij,ij->i", ab, ab)
-    length2[length2 == 0.0] = 1.0
     points = np.asarray(positions, dtype=float).reshape(-1, 3)
-    out = np.empty(len(points))
-    for lo in range(0, len(points), 256):  # chunks bound the (chunk, samples, 3) temporaries
-        p = points[lo : lo + 256, None, :]
-        t = np.clip(np.einsum("kij,ij->ki", p - a, ab) / length2, 0.0, 1.0)
-        gap = p - (a + t[..., None] * ab)
-        out[lo : lo + 256] = np.sqrt(np.min(np.einsum("kij,kij->ki", gap, gap), axis=1))
-    return out
+    # The nearest samples by |p|² − 2 p·c + |c|² (one matrix product), then the exact distance
+    # to the segments on either side of each: the nearest point of the polyline lies on a
+    # segment next to one of the nearest samples (checked against all segments in the tests).
+    d2 = np.einsum("ij,ij->i", points, points)[:, None] - 2.0 * points @ curve.T + np.einsum("ij,ij->i", curve, curve)
+    near = np.argpartition(d2, min(3, len(curve) - 1), axis=1)[:, :4]
+    out = np.full(len(points), np.inf)
+    for column in near.T:
+        for offset in (-1, 0):
+            lo = np.clip(column + offset, 0, len(curve) - 2)
+            a = curve[lo]
+            ab = curve[lo + 1] - a
+            length2 = np.einsum("ij,ij->i", ab, ab)
+            t = np.clip(np.einsum("ij,ij->i", points - a, ab) / np.where(length2 > 0.0, length2, 1.0), 0.0, 1.0)
+            gap = points - (a + t[:, None] * ab)
+            out = np.minimum(out, np.einsum("ij,ij->i", gap, gap))
+    return np.sqrt(out)

@@ -92,3 +92,20 @@ def test_path_deviation_many_points_chunked():
         z = np.clip(p[2], 0, 2)
         expected.append(np.linalg.norm(p - [0, 0, z]))
     np.testing.assert_allclose(path_deviation(points, Ta, Tb), expected, atol=1e-12)
+
+
+def test_path_deviation_equals_distance_to_every_segment(ref):
+    """Against the distance to all 256 segments of the sampled curve, on curved screws
+    (large rotations about an axis far from the origin make tight helices and circles)."""
+    rng = np.random.default_rng(21)
+    for _ in range(30):
+        Ta = _random_pose(rng, angle_scale=2.0)
+        Tb = _random_pose(rng, angle_scale=2.0)
+        curve = np.array([ref.screw_pose(Ta, Tb, s)[:3, 3] for s in np.linspace(0, 1, 257)])
+        a, ab = curve[:-1], np.diff(curve, axis=0)
+        points = curve[rng.integers(0, 257, 40)] + rng.normal(scale=rng.choice([1e-3, 0.1, 1.0]), size=(40, 3))
+        expected = []
+        for p in points:
+            t = np.clip(np.sum((p - a) * ab, axis=1) / np.maximum(np.sum(ab * ab, axis=1), 1e-300), 0, 1)
+            expected.append(np.min(np.linalg.norm(p - (a + t[:, None] * ab), axis=1)))
+        np.testing.assert_allclose(path_deviation(points, Ta, Tb), expected, rtol=0, atol=1e-12)
