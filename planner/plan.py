@@ -36,7 +36,7 @@ import numpy as np
 from planner import dualquat
 from planner.errors import InvalidConfigurationError, InvalidOptionError
 from planner.ik import solve_ik, tip_error, tip_jacobian
-from planner.path import path_deviation, screw_length
+from planner.path import path_deviation, screw_length, screw_positions
 from planner.result import Plan
 from planner.step import SingularJacobianError, limited_step, report_step
 
@@ -364,17 +364,21 @@ class _DefaultLoop(_Loop):
         i, j = _closest_pair(forward, backward)
         self._take(forward, upto=i)
         left_at = len(self.path) - 1
+        held = self._reconfigure(backward.configs[j], start_pose, forward.s[i], backward.s[j], started)
+        line_at = len(self.path) - 1
         self._joint_line(backward.configs[j])
         rejoined_at = len(self.path) - 1
         self.path.extend(backward.configs[j - 1 :: -1] if j > 0 else [])
         self.poses.extend(backward.poses[j - 1 :: -1] if j > 0 else [])
         self.extra.update(
             left_path_at=left_at,
+            joint_line_at=line_at,
             rejoined_path_at=rejoined_at,
             blocked_at_s=forward.s[-1],
             backward_blocked_at_s=backward.s[-1],
             joined_at_s=(forward.s[i], backward.s[j]),
             joint_line_length=float(np.max(np.abs(backward.configs[j] - forward.configs[i]))),
+            reconfiguration_steps=held,
         )
         if not self.within_tolerance(self.robot.fk(self.path[-1]), self.goal):  # pragma: no cover - IK tolerance
             return "stalled", "the backward pass did not start at the goal"
@@ -472,6 +476,55 @@ class _DefaultLoop(_Loop):
         end = len(track.configs) if upto is None else upto + 1
         self.path.extend(track.configs[1:end])
         self.poses.extend(track.poses[:end])
+
+    def _reconfigure(self, q_to: np.ndarray, start_pose: np.ndarray, s_from: float, s_to: float, started: float) -> int:
+        """Move toward q_to in the null space of the tip *position* task, the tip on the path.
+
+        The two passes meet at about the same path point but, in general, on different
+        branches of the inverse kinematics (elbow or wrist flipped): a straight joint line
+        between them swings the tip away from the path. Here the joint-space pull toward q_to,
+        ``clip(q_to − q)``, acts through the null space of the 3-row position Jacobian while
+        damped least squares keeps the tip on the screw path's position curve, at a parameter
+        that moves from ``s_from`` to ``s_to`` as the configuration nears q_to (where the passes
+        did not overlap); the orientation turns on the way. Bounded by ``patience``
+        iterations without getting closer and by the iteration budget; what is left is closed
+        by :meth:`_joint_line`. Returns the steps taken.
+        """
+        opts = self.opts
+        q = self.path[-1]
+        curve = screw_positions(start_pose, self.goal, 257)
+        d0 = max(float(np.max(np.abs(q_to - q))), 1e-12)
+        best, best_at, taken, frac = math.inf, 0, 0, 0.0
+        for iteration in range(max(0, opts.max_iterations - self.iterations_used)):
+            gap = q_to - q
+            distance = float(np.max(np.abs(gap)))
+            if distance <= opts.max_joint_step or self.out_of_time(started):
+                break
+            if distance < best * (1.0 - opts.min_progress):
+                best, best_at = distance, iteration
+            elif iteration - best_at >= opts.patience:
+                break
+            frac = max(frac, 1.0 - distance / d0)
+            u = (s_from + (s_to - s_from) * frac) * (len(curve) - 1)
+            k = min(int(u), len(curve) - 2)
+            p_target = curve[k] + (u - k) * (curve[k + 1] - curve[k])
+            T, J = self.robot.fk_jacobian(q)
+            Jp = tip_jacobian(J, T[:3, 3])[:3]
+            error = p_target - T[:3, 3]
+            size = float(np.max(np.abs(error)))
+            if size > opts.max_position_step:
+                error *= opts.max_position_step / size
+            pull = gap * (opts.max_joint_step / distance)
+            step = limited_step(Jp, error, self.lower - q, self.upper - q, opts.max_joint_step, null_velocity=pull)
+            if not np.all(np.isfinite(step.dq)) or float(np.max(np.abs(step.dq))) < 1e-9:
+                break
+            q = np.minimum(np.maximum(q + step.dq, self.lower), self.upper)
+            self.path.append(q)
+            self.poses.append(self.robot.fk(q))
+            taken += 1
+        self.iterations_used += taken
+        self.extra["reconfiguration_left_rad"] = float(np.max(np.abs(q_to - q)))
+        return taken
 
     def _joint_line(self, q_to: np.ndarray) -> None:
         """Straight line in joint space from the last configuration to q_to, steps ≤ max_joint_step."""

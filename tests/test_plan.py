@@ -379,15 +379,19 @@ def test_blocked_path_leaves_it_and_converges(baxter_left, ref):
     assert np.all(result.path >= baxter_left.lower) and np.all(result.path <= baxter_left.upper)
     e_p, e_r = _errors(ref, baxter_left.fk(result.path[-1]), goal)
     assert e_p <= 1e-3 and e_r <= 1e-3
-    # between leaving and rejoining the path: a straight line in joint space (parallel steps)
-    rejoined = result.extra["rejoined_path_at"]
-    assert left < rejoined <= result.iterations
-    line = np.diff(result.path[left : rejoined + 1], axis=0)
+    # between leaving and rejoining the path: a reconfiguration that holds the tip on the
+    # path's position curve, then (what it could not cover) a straight line in joint space
+    line_at, rejoined = result.extra["joint_line_at"], result.extra["rejoined_path_at"]
+    assert left <= line_at < rejoined <= result.iterations
+    assert line_at - left == result.extra["reconfiguration_steps"]
+    line = np.diff(result.path[line_at : rejoined + 1], axis=0)
     cosines = line @ line[0] / (np.linalg.norm(line, axis=1) * np.linalg.norm(line[0]))
     np.testing.assert_allclose(cosines, 1.0, atol=1e-9)
     np.testing.assert_allclose(
         np.max(np.abs(result.path[rejoined] - result.path[left])), result.extra["joint_line_length"], rtol=1e-12
     )
+    left_rad = np.max(np.abs(result.path[rejoined] - result.path[line_at]))
+    np.testing.assert_allclose(left_rad, result.extra["reconfiguration_left_rad"], rtol=1e-9)
     # off the path only on that line: the rest stays within a few pose steps of the screw
     curve = np.array([ref.screw_pose(result.poses[0], goal, s)[:3, 3] for s in np.linspace(0, 1, 2001)])
     tips = np.array([baxter_left.fk(q)[:3, 3] for q in result.path])
