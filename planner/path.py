@@ -17,20 +17,39 @@ __all__ = ["screw_path", "screw_positions", "screw_length", "path_deviation"]
 
 
 def screw_path(start: np.ndarray, goal: np.ndarray, samples: int = 101) -> np.ndarray:
-    """Poses along the screw path, shape (samples, 4, 4), at evenly spaced s ∈ [0, 1]."""
-    a = dualquat.from_matrix(start, check=False)
-    b = dualquat.from_matrix(goal, check=False)
-    return np.array([dualquat.to_matrix(dualquat.sclerp(a, b, s)) for s in np.linspace(0.0, 1.0, samples)])
+    r"""Poses along the screw path, shape (samples, 4, 4), at evenly spaced s ∈ [0, 1].
+
+    ScLERP in closed form, vectorised over s: with the body twist ξ = (v, ω) =
+    log(T_start⁻¹ T_goal) (:func:`planner.dualquat.log` of A_start* ⊗ A_goal), θ = ‖ω‖,
+
+    .. math:: \exp(s\hat\xi) = \begin{bmatrix} I + \frac{\sin s\theta}{\theta}\hat\omega
+              + \frac{1 - \cos s\theta}{\theta^2}\hat\omega^2 &
+              (sI + \frac{1 - \cos s\theta}{\theta^2}\hat\omega
+              + \frac{s\theta - \sin s\theta}{\theta^3}\hat\omega^2)\, v \\ 0 & 1 \end{bmatrix}
+
+    (Rodrigues; Lynch–Park eq. 3.88), T(s) = T_start exp(s ξ̂), with series for small θ. The
+    tests check it against :func:`planner.dualquat.sclerp` and Pinocchio's ``SE3.Interpolate``.
+    """
+    s, c0, c1, c2, w_hat, w_hat2, v = _screw_terms(start, goal, samples)
+    eye = np.eye(3)
+    rot = eye + c0[:, None, None] * w_hat + c1[:, None, None] * w_hat2
+    local = s[:, None] * v + c1[:, None] * (w_hat @ v) + c2[:, None] * (w_hat2 @ v)
+    out = np.zeros((samples, 4, 4))
+    out[:, :3, :3] = start[:3, :3] @ rot
+    out[:, :3, 3] = local @ start[:3, :3].T + start[:3, 3]
+    out[:, 3, 3] = 1.0
+    out[-1] = goal  # s = 1 is the goal itself (the closed form reaches it to round-off)
+    return out
 
 
 def screw_positions(start: np.ndarray, goal: np.ndarray, samples: int = 257) -> np.ndarray:
-    r"""Tip positions along the screw path, shape (samples, 3), m.
+    """Tip positions along the screw path, shape (samples, 3), m (see :func:`screw_path`)."""
+    s, _, c1, c2, w_hat, w_hat2, v = _screw_terms(start, goal, samples)
+    local = s[:, None] * v + c1[:, None] * (w_hat @ v) + c2[:, None] * (w_hat2 @ v)
+    return local @ start[:3, :3].T + start[:3, 3]
 
-    With the body twist ξ = (v, ω) = log(T_start⁻¹ T_goal), θ = ‖ω‖, the position of
-    exp(sξ) is :math:`(sI + \frac{1 - \cos s\theta}{\theta^2}\hat\omega
-    + \frac{s\theta - \sin s\theta}{\theta^3}\hat\omega^2) v` (Lynch–Park eq. 3.88), mapped
-    by T_start; vectorised over s (series for small θ).
-    """
+
+def _screw_terms(start: np.ndarray, goal: np.ndarray, samples: int):
     a = dualquat.from_matrix(start, check=False)
     b = dualquat.from_matrix(goal, check=False)
     twist = dualquat.log(dualquat.mul(dualquat.conj(a), b))
@@ -38,15 +57,14 @@ def screw_positions(start: np.ndarray, goal: np.ndarray, samples: int = 257) -> 
     theta = float(np.linalg.norm(w))
     s = np.linspace(0.0, 1.0, samples)
     st = s * theta
-    if theta < 1e-6:  # series: (1-cos)/θ² → s²/2, (sθ - sin sθ)/θ³ → s³/6
-        c1, c2 = s * s / 2.0, s**3 / 6.0
+    if theta < 1e-6:  # series: sin(sθ)/θ → s, (1−cos)/θ² → s²/2, (sθ − sin sθ)/θ³ → s³/6
+        c0, c1, c2 = s, s * s / 2.0, s**3 / 6.0
     else:
+        c0 = np.sin(st) / theta
         c1 = (1.0 - np.cos(st)) / theta**2
         c2 = (st - np.sin(st)) / theta**3
-    wv = np.cross(w, v)
-    wwv = np.cross(w, wv)
-    local = s[:, None] * v + c1[:, None] * wv + c2[:, None] * wwv
-    return local @ start[:3, :3].T + start[:3, 3]
+    w_hat = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    return s, c0, c1, c2, w_hat, w_hat @ w_hat, v
 
 
 def screw_length(start: np.ndarray, goal: np.ndarray, samples: int = 65) -> tuple[float, float]:

@@ -36,7 +36,7 @@ import numpy as np
 from planner import dualquat
 from planner.errors import InvalidConfigurationError, InvalidOptionError
 from planner.ik import solve_ik, tip_error, tip_jacobian
-from planner.path import path_deviation, screw_length, screw_positions
+from planner.path import path_deviation, screw_length, screw_path, screw_positions
 from planner.result import Plan
 from planner.step import SingularJacobianError, limited_step, report_step
 
@@ -338,12 +338,13 @@ class _DefaultLoop(_Loop):
     def run(self, started: float) -> tuple[str, str]:
         opts = self.opts
         start_pose = self.robot.fk(self.q0)
-        start_dq = dualquat.from_matrix(start_pose, check=False)
         length, angle = screw_length(start_pose, self.goal)
         segments = max(1, math.ceil(max(length / opts.max_position_step, angle / opts.max_rotation_step)))
         self.extra.update(segments=segments, screw_length_m=length, screw_angle_rad=angle, left_path_at=None)
 
-        forward = self._track(self.q0, start_dq, self.goal_dq, self.goal, segments, 1.0, started)
+        targets = screw_path(start_pose, self.goal, segments + 1)  # ScLERP points, eq. (1)
+        targets[0] = start_pose
+        forward = self._track(self.q0, targets, 1.0, started)
         self.progress = forward.s[-1]
         if forward.reached:
             self._take(forward)
@@ -359,7 +360,7 @@ class _DefaultLoop(_Loop):
             return self._stopped(forward)
         # Backward along the same screw (ScLERP(goal, start, u) is ScLERP(start, goal, 1 - u)).
         stop_u = 1.0 - max(0.0, forward.s[-1] - opts.rejoin_overlap)
-        backward = self._track(q_goal, self.goal_dq, start_dq, start_pose, segments, stop_u, started)
+        backward = self._track(q_goal, targets[::-1], stop_u, started)
         backward.s = [1.0 - u for u in backward.s]
         i, j = _closest_pair(forward, backward)
         self._take(forward, upto=i)
@@ -394,21 +395,11 @@ class _DefaultLoop(_Loop):
         return len(self.path) - 1
 
     # -------------------------------------------------------------------------------- passes
-    def _track(
-        self,
-        q: np.ndarray,
-        from_dq: np.ndarray,
-        to_dq: np.ndarray,
-        to_pose: np.ndarray,
-        segments: int,
-        stop_s: float,
-        started: float,
-    ) -> _Track:
-        """Track the screw from pose ``from_dq`` to ``to_dq`` starting at configuration q.
+    def _track(self, q: np.ndarray, targets: np.ndarray, stop_s: float, started: float) -> _Track:
+        """Track the screw path points ``targets`` (segments + 1, 4, 4) from configuration q.
 
-        The path point k is ``from ⊗ D^k`` with ``D = (from* ⊗ to)^(1/segments)`` (ScLERP,
-        eq. 1); the target advances while the tip is within one pose step of it. Stops on
-        reaching ``to_pose`` within tolerance, on reaching ``s ≥ stop_s`` (before the end),
+        The target advances from point k to k + 1 while the tip is within one pose step of
+        it. Stops on reaching the last point within tolerance, on reaching ``s ≥ stop_s``
         when the remaining distance has not dropped by ``min_progress`` for ``patience``
         iterations ("blocked"), or on the iteration/time bounds.
         """
@@ -416,9 +407,10 @@ class _DefaultLoop(_Loop):
         robot = self.robot
         lower, upper = self.lower, self.upper
         step_limit = np.array([opts.max_position_step] * 3 + [opts.max_rotation_step] * 3)
-        step_dq = dualquat.power(dualquat.mul(dualquat.conj(from_dq), to_dq), 1.0 / segments)
+        segments = len(targets) - 1
+        to_pose = targets[-1]
         track = _Track(configs=[q], poses=[], s=[0.0])
-        k, point_dq, target = 0, from_dq, dualquat.to_matrix(from_dq)
+        k, target = 0, targets[0]
         best, best_at = math.inf, 0
         saturated = np.zeros(len(q), dtype=bool)
         sigma_min = math.inf
@@ -429,8 +421,7 @@ class _DefaultLoop(_Loop):
             ratio = float((np.abs(err) / step_limit).max())
             while k < segments and ratio <= 1.0:
                 k += 1
-                point_dq = dualquat.mul(point_dq, step_dq) if k < segments else to_dq
-                target = dualquat.to_matrix(point_dq) if k < segments else to_pose
+                target = targets[k]
                 err = tip_error(target, T)
                 ratio = float((np.abs(err) / step_limit).max())
             track.s[-1] = k / segments
@@ -456,9 +447,15 @@ class _DefaultLoop(_Loop):
                 err = err / ratio
             null = None if not self.null_gain else -self.null_gain * (q - self.middle) * self.inv_half2
             step = limited_step(
-                tip_jacobian(J, T[:3, 3]), err, lower - q, upper - q, opts.max_joint_step, null_velocity=null
+                tip_jacobian(J, T[:3, 3]),
+                err,
+                lower - q,
+                upper - q,
+                opts.max_joint_step,
+                null_velocity=null,
+                clamped=saturated,
             )
-            if not np.all(np.isfinite(step.dq)):
+            if not math.isfinite(float(step.dq.sum())):
                 track.reason = "nan"
                 break
             q = np.minimum(np.maximum(q + step.dq, lower), upper)
