@@ -453,7 +453,6 @@ class _DefaultLoop(_Loop):
                 upper - q,
                 opts.max_joint_step,
                 null_velocity=null,
-                clamped=saturated,
             )
             if not math.isfinite(float(step.dq.sum())):
                 track.reason = "nan"

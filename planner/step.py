@@ -158,7 +158,6 @@ def limited_step(
     singular_threshold: float = 0.04,
     max_damping: float = 0.04,
     null_velocity: np.ndarray | None = None,
-    clamped: np.ndarray | None = None,
 ) -> StepResult:
     r"""Damped least-squares step, saturating joints at their limits, bounded in size.
 
@@ -188,10 +187,6 @@ def limited_step(
         singular_threshold: ε, the σ_min below which damping starts.
         max_damping: λ_max, the damping at σ_min = 0.
         null_velocity: q̇₀ for the null space, shape (n,), or None.
-        clamped: joints saturated in the previous step, bool (n,), or None: those sitting at a
-            limit start clamped there (a warm start); one is released again when the task
-            residual pulls it back inside (the active-set optimality test, sign of
-            J_iᵀ(ξ − JΔq)), so the result does not depend on the guess.
 
     Returns:
         A :class:`StepResult`.
@@ -202,22 +197,10 @@ def limited_step(
     lam_max2 = max_damping * max_damping
     free = np.ones(n, dtype=bool)
     fixed = np.zeros(n)  # steps of the clamped joints, zero elsewhere
-    warm = np.zeros(n, dtype=bool)
-    at_high = warm
-    if clamped is not None:
-        at_high = clamped & (room_high <= 1e-12)
-        at_low = clamped & (room_low >= -1e-12)
-        warm = at_high | at_low
-        free[warm] = False
-        fixed[at_high] = room_high[at_high]
-        fixed[at_low] = room_low[at_low]
     dq = fixed
     sigma_min = 0.0
-    for _ in range(2 * n + 1):
+    for _ in range(n):
         all_free = bool(free.all())
-        if not free.any():
-            dq = fixed
-            break
         Jf = J if all_free else J * free  # clamped joints' columns zeroed
         rhs = twist if all_free else twist - J @ fixed
         z = None if null_velocity is None else (null_velocity if all_free else null_velocity * free)
@@ -248,22 +231,14 @@ def limited_step(
         if not all_free:
             over[~free] = -np.inf
         worst = int(np.argmax(over))
-        if over[worst] > 0.0:
-            # Clamp the joint that crosses its limit the most; the others solve again.
-            fixed[worst] = room_high[worst] if x[worst] > room_high[worst] else room_low[worst]
-            free[worst] = False
-            continue
-        if not warm.any():
+        if over[worst] <= 0.0:
             break
-        # Release warm-started joints that the residual pulls back inside their range.
-        pull = J[:, warm].T @ (twist - J @ x)
-        inward = np.where(at_high[warm], pull < 0.0, pull > 0.0)
-        if not inward.any():
+        # Clamp the joint that crosses its limit the most; the others solve again.
+        fixed[worst] = room_high[worst] if x[worst] > room_high[worst] else room_low[worst]
+        free[worst] = False
+        if not free.any():
+            dq = fixed
             break
-        released = np.flatnonzero(warm)[inward]
-        free[released] = True
-        fixed[released] = 0.0
-        warm[released] = False
     dq = np.minimum(np.maximum(dq, room_low), room_high)
     largest = float(np.abs(dq).max())
     scale = 1.0 if largest <= max_joint_step else max_joint_step / largest

@@ -271,3 +271,4 @@ def test_limited_step_fewer_than_six_joints():
     res = limited_step(J, twist, -room, room, WIDE)
     assert res.sigma_min == pytest.approx(0.5, rel=1e-9)
     np.testing.assert_allclose(res.dq, np.linalg.pinv(J) @ twist, atol=1e-12)
+
