@@ -335,7 +335,7 @@ def save_plan(plan: Plan, path: str | os.PathLike, robot: Any = None) -> Path:
         doc.update(meta)
         doc.update({name: _encode_numbers(arr) for name, arr in arrays.items()})
         data = _dump_json(doc).encode("utf-8")
-        _atomic_write(path, lambda f: f.write(data))
+        atomic_write(path, lambda f: f.write(data))
     elif fmt == ".npz":
         meta_text = _json_line(meta)
         robot_text = _json_line(spec)
@@ -350,10 +350,10 @@ def save_plan(plan: Plan, path: str | os.PathLike, robot: Any = None) -> Path:
                 **arrays,
             )
 
-        _atomic_write(path, write_npz)
+        atomic_write(path, write_npz)
     else:
         data = _csv_text(plan, arrays, meta, spec).encode("utf-8")
-        _atomic_write(path, lambda f: f.write(data))
+        atomic_write(path, lambda f: f.write(data))
     logger.info("wrote plan (%d steps, status %s) to %s", plan.iterations, plan.status, path)
     return path
 
@@ -375,17 +375,33 @@ def _plan_meta(plan: Plan) -> dict[str, Any]:
     }
 
 
-def _atomic_write(path: Path, write: Callable[[IO[bytes]], Any]) -> None:
-    """Write through ``write(file)`` into a temp file beside ``path``, then rename it onto ``path``."""
+def atomic_write(
+    path: str | os.PathLike, write: Callable[[IO[bytes]], Any], what: str = "plan file", make_parents: bool = False
+) -> None:
+    """Write through ``write(file)`` into a temp file beside ``path``, then rename it onto ``path``.
+
+    The temp file is fsynced, gets the mode a new file would get (0o666 minus the umask, or
+    the replaced file's mode), and is removed on any failure, so ``path`` is either the old
+    file or the complete new one. OS errors become :class:`PlanFileError` naming ``what``.
+
+    Args:
+        path: the file to write.
+        write: called with the open binary temp file.
+        what: what the file is, for error messages ("plan file", "replay page", "plot").
+        make_parents: create missing parent folders first.
+    """
+    path = Path(path)
     directory = path.parent
     if path.is_dir():
-        raise PlanFileError(f"cannot write plan file {str(path)!r}: it is a folder")
+        raise PlanFileError(f"cannot write {what} {str(path)!r}: it is a folder")
     try:
+        if make_parents:
+            directory.mkdir(parents=True, exist_ok=True)
         fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
     except FileNotFoundError as err:
-        raise PlanFileError(f"cannot write plan file {str(path)!r}: folder {str(directory)!r} does not exist") from err
+        raise PlanFileError(f"cannot write {what} {str(path)!r}: folder {str(directory)!r} does not exist") from err
     except OSError as err:
-        raise PlanFileError(f"cannot write plan file {str(path)!r}: {err}") from err
+        raise PlanFileError(f"cannot write {what} {str(path)!r}: {err}") from err
     tmp = Path(tmp_name)
     try:
         with os.fdopen(fd, "wb") as f:
@@ -398,7 +414,7 @@ def _atomic_write(path: Path, write: Callable[[IO[bytes]], Any]) -> None:
         with contextlib.suppress(OSError):
             tmp.unlink()
         if isinstance(err, OSError):
-            raise PlanFileError(f"cannot write plan file {str(path)!r}: {err}") from err
+            raise PlanFileError(f"cannot write {what} {str(path)!r}: {err}") from err
         raise
 
 

@@ -113,11 +113,9 @@ class PlanOptions:
     def _validate(self) -> None:
         def positive(name: str, upper: float = math.inf, closed: bool = False) -> None:
             value = getattr(self, name)
-            try:
-                ok = value > 0 and (value <= upper if closed else value < upper)
-            except TypeError:
-                ok = False
-            if not ok or isinstance(value, bool) or (math.isnan(value) if isinstance(value, float) else False):
+            number = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+            ok = number and value > 0 and (value <= upper if closed else value < upper)
+            if not ok:
                 bound = f"(0, {upper}]" if closed else f"(0, {upper})"
                 raise InvalidOptionError(f"{name} = {value!r} is out of range; expected a number in {bound}")
 
@@ -137,8 +135,13 @@ class PlanOptions:
             value = getattr(self, name)
             if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
                 raise InvalidOptionError(f"{name} = {value!r} is out of range; expected a whole number ≥ 1")
-        if not (isinstance(self.null_space_gain, (int, float)) and 0.0 <= self.null_space_gain <= 1.0):
-            raise InvalidOptionError(f"null_space_gain = {self.null_space_gain!r} is out of range; expected [0, 1]")
+        for name in ("null_space_gain", "rejoin_overlap"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
+                raise InvalidOptionError(f"{name} = {value!r} is out of range; expected a number in [0, 1]")
+        for name in ("leave_path", "printed_j1"):
+            if not isinstance(getattr(self, name), bool):
+                raise InvalidOptionError(f"{name} = {getattr(self, name)!r} must be True or False")
 
 
 def plan(robot: Kinematics, q0: Any, goal: Any, mode: str = "default", **options: Any) -> Plan:
@@ -158,8 +161,10 @@ def plan(robot: Kinematics, q0: Any, goal: Any, mode: str = "default", **options
             default mode: ``max_joint_step`` (rad or m per iteration, 0.05),
             ``max_position_step`` (m, 0.02) and ``max_rotation_step`` (rad, 0.08) along the
             screw path, ``patience`` (iterations without progress before stopping, 40),
-            ``leave_path`` (head straight for the goal when the path is blocked, True),
-            ``null_space_gain`` (0.2), ``min_progress`` (relative error decrease that counts as
+            ``leave_path`` (when the path is blocked, track it backward from an IK goal
+            configuration and join the two passes, True), ``rejoin_overlap`` (how far, in s,
+            the backward pass runs past the block, 0.25), ``null_space_gain`` (0.2),
+            ``min_progress`` (relative decrease of the remaining distance that counts as
             progress, 1e-3), ``ik_restarts`` (random IK seeds when the path is blocked, 8).
 
     Returns:
@@ -241,12 +246,13 @@ class _Loop:
         # Best configuration: smallest error, position (m) and rotation (≈ rad/2) together.
         best = int(np.argmin(e_p + e_r))
         deviation = float(np.max(path_deviation(poses[:, :3, 3], poses[0], self.goal)))
-        for array in (path, poses, e_p, e_r):
+        goal = self.goal.copy()
+        for array in (path, poses, e_p, e_r, goal):
             array.setflags(write=False)
         return Plan(
             path=path,
             poses=poses,
-            goal=self.goal,
+            goal=goal,
             position_errors=e_p,
             rotation_errors=e_r,
             status=status,
@@ -320,8 +326,10 @@ class _DefaultLoop(_Loop):
     2. If it is blocked and ``leave_path`` is set: find a goal configuration inside the limits
        by inverse kinematics (seeded from where the forward pass stopped), track the same
        screw backward from it toward the start, and join the two passes where their
-       configurations are closest, by a straight line in joint space (always feasible in the
-       box of joint limits). The tip leaves the screw path only on that line.
+       configurations are closest: first a reconfiguration in the null space of the tip
+       position task (the tip stays on the path's position curve while the orientation
+       turns, :meth:`_reconfigure`), then a straight line in joint space for what is left
+       (always feasible in the box of joint limits). The tip leaves the path only there.
     """
 
     def __init__(self, robot: Kinematics, q0: np.ndarray, goal: np.ndarray, opts: PlanOptions) -> None:
@@ -378,16 +386,25 @@ class _DefaultLoop(_Loop):
             blocked_at_s=forward.s[-1],
             backward_blocked_at_s=backward.s[-1],
             joined_at_s=(forward.s[i], backward.s[j]),
-            joint_line_length=float(np.max(np.abs(backward.configs[j] - forward.configs[i]))),
+            join_gap_rad=float(np.max(np.abs(backward.configs[j] - forward.configs[i]))),
             reconfiguration_steps=held,
         )
-        if not self.within_tolerance(self.robot.fk(self.path[-1]), self.goal):  # pragma: no cover - IK tolerance
-            return "stalled", "the backward pass did not start at the goal"
+        if self.iterations > opts.max_iterations:  # the joint line is not tracking work: count it here
+            del self.path[1:], self.poses[:]
+            self._take(forward)
+            self.extra.update(left_path_at=None, joint_line_at=None, rejoined_path_at=None)
+            e_p, e_r = goal_errors(forward.poses[-1], self.goal)
+            return "max_iterations", (
+                f"the screw path was blocked at s = {forward.s[-1]:.2f} and joining it to a backward pass "
+                f"from the goal needs more than max_iterations = {opts.max_iterations} iterations "
+                f"({e_p[0]:.4g} m and {e_r[0]:.4g} from the goal)"
+            )
         return "converged", (
             f"reached the goal in {self.iterations} iterations; the screw path was blocked at "
             f"s = {forward.s[-1]:.2f} ({self._blocked_names(forward) or 'no progress'}), so it was also tracked "
-            f"backward from an inverse-kinematics goal configuration and the two passes were joined at "
-            f"s = {forward.s[i]:.2f} by a joint-space line of {self.extra['joint_line_length']:.3g} rad"
+            f"backward from an inverse-kinematics goal configuration; the two passes were joined at "
+            f"s = {forward.s[i]:.2f} by {held} reconfiguration steps that hold the tip on the path and a "
+            f"joint-space line of {self.extra['reconfiguration_left_rad']:.3g} rad"
         )
 
     @property
@@ -400,7 +417,7 @@ class _DefaultLoop(_Loop):
 
         The target advances from point k to k + 1 while the tip is within one pose step of
         it. Stops on reaching the last point within tolerance, on reaching ``s ≥ stop_s``
-        when the remaining distance has not dropped by ``min_progress`` for ``patience``
+        (when ``stop_s < 1``), when the remaining distance has not dropped by ``min_progress`` for ``patience``
         iterations ("blocked"), or on the iteration/time bounds.
         """
         opts = self.opts
@@ -584,9 +601,11 @@ def _closest_pair(forward: _Track, backward: _Track) -> tuple[int, int]:
     b_configs = np.asarray(backward.configs)
     f_configs = np.asarray(forward.configs)
     # For each candidate, the backward configuration whose s is nearest (bs reversed is sorted).
-    order = bs[::-1]
-    pos = np.clip(np.searchsorted(order, fs[candidates]), 0, len(order) - 1)
-    j = len(bs) - 1 - pos
+    order = bs[::-1]  # non-decreasing
+    right = np.clip(np.searchsorted(order, fs[candidates]), 0, len(order) - 1)
+    left = np.clip(right - 1, 0, len(order) - 1)
+    nearer = np.where(np.abs(order[left] - fs[candidates]) <= np.abs(order[right] - fs[candidates]), left, right)
+    j = len(bs) - 1 - nearer
     dist = np.max(np.abs(f_configs[candidates] - b_configs[j]), axis=1)
     best = int(np.argmin(dist))
     return int(candidates[best]), int(j[best])

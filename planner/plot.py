@@ -18,13 +18,13 @@ from __future__ import annotations
 
 import logging
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from planner.errors import InvalidOptionError, MissingExtraError
+from planner.io import atomic_write
 from planner.result import Plan
 
 logger = logging.getLogger(__name__)
@@ -206,15 +206,7 @@ def _targets(out: str | os.PathLike) -> dict[str, Path]:
 
 
 def _save(fig, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png", dir=path.parent)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, format="png")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write(path, lambda f: fig.savefig(f, format="png"), what="plot", make_parents=True)
 
 
 def save_plots(plan: Plan, robot: Any, out: str | os.PathLike) -> list[Path]:

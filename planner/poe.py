@@ -66,6 +66,7 @@ import numpy as np
 import numpy.typing as npt
 
 from planner.errors import InvalidConfigurationError, RobotError
+from planner.robot import JointSpace
 
 if TYPE_CHECKING:  # pragma: no cover
     from planner.robot import Robot
@@ -524,7 +525,7 @@ def urdf_joint_axes(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
 
 
 # ---------------------------------------------------------------------------- the POE robot
-class PoeRobot:
+class PoeRobot(JointSpace):
     """A serial chain with hand-coded POE kinematics and the kinematics interface of :class:`Robot`.
 
     ``fk``, ``jacobian``, ``fk_jacobian``, ``check_configuration``, ``neutral``,
@@ -691,51 +692,7 @@ class PoeRobot:
         out[rev] = np.cross(s.w[rev], s.v[rev]) / np.sum(s.w[rev] ** 2, axis=1)[:, None]
         return out
 
-    # ------------------------------------------------------------------ configurations
-    def check_configuration(self, q: npt.ArrayLike) -> np.ndarray:
-        """Return ``q`` as a float array of shape (n,), or raise InvalidConfigurationError."""
-        try:
-            arr = np.asarray(q, dtype=float)
-        except (TypeError, ValueError) as err:
-            raise InvalidConfigurationError(f"configuration {q!r} is not a list of numbers") from err
-        if arr.shape != (self.n,):
-            raise InvalidConfigurationError(
-                f"configuration has shape {arr.shape}; expected ({self.n},) for joints {', '.join(self.joint_names)}"
-            )
-        if not np.all(np.isfinite(arr)):
-            raise InvalidConfigurationError(f"configuration {arr.tolist()} has non-finite values")
-        return arr
-
-    def neutral(self) -> np.ndarray:
-        """The neutral configuration (zeros), clipped into the joint limits, shape (n,)."""
-        return np.clip(np.zeros(self.n), self.lower, self.upper)
-
-    def random_configuration(self, rng: np.random.Generator, margin: float = 0.0) -> np.ndarray:
-        """Uniform random configuration inside the limits shrunk by ``margin`` of each range.
-
-        Unlimited joints are drawn in [−π, π] (as :meth:`Robot.random_configuration`).
-
-        Args:
-            rng: the random generator.
-            margin: fraction (0 to <0.5) of each joint's range left out at each side.
-        """
-        lo = np.where(np.isfinite(self.lower), self.lower, -np.pi)
-        hi = np.where(np.isfinite(self.upper), self.upper, np.pi)
-        span = hi - lo
-        return rng.uniform(lo + margin * span, hi - margin * span)
-
-    def within_limits(self, q: npt.ArrayLike, tol: float = 1e-9) -> bool:
-        """True when every joint of ``q`` (n,) is inside its limits (with ``tol`` slack)."""
-        q = np.asarray(q, dtype=float)
-        return bool(np.all(q >= self.lower - tol) and np.all(q <= self.upper + tol))
-
     # ------------------------------------------------------------------ kinematics
-    def _q(self, q: npt.ArrayLike) -> np.ndarray:
-        arr = np.asarray(q, dtype=float)
-        if arr.shape != (self.n,) or not math.isfinite(arr.sum()):
-            return self.check_configuration(q)  # raises with the full message
-        return arr
-
     def fk(self, q: npt.ArrayLike) -> np.ndarray:
         """Pose of the tool in the base frame, (4, 4), metres (MLS eq. 3.3)."""
         return self._screws.prefixes(self._q(q))[-1] @ self.gst0

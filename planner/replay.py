@@ -52,7 +52,9 @@ import numpy as np
 import pinocchio as pin
 
 from planner.errors import InvalidOptionError, MissingExtraError, PlannerError
+from planner.io import atomic_write
 from planner.result import Plan
+from planner.robot import frame_id
 
 logger = logging.getLogger(__name__)
 
@@ -398,7 +400,7 @@ def scene_commands(
     # Joint placements oMi (world frame) for every frame.
     joints_used = sorted({g.parentJoint for g in visual.geometryObjects})
     placements = np.empty((len(configs), len(joints_used), 4, 4))
-    base_id = model.getFrameId(robot.base)
+    base_id = frame_id(model, robot.base)
     oMbase = None
     for k, q in enumerate(configs):
         pin.forwardKinematics(model, data, q)
@@ -611,18 +613,6 @@ def _encode_meshes(meshes: dict[str, dict[str, Any]], compress: bool) -> dict[st
     return out
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def save_html(
     plan: Plan,
     robot: Any,
@@ -695,7 +685,7 @@ def save_html(
             "camera": json.dumps(scene.camera),
         },
     )
-    _write_atomic(target, page)
+    atomic_write(target, lambda f: f.write(page.encode("utf-8")), what="replay page", make_parents=True)
     size = target.stat().st_size
     mesh_bytes = sum(len(m.get("data", "")) for m in encoded.values())
     logger.info(

@@ -12,7 +12,7 @@ __all__ = ["Plan", "STATUSES"]
 #: Every way a plan can end, with what it means.
 STATUSES: dict[str, str] = {
     "converged": "the tip reached the goal within both tolerances",
-    "max_iterations": "the iteration bound was reached before the goal",
+    "max_iterations": "the iteration bound (or the time bound) was reached before the goal",
     "joint_limit": "joints pinned at their limits block the path to the goal",
     "singular": "the Jacobian became singular (J Jᵀ not invertible) and no step could be taken",
     "stalled": "the error stopped decreasing: the goal is out of reach from here",
@@ -38,7 +38,8 @@ class Plan:
         elapsed: wall time of the planning loop, s.
         path_deviation: largest distance (m) from a tip position to the ideal screw path
             (nan when not computed).
-        progress: fraction s ∈ [0, 1] of the screw path reached.
+        progress: fraction s ∈ [0, 1] of the screw path the forward pass reached (default
+            mode; nan in report mode, which does not follow a precomputed path).
         blocked_joints: names of joints at a limit when the plan stopped on one.
         best_index: index into ``path`` of the configuration closest to the goal.
         extra: other diagnostics, by name.

@@ -19,6 +19,7 @@ Conventions:
 from __future__ import annotations
 
 import logging
+import math
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -31,7 +32,7 @@ from planner.errors import InvalidConfigurationError, RobotError
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["Robot", "example_names", "example_urdf_path", "DEFAULT_TIPS"]
+__all__ = ["Robot", "JointSpace", "example_names", "example_urdf_path", "frame_id", "DEFAULT_TIPS"]
 
 #: Tip frames used by :meth:`Robot.from_example` when no ``tip`` is given.
 DEFAULT_TIPS: dict[str, str] = {
@@ -130,7 +131,68 @@ def _find_chain(urdf, base: str, tip_link: str) -> _Chain:
     return _Chain(tuple(reversed(links)), tuple(reversed(joints)))
 
 
-class Robot:
+class JointSpace:
+    """Configuration helpers shared by every kinematics backend (:class:`Robot`, ``PoeRobot``).
+
+    Needs ``n``, ``joint_names``, ``lower`` and ``upper`` (rad or m, ±inf for unlimited joints).
+    """
+
+    n: int
+    joint_names: tuple[str, ...]
+    lower: np.ndarray
+    upper: np.ndarray
+
+    def check_configuration(self, q) -> np.ndarray:
+        """Return ``q`` as a float array of shape (n,), or raise InvalidConfigurationError."""
+        try:
+            arr = np.asarray(q, dtype=float)
+        except (TypeError, ValueError) as err:
+            raise InvalidConfigurationError(f"configuration {q!r} is not a list of numbers") from err
+        if arr.shape != (self.n,):
+            raise InvalidConfigurationError(
+                f"configuration has shape {arr.shape}; expected ({self.n},) for joints {', '.join(self.joint_names)}"
+            )
+        if not np.all(np.isfinite(arr)):
+            raise InvalidConfigurationError(f"configuration {arr.tolist()} has non-finite values")
+        return arr
+
+    def _q(self, q) -> np.ndarray:
+        """``q`` checked: a float (n,) finite array passes at once, anything else gets the full check."""
+        if isinstance(q, np.ndarray) and q.dtype == np.float64 and q.shape == (self.n,) and math.isfinite(q.sum()):
+            return q
+        return self.check_configuration(q)
+
+    def neutral(self) -> np.ndarray:
+        """The neutral configuration (zeros), clipped into the joint limits, shape (n,)."""
+        return np.clip(np.zeros(self.n), self.lower, self.upper)
+
+    def sampling_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The limits with unlimited (continuous) joints bounded to [−π, π], each (n,)."""
+        return (
+            np.where(np.isfinite(self.lower), self.lower, -np.pi),
+            np.where(np.isfinite(self.upper), self.upper, np.pi),
+        )
+
+    def random_configuration(self, rng: np.random.Generator, margin: float = 0.0) -> np.ndarray:
+        """Uniform random configuration inside the limits shrunk by ``margin`` of each range.
+
+        Continuous joints are drawn in [−π, π].
+
+        Args:
+            rng: the random generator.
+            margin: fraction (0 to <0.5) of each joint's range left out at each side.
+        """
+        lo, hi = self.sampling_bounds()
+        span = hi - lo
+        return rng.uniform(lo + margin * span, hi - margin * span)
+
+    def within_limits(self, q, tol: float = 1e-9) -> bool:
+        """True when every joint of ``q`` (n,) is inside its limits (with ``tol`` slack)."""
+        q = np.asarray(q, dtype=float)
+        return bool(np.all(q >= self.lower - tol) and np.all(q <= self.upper + tol))
+
+
+class Robot(JointSpace):
     """Kinematics of one serial chain of a URDF robot, backed by Pinocchio.
 
     Build it with :meth:`from_urdf` or :meth:`from_example`.
@@ -248,8 +310,8 @@ class Robot:
         self.lower.setflags(write=False)
         self.upper.setflags(write=False)
 
-        self.tip_frame_id = _frame_id(self.model, tip)
-        base_id = _frame_id(self.model, self.base)
+        self.tip_frame_id = frame_id(self.model, tip)
+        base_id = frame_id(self.model, self.base)
         pin.framesForwardKinematics(self.model, self.data, pin.neutral(self.model))
         oMbase = self.data.oMf[base_id].copy()
         # The base is above every planned joint, so its pose is constant.
@@ -317,39 +379,7 @@ class Robot:
         """Names of all Pinocchio frames of the reduced model."""
         return [f.name for f in self.model.frames]
 
-    def neutral(self) -> np.ndarray:
-        """The neutral configuration (zeros), clipped into the joint limits, shape (n,)."""
-        return np.clip(np.zeros(self.n), self.lower, self.upper)
-
-    def random_configuration(self, rng: np.random.Generator, margin: float = 0.0) -> np.ndarray:
-        """Uniform random configuration inside the limits shrunk by ``margin`` of each range.
-
-        Continuous joints are drawn in [−π, π].
-
-        Args:
-            rng: the random generator.
-            margin: fraction (0 to <0.5) of each joint's range left out at each side.
-        """
-        lo = np.where(np.isfinite(self.lower), self.lower, -np.pi)
-        hi = np.where(np.isfinite(self.upper), self.upper, np.pi)
-        span = hi - lo
-        return rng.uniform(lo + margin * span, hi - margin * span)
-
     # ------------------------------------------------------------------ kinematics
-    def check_configuration(self, q) -> np.ndarray:
-        """Return ``q`` as a float array of shape (n,), or raise InvalidConfigurationError."""
-        try:
-            arr = np.asarray(q, dtype=float)
-        except (TypeError, ValueError) as err:
-            raise InvalidConfigurationError(f"configuration {q!r} is not a list of numbers") from err
-        if arr.shape != (self.n,):
-            raise InvalidConfigurationError(
-                f"configuration has shape {arr.shape}; expected ({self.n},) for joints {', '.join(self.joint_names)}"
-            )
-        if not np.all(np.isfinite(arr)):
-            raise InvalidConfigurationError(f"configuration {arr.tolist()} has non-finite values")
-        return arr
-
     def to_pinocchio(self, q: np.ndarray) -> np.ndarray:
         """Pinocchio configuration vector (nq_pin,) of the reduced model for ``q`` (n,)."""
         if self._simple:
@@ -367,7 +397,7 @@ class Robot:
 
     def fk(self, q) -> np.ndarray:
         """Pose of the tip in the base frame, (4, 4) homogeneous matrix, metres."""
-        pin.forwardKinematics(self.model, self.data, self.to_pinocchio(np.asarray(q, dtype=float)))
+        pin.forwardKinematics(self.model, self.data, self.to_pinocchio(self._q(q)))
         return self._in_base(pin.updateFramePlacement(self.model, self.data, self.tip_frame_id)).homogeneous
 
     def jacobian(self, q) -> np.ndarray:
@@ -376,7 +406,7 @@ class Robot:
 
     def fk_jacobian(self, q) -> tuple[np.ndarray, np.ndarray]:
         """``(fk(q), jacobian(q))`` from one kinematics pass: (4, 4) and (6, n)."""
-        q_pin = self.to_pinocchio(np.asarray(q, dtype=float))
+        q_pin = self.to_pinocchio(self._q(q))
         pin.computeJointJacobians(self.model, self.data, q_pin)
         oMtip = pin.updateFramePlacement(self.model, self.data, self.tip_frame_id)
         # Pinocchio returns a flat (6,) array for a one-joint model.
@@ -388,17 +418,12 @@ class Robot:
     def _in_base(self, oMtip: pin.SE3) -> pin.SE3:
         return oMtip if self._baseMo is None else self._baseMo * oMtip
 
-    def within_limits(self, q, tol: float = 1e-9) -> bool:
-        """True when every joint of ``q`` (n,) is inside its limits (with ``tol`` slack)."""
-        q = np.asarray(q, dtype=float)
-        return bool(np.all(q >= self.lower - tol) and np.all(q <= self.upper + tol))
-
     def __repr__(self) -> str:
         """Short description: name, chain and joint count."""
         return f"Robot({self.name!r}, base={self.base!r}, tip={self.tip!r}, n={self.n})"
 
 
-def _frame_id(model: pin.Model, name: str) -> int:
+def frame_id(model: pin.Model, name: str) -> int:
     """Id of the frame called ``name``, preferring the link (BODY) frame when names repeat."""
     ids = [i for i, f in enumerate(model.frames) if f.name == name]
     if not ids:

@@ -236,20 +236,21 @@ def test_singular_start_default_mode(ur5, ref):
     assert np.linalg.matrix_rank(ref.fd_jacobian(ur5.fk, q0), tol=1e-6) == 5
     goal = ur5.fk(np.array([0.3, -0.4, 0.2, 0.5, 0.1, 0.3]))
     result = plan(ur5, q0, goal)
-    assert result.status in STATUSES
+    assert result.converged  # the damping lets it leave the singular start
     assert np.all(np.isfinite(result.path)) and np.all(np.isfinite(result.position_errors))
     assert np.all(np.isfinite(result.rotation_errors))
-    if result.converged:
-        e_p, e_r = _errors(ref, ur5.fk(result.path[-1]), goal)
-        assert e_p <= 1e-3 and e_r <= 1e-3
+    e_p, e_r = _errors(ref, ur5.fk(result.path[-1]), goal)
+    assert e_p <= 1e-3 and e_r <= 1e-3
 
 
 def test_singular_goal_default_mode(ur5):
     """Goal at the stretched-out (singular) pose, start nearby: no NaN, no crash."""
     q0 = np.array([0.1, -0.3, 0.4, 0.2, 0.3, 0.1])
-    result = plan(ur5, q0, ur5.fk(np.zeros(6)), max_iterations=600)
-    assert result.status in STATUSES
+    goal = ur5.fk(np.zeros(6))
+    result = plan(ur5, q0, goal, max_iterations=600)
+    assert result.converged
     assert np.all(np.isfinite(result.path))
+    assert np.linalg.norm(ur5.fk(result.path[-1])[:3, 3] - goal[:3, 3]) <= 1e-3
 
 
 def test_max_iterations(baxter_left):
@@ -327,6 +328,13 @@ def test_no_runtime_warning_with_continuous_joints(kinova):
         ({"max_iterations": 2.5}, r"max_iterations = 2\.5 is out of range"),
         ({"patience": True}, r"patience = True is out of range"),
         ({"null_space_gain": 1.5}, r"null_space_gain = 1\.5 is out of range"),
+        ({"null_space_gain": True}, r"null_space_gain = True is out of range"),
+        ({"rejoin_overlap": -5}, r"rejoin_overlap = -5 is out of range; expected a number in \[0, 1\]"),
+        ({"rejoin_overlap": 7.0}, r"rejoin_overlap = 7\.0 is out of range"),
+        ({"leave_path": "no"}, r"leave_path = 'no' must be True or False"),
+        ({"printed_j1": 1}, r"printed_j1 = 1 must be True or False"),
+        ({"tau": np.array([0.5])}, r"tau = array\(\[0\.5\]\) is out of range"),
+        ({"min_progress": 0.0}, r"min_progress = 0\.0 is out of range"),
         ({"step_size": 0.1}, r"unknown option\(s\) step_size; options are: .*max_joint_step"),
     ],
 )
@@ -388,7 +396,7 @@ def test_blocked_path_leaves_it_and_converges(baxter_left, ref):
     cosines = line @ line[0] / (np.linalg.norm(line, axis=1) * np.linalg.norm(line[0]))
     np.testing.assert_allclose(cosines, 1.0, atol=1e-9)
     np.testing.assert_allclose(
-        np.max(np.abs(result.path[rejoined] - result.path[left])), result.extra["joint_line_length"], rtol=1e-12
+        np.max(np.abs(result.path[rejoined] - result.path[left])), result.extra["join_gap_rad"], rtol=1e-12
     )
     left_rad = np.max(np.abs(result.path[rejoined] - result.path[line_at]))
     np.testing.assert_allclose(left_rad, result.extra["reconfiguration_left_rad"], rtol=1e-9)
@@ -404,8 +412,24 @@ def test_blocked_path_leaves_it_and_converges(baxter_left, ref):
 def test_leave_path_false_stops_instead(baxter_left):
     goal = baxter_left.fk(np.array([0, 0, 0, -1.0, 0, 0, 0]))
     result = plan(baxter_left, np.zeros(7), goal, leave_path=False)
-    assert not result.converged and result.status in STATUSES
-    assert result.extra["left_path_at"] is None
+    assert result.status == "joint_limit" and result.blocked_joints == ("left_e1",)
+    assert 0 < result.progress < 1 and "left_e1" in result.message
+    # the joint named is at its limit at the end, and no path was joined
+    assert result.path[-1][3] == pytest.approx(baxter_left.lower[3], abs=1e-9)
+    assert "joined" not in result.message and result.extra.get("rejoined_path_at") is None
+
+
+def test_max_iterations_bounds_a_joined_plan(baxter_left):
+    """The join of a blocked path counts against max_iterations too: no plan is longer."""
+    goal = baxter_left.fk(np.array([0, 0, 0, -1.0, 0, 0, 0]))
+    full = plan(baxter_left, np.zeros(7), goal)
+    assert full.converged and full.extra["left_path_at"] is not None
+    for bound in (full.iterations - 1, 60, full.iterations + 40):
+        result = plan(baxter_left, np.zeros(7), goal, max_iterations=bound)
+        assert result.iterations <= bound and result.path.shape[0] == result.poses.shape[0]
+        assert result.status in ("converged", "max_iterations")
+        if result.status == "max_iterations":
+            assert f"max_iterations = {bound}" in result.message or f"iteration bound of {bound}" in result.message
 
 
 # ---------------------------------------------------------------------------------------

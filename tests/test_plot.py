@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 
 import numpy as np
@@ -106,6 +107,9 @@ def test_folder_output_and_errors(baxter, baxter_plan, tmp_path, monkeypatch):
     files = plot.save_plots(baxter_plan, None, tmp_path / "figs")
     assert [p.name for p in files] == ["path.png", "joints.png", "errors.png"]
     assert all(p.parent == tmp_path / "figs" and p.stat().st_size > 10_000 for p in files)
+    umask = os.umask(0o022)
+    os.umask(umask)
+    assert all((p.stat().st_mode & 0o777) == 0o666 & ~umask for p in files)
     with pytest.raises(InvalidOptionError, match=r"'.*out\.jpg' must be a \.png file name or a folder"):
         plot.save_plots(baxter_plan, baxter, tmp_path / "out.jpg")
     with pytest.raises(InvalidOptionError, match="must be a planner.result.Plan"):

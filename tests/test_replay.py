@@ -232,6 +232,9 @@ def test_html_uncompressed_option(two_link, two_link_plan, tmp_path):
     anim = next(c for c in commands if c["type"] == "set_animation")
     assert anim["options"]["play"] is False
     assert info.meshes == 0 and info.size_bytes < 1.2e6
+    umask = os.umask(0o022)
+    os.umask(umask)
+    assert (info.path.stat().st_mode & 0o777) == 0o666 & ~umask  # shareable, like any new file
 
 
 def test_save_html_errors(baxter, baxter_plan, two_link, two_link_plan, tmp_path, monkeypatch):

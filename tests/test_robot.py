@@ -292,3 +292,15 @@ def test_errors_are_planner_errors():
         Robot.from_example("no_such_bot")
     with pytest.raises(PlannerError):
         Robot.from_example("baxter").check_configuration([0.0])
+
+
+def test_kinematics_reject_bad_configurations(baxter_left):
+    """fk, jacobian and fk_jacobian check q like plan() does: the library's own error, not
+    Pinocchio's C++ message, and never a silent NaN pose."""
+    for call in (baxter_left.fk, baxter_left.jacobian, baxter_left.fk_jacobian):
+        with pytest.raises(InvalidConfigurationError, match=r"shape \(3,\); expected \(7,\)"):
+            call([0.0] * 3)
+        with pytest.raises(InvalidConfigurationError, match="non-finite"):
+            call([np.nan] * 7)
+        with pytest.raises(InvalidConfigurationError, match="not a list of numbers"):
+            call("abc")
