@@ -249,7 +249,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="start configuration: n numbers (rad or m, joint order of 'planner info'), 'neutral' "
         "(default: zeros clipped into the limits) or 'random' (see --seed)",
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of --q0 random (default 0)")
+    p.add_argument("--seed", type=_seed, default=0, help="seed of --q0 random, a whole number >= 0 (default 0)")
     goal = p.add_mutually_exclusive_group(required=True)
     goal.add_argument(
         "--goal",
@@ -421,6 +421,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
     if args.out is not None:
         pio.check_plan_path(args.out)  # fail before planning
+    _check_visualization(args)
     goal = _goal(args)
     robot = _load_robot(args)
     q0 = _start_configuration(args, robot)
@@ -440,6 +441,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 def _cmd_replay(args: argparse.Namespace) -> int:
     from planner import io as pio
 
+    _check_visualization(args)
     result, spec = pio.load_plan(args.plan_file)
     robot = pio.robot_from_spec(spec) if spec is not None else None
     if robot is None and (args.html or args.live):
@@ -451,6 +453,31 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     _print_validation(result, robot)
     _visualize(args, result, robot)
     return EXIT_OK
+
+
+def _seed(text: str) -> int:
+    """Argparse type of --seed: a whole number >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number >= 0")
+    return value
+
+
+def _check_visualization(args: argparse.Namespace) -> None:
+    """Reject bad --html / --plot / --fps before any planning or writing."""
+    if not (math.isfinite(args.fps) and args.fps > 0):
+        raise UsageError(f"--fps {args.fps!r}: expected a positive number of frames per second")
+    if args.html:
+        from planner.replay import check_html_path
+
+        check_html_path(args.html)
+    if args.plot:
+        from planner.plot import output_paths
+
+        output_paths(args.plot)
 
 
 def _visualize(args: argparse.Namespace, result: Any, robot: Any) -> None:
@@ -612,6 +639,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         _error("interrupted")
         return EXIT_INTERRUPTED
+    except BrokenPipeError:  # e.g. `planner robots | head`: the reader left; nothing to say
+        with contextlib.suppress(OSError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
     except UsageError as err:
         _error(str(err))
         return EXIT_BAD_INPUT

@@ -196,7 +196,8 @@ def errors_figure(plan: Plan):
     return fig
 
 
-def _targets(out: str | os.PathLike) -> dict[str, Path]:
+def output_paths(out: str | os.PathLike) -> dict[str, Path]:
+    """The PNG file of each figure for ``out`` (a ``.png`` name stem or a folder), by figure name."""
     out = Path(out)
     if out.suffix.lower() == ".png":
         return {name: out.with_name(f"{out.stem}_{name}.png") for name in FIGURES}
@@ -227,7 +228,7 @@ def save_plots(plan: Plan, robot: Any, out: str | os.PathLike) -> list[Path]:
         InvalidOptionError: ``out`` is neither a .png name nor a folder, or the plan is empty.
     """
     _check_plan(plan)
-    targets = _targets(out)
+    targets = output_paths(out)
     makers = {
         "path": lambda: path_figure(plan),
         "joints": lambda: joints_figure(plan, robot),

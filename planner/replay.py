@@ -613,6 +613,14 @@ def _encode_meshes(meshes: dict[str, dict[str, Any]], compress: bool) -> dict[st
     return out
 
 
+def check_html_path(path: str | os.PathLike) -> Path:
+    """``path`` as a Path if it names an .html/.htm file, else InvalidOptionError."""
+    target = Path(path)
+    if target.suffix.lower() not in (".html", ".htm"):
+        raise InvalidOptionError(f"replay file {str(target)!r} must end in .html or .htm")
+    return target
+
+
 def save_html(
     plan: Plan,
     robot: Any,
@@ -652,8 +660,7 @@ def save_html(
     """
     dist = _meshcat_dist()
     target = Path(path)
-    if target.suffix.lower() not in (".html", ".htm"):
-        raise InvalidOptionError(f"replay file {str(target)!r} must end in .html or .htm")
+    check_html_path(target)
     started = time.perf_counter()
     scene = scene_commands(plan, robot, fps=fps, max_frames=max_frames, autoplay=autoplay)
     viewer_js = (dist / "main.min.js").read_text(encoding="utf-8")

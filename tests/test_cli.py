@@ -458,8 +458,12 @@ def fake_viz(monkeypatch):
         calls.append(("plot", plan, robot, out))
         return [Path(out) / "path.png"]
 
-    monkeypatch.setitem(sys.modules, "planner.replay", types.SimpleNamespace(save_html=save_html, show=show))
-    monkeypatch.setitem(sys.modules, "planner.plot", types.SimpleNamespace(save_plots=save_plots))
+    monkeypatch.setitem(
+        sys.modules, "planner.replay", types.SimpleNamespace(save_html=save_html, show=show, check_html_path=Path)
+    )
+    monkeypatch.setitem(
+        sys.modules, "planner.plot", types.SimpleNamespace(save_plots=save_plots, output_paths=lambda out: {})
+    )
     return calls
 
 
@@ -492,7 +496,9 @@ def test_missing_extra_is_a_one_line_error(saved_plan, capsys, monkeypatch):
     def missing(*args, **kwargs):
         raise MissingExtraError("the MeshCat replay needs the meshcat package: pip install 'sclerp-planner[viz]'")
 
-    monkeypatch.setitem(sys.modules, "planner.replay", types.SimpleNamespace(save_html=missing, show=missing))
+    monkeypatch.setitem(
+        sys.modules, "planner.replay", types.SimpleNamespace(save_html=missing, show=missing, check_html_path=Path)
+    )
     path, _ = saved_plan
     code, _, err = run(capsys, "replay", path, "--html", path.with_suffix(".html"))
     assert code == 2
@@ -606,3 +612,36 @@ def test_python_dash_m_plans_and_writes(baxter, tmp_path):
     loaded, spec = pio.load_plan(out_file)
     np.testing.assert_array_equal(loaded.path[0], NEG_Q0)
     assert spec["example"] == "baxter"
+
+
+def test_visualization_arguments_checked_before_planning(tmp_path, capsys):
+    """A bad --html, --plot or --fps fails at once: exit 2, one line, and no plan file written."""
+    out_file = tmp_path / "plan.json"
+    base = ["plan", "--robot", "baxter", "--q0", words(Q0), "--goal", "0.7,0.6,0.0,1,0,0,0", "--out", out_file]
+    for extra, message in (
+        (["--html", tmp_path / "x.txt"], "must end in .html or .htm"),
+        (["--plot", tmp_path / "x.jpg"], "must be a .png file name or a folder"),
+        (["--fps", "0"], "--fps 0.0: expected a positive number"),
+    ):
+        code, _, err = run(capsys, *base, *extra)
+        assert code == 2
+        assert_one_line_error(err, message)
+        assert not out_file.exists()
+
+
+def test_seed_must_be_a_whole_number(capsys):
+    code, _, err = run(capsys, "plan", "--robot", "baxter", "--q0", "random", "--seed", "-1", "--goal", "0,0,1,1,0,0,0")
+    assert code == 2
+    assert_one_line_error(err, "--seed", "'-1' is not a whole number >= 0")
+
+
+def test_broken_pipe_is_quiet():
+    """`planner robots | head -1`: the reader closes the pipe early; no error line, exit 0."""
+    import subprocess
+
+    cmd = [sys.executable, "-m", "planner.cli", "robots"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # the reader leaves before anything is written: the write gets EPIPE
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0
+    assert b"error" not in err
