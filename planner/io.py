@@ -492,7 +492,13 @@ def load_plan(path: str | os.PathLike) -> tuple[Plan, dict[str, Any] | None]:
         return _load_csv(path)
     except PlanFileError:
         raise
-    except (OSError, ValueError, KeyError, TypeError, IndexError, EOFError, zipfile.BadZipFile, zlib.error) as err:
+    except KeyError as err:
+        raise PlanFileError(f"plan file {str(path)!r} has no field {err.args[0]!r}: it is incomplete") from err
+    except (zipfile.BadZipFile, EOFError) as err:
+        raise PlanFileError(f"cannot read plan file {str(path)!r}: not an npz (zip) file ({err})") from err
+    except (OSError, ValueError, TypeError, IndexError, zlib.error) as err:
+        if fmt == ".npz" and "pickled" in str(err):
+            raise PlanFileError(f"cannot read plan file {str(path)!r}: not an npz file written by planner") from err
         raise PlanFileError(f"cannot read plan file {str(path)!r}: {type(err).__name__}: {err}") from err
 
 

@@ -485,3 +485,14 @@ def test_load_goal_errors(tmp_path):
     (tmp_path / "five.txt").write_text("1 2 3 4 5")
     with pytest.raises(InvalidPoseError, match="5 numbers"):
         pio.load_goal(tmp_path / "five.txt")
+
+
+def test_incomplete_or_foreign_files_name_the_problem(tmp_path):
+    incomplete = tmp_path / "p.json"
+    incomplete.write_text(json.dumps({"format": pio.FORMAT_NAME, "version": pio.FORMAT_VERSION}))
+    with pytest.raises(PlanFileError, match=r"has no field 'path': it is incomplete"):
+        pio.load_plan(incomplete)
+    garbage = tmp_path / "g.npz"
+    garbage.write_bytes(bytes(range(256)) * 8)
+    with pytest.raises(PlanFileError, match=r"cannot read plan file .*g\.npz"):
+        pio.load_plan(garbage)
