@@ -124,6 +124,8 @@ class MethodResult:
     largest_joint_step: float
     deviation_median_mm: float
     deviation_max_mm: float
+    deviation_quartiles_mm: tuple[float, float, float]
+    within_5mm: float
     median_success_time_ms: float
     median_failure_time_ms: float
     failure_success_time_ratio: float
@@ -245,6 +247,10 @@ def summarize(arm: str, method: str, per_case: list[CaseResult], fk_jacobian_us:
         largest_joint_step=max(r.max_joint_step for r in per_case),
         deviation_median_mm=_median(deviations),
         deviation_max_mm=max(deviations) if deviations else math.nan,
+        deviation_quartiles_mm=tuple(float(v) for v in np.percentile(deviations, [25, 50, 75]))
+        if deviations
+        else (math.nan,) * 3,
+        within_5mm=float(np.mean(np.array(deviations) <= 5.0)) if deviations else math.nan,
         median_success_time_ms=t_ok,
         median_failure_time_ms=t_fail,
         failure_success_time_ratio=t_fail / t_ok if ok and failed else math.nan,
@@ -399,6 +405,11 @@ def format_table(bench: BenchmarkResult) -> str:
     for r in bench.results:
         failed = ", ".join(f"{k} {v}" for k, v in r.failure_statuses.items()) or "none"
         lines.append(f"  {r.arm:<7} {r.method:<8} {failed}")
+    lines.append("")
+    lines.append("screw-path deviation of successful plans, mm: 25th / 50th / 75th percentile, share within 5 mm:")
+    for r in bench.results:
+        q1, q2, q3 = r.deviation_quartiles_mm
+        lines.append(f"  {r.arm:<7} {r.method:<8} {q1:8.2f} {q2:8.2f} {q3:8.2f}   {100 * r.within_5mm:5.1f} %")
     by = {(r.arm, r.method): r for r in bench.results}
     ratios = []
     for arm in bench.settings["arms"]:
