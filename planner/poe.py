@@ -65,7 +65,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
-from planner.errors import InvalidConfigurationError, RobotError
+from planner.dualquat import check_transform
+from planner.errors import InvalidConfigurationError, InvalidPoseError, RobotError
 from planner.robot import JointSpace
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -153,21 +154,11 @@ def _vector(x: npt.ArrayLike, n: int, what: str) -> np.ndarray:
 
 
 def _pose(T: npt.ArrayLike, what: str) -> np.ndarray:
+    """``T`` checked as a rigid transform (:func:`planner.dualquat.check_transform`), as a RobotError."""
     try:
-        arr = np.asarray(T, dtype=float)
-    except (TypeError, ValueError) as err:
-        raise RobotError(f"{what} is not a (4, 4) array of numbers: {T!r}") from err
-    if arr.shape != (4, 4):
-        raise RobotError(f"{what} has shape {arr.shape}; expected (4, 4)")
-    if not np.all(np.isfinite(arr)):
-        raise RobotError(f"{what} has non-finite values")
-    R = arr[:3, :3]
-    rigid = np.allclose(R.T @ R, np.eye(3), atol=1e-6) and np.linalg.det(R) > 0
-    if not (rigid and np.allclose(arr[3], [0, 0, 0, 1])):
-        raise RobotError(
-            f"{what} is not a rigid transform (orthonormal rotation, last row [0, 0, 0, 1]): {arr.tolist()}"
-        )
-    return arr
+        return check_transform(T)
+    except InvalidPoseError as err:
+        raise RobotError(f"{what} is not a rigid transform: {err}") from err
 
 
 def _joint_type(jtype: object, i: int) -> str:

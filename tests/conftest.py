@@ -48,6 +48,44 @@ def kinova() -> Robot:
     return Robot.from_example("kinova")
 
 
+SMALL_ARM_URDF = """<?xml version="1.0"?>
+<robot name="small_arm">
+  <link name="base"/>
+  <link name="l1"/>
+  <link name="l2"/>
+  <link name="l3"/>
+  <link name="tool"/>
+  <joint name="j1" type="revolute">
+    <parent link="base"/><child link="l1"/>
+    <origin xyz="0 0 0.1" rpy="0 0 0"/><axis xyz="0 0 1"/>
+    <limit lower="-2" upper="2" effort="1" velocity="1"/>
+  </joint>
+  <joint name="j2" type="revolute">
+    <parent link="l1"/><child link="l2"/>
+    <origin xyz="0 0 0.2" rpy="0 0 0"/><axis xyz="0 1 0"/>
+    <limit lower="-1.5" upper="1.5" effort="1" velocity="1"/>
+  </joint>
+  <joint name="j3" type="prismatic">
+    <parent link="l2"/><child link="l3"/>
+    <origin xyz="0.3 0 0" rpy="0 0 0"/><axis xyz="1 0 0"/>
+    <limit lower="0" upper="0.2" effort="1" velocity="1"/>
+  </joint>
+  <joint name="tool_joint" type="fixed">
+    <parent link="l3"/><child link="tool"/>
+    <origin xyz="0.05 0 0" rpy="0 0 0"/>
+  </joint>
+</robot>
+"""
+
+
+@pytest.fixture
+def small_arm_urdf(tmp_path):
+    """A 3-joint arm (revolute, revolute, prismatic) written to a file; its path."""
+    path = tmp_path / "small_arm.urdf"
+    path.write_text(SMALL_ARM_URDF)
+    return path
+
+
 @functools.cache
 def _yourdfpy_urdf(path: str):
     import yourdfpy

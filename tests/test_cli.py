@@ -23,34 +23,6 @@ from planner.plan import plan as run_plan
 Q0 = np.array([0.2, -0.5, 0.1, 1.2, 0.1, 0.8, 0.1])  # Baxter left arm, well inside the limits
 NEG_Q0 = np.array([-0.1, -0.5, 0.1, 1.2, 0.1, 0.8, 0.1])  # negative first
 
-SMALL_ARM_URDF = """<?xml version="1.0"?>
-<robot name="small_arm">
-  <link name="base"/>
-  <link name="l1"/>
-  <link name="l2"/>
-  <link name="l3"/>
-  <link name="tool"/>
-  <joint name="j1" type="revolute">
-    <parent link="base"/><child link="l1"/>
-    <origin xyz="0 0 0.1" rpy="0 0 0"/><axis xyz="0 0 1"/>
-    <limit lower="-2" upper="2" effort="1" velocity="1"/>
-  </joint>
-  <joint name="j2" type="revolute">
-    <parent link="l1"/><child link="l2"/>
-    <origin xyz="0 0 0.2" rpy="0 0 0"/><axis xyz="0 1 0"/>
-    <limit lower="-1.5" upper="1.5" effort="1" velocity="1"/>
-  </joint>
-  <joint name="j3" type="prismatic">
-    <parent link="l2"/><child link="l3"/>
-    <origin xyz="0.3 0 0" rpy="0 0 0"/><axis xyz="1 0 0"/>
-    <limit lower="0" upper="0.2" effort="1" velocity="1"/>
-  </joint>
-  <joint name="tool_joint" type="fixed">
-    <parent link="l3"/><child link="tool"/>
-    <origin xyz="0.05 0 0" rpy="0 0 0"/>
-  </joint>
-</robot>
-"""
 _EXAMPLES: dict = {}
 
 
@@ -272,9 +244,8 @@ def test_unreachable_goal_exit_1_and_file_records_it(baxter, tmp_path, capsys):
     assert f"status           : {loaded.status}" in out
 
 
-def test_urdf_robot(tmp_path, capsys):
-    urdf = tmp_path / "arm.urdf"
-    urdf.write_text(SMALL_ARM_URDF)
+def test_urdf_robot(tmp_path, small_arm_urdf, capsys):
+    urdf = small_arm_urdf
     robot = Robot.from_urdf(urdf, tip="tool")
     q0 = np.array([0.2, 0.3, 0.05])
     goal = robot.fk(np.array([0.25, 0.35, 0.07]))

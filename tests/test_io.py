@@ -6,7 +6,6 @@ import csv
 import json
 import math
 import os
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -15,41 +14,6 @@ import pytest
 from planner import InvalidPoseError, PlanFileError, PlannerError, Robot, RobotError
 from planner import io as pio
 from planner.result import Plan
-
-SMALL_ARM_URDF = """<?xml version="1.0"?>
-<robot name="small_arm">
-  <link name="base"/>
-  <link name="l1"/>
-  <link name="l2"/>
-  <link name="l3"/>
-  <link name="tool"/>
-  <joint name="j1" type="revolute">
-    <parent link="base"/><child link="l1"/>
-    <origin xyz="0 0 0.1" rpy="0 0 0"/><axis xyz="0 0 1"/>
-    <limit lower="-2" upper="2" effort="1" velocity="1"/>
-  </joint>
-  <joint name="j2" type="revolute">
-    <parent link="l1"/><child link="l2"/>
-    <origin xyz="0 0 0.2" rpy="0 0 0"/><axis xyz="0 1 0"/>
-    <limit lower="-1.5" upper="1.5" effort="1" velocity="1"/>
-  </joint>
-  <joint name="j3" type="prismatic">
-    <parent link="l2"/><child link="l3"/>
-    <origin xyz="0.3 0 0" rpy="0 0 0"/><axis xyz="1 0 0"/>
-    <limit lower="0" upper="0.2" effort="1" velocity="1"/>
-  </joint>
-  <joint name="tool_joint" type="fixed">
-    <parent link="l3"/><child link="tool"/>
-    <origin xyz="0.05 0 0" rpy="0 0 0"/>
-  </joint>
-</robot>
-"""
-
-
-def write_small_arm(folder: Path) -> Path:
-    path = folder / "small_arm.urdf"
-    path.write_text(SMALL_ARM_URDF)
-    return path
 
 
 @pytest.fixture(scope="module")
@@ -364,8 +328,8 @@ def test_robot_spec_example(baxter):
         np.testing.assert_allclose(rebuilt.fk(q), baxter.fk(q), atol=1e-14)
 
 
-def test_robot_spec_urdf_with_subset_and_locked(tmp_path):
-    urdf = write_small_arm(tmp_path)
+def test_robot_spec_urdf_with_subset_and_locked(small_arm_urdf):
+    urdf = small_arm_urdf
     robot = Robot.from_urdf(urdf, tip="tool", joints=["j1", "j3"], locked={"j2": 0.4})
     spec = pio.robot_spec(robot)
     assert spec["example"] is None and spec["urdf"] == str(urdf.resolve())

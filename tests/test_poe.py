@@ -364,7 +364,7 @@ def test_inconsistent_types_and_poses_are_rejected():
         joint_twist([0, 0, 1], None, "revolute")
     with pytest.raises(RobotError, match="gst0 is not a rigid transform"):
         PoeRobot([[1, 0, 0, 0, 0, 0]], 2 * np.eye(4))
-    with pytest.raises(RobotError, match=r"gst0 has shape \(3, 3\)"):
+    with pytest.raises(RobotError, match=r"gst0 is not a rigid transform: pose has shape \(3, 3\)"):
         PoeRobot([[1, 0, 0, 0, 0, 0]], np.eye(3))
     with pytest.raises(RobotError, match="lower limit above upper limit for joints \\['joint1'\\]"):
         PoeRobot([[1, 0, 0, 0, 0, 0]], np.eye(4), lower=[1.0], upper=[0.0])
