@@ -291,9 +291,10 @@ class _ReportLoop(_Loop):
                 dq = report_step(J, gamma, gamma_next, opts.beta, opts.printed_j1)  # Step 5
             except (SingularJacobianError, np.linalg.LinAlgError) as err:
                 return "singular", f"singular Jacobian at iteration {iteration}: {err}"
-            if not np.all(np.isfinite(dq)):
+            q_next = self.path[-1] + dq
+            if not math.isfinite(float(q_next.sum())):  # a NaN step, or one that overflows
                 return "numerical_failure", f"non-finite joint step at iteration {iteration}"
-            self.path.append(self.path[-1] + dq)
+            self.path.append(q_next)
             gamma_prev = gamma
         e_p, e_r = goal_errors(self.poses[-1], self.goal)
         return "max_iterations", (
