@@ -191,45 +191,50 @@ def limited_step(
     Returns:
         A :class:`StepResult`.
     """
-    n = J.shape[1]
-    rows = J.shape[0]
+    rows, n = J.shape
     eps2 = singular_threshold * singular_threshold
     lam_max2 = max_damping * max_damping
-    free = np.ones(n, dtype=bool)
+    free = None  # None: every joint free (the common case, kept cheap); else a bool mask
     fixed = np.zeros(n)  # steps of the clamped joints, zero elsewhere
-    dq = fixed
-    sigma_min = 0.0
+    z = null_velocity
     for _ in range(n):
-        all_free = bool(free.all())
-        Jf = J if all_free else J * free  # clamped joints' columns zeroed
-        rhs = twist if all_free else twist - J @ fixed
-        z = None if null_velocity is None else (null_velocity if all_free else null_velocity * free)
-        if z is not None:
-            rhs = rhs - Jf @ z
-        m = n if all_free else int(free.sum())
+        if free is None:
+            Jf, m = J, n
+            rhs = twist if z is None else twist - J @ z
+        else:
+            Jf, m = J * free, int(free.sum())  # clamped joints' columns zeroed
+            z = None if null_velocity is None else null_velocity * free
+            rhs = twist - J @ fixed if z is None else twist - J @ fixed - Jf @ z
         if m >= rows:
             # Jfᵀ(Jf Jfᵀ + λ²I)⁻¹ from the eigen-decomposition of Jf Jfᵀ (eigenvalues σ_i²).
             e, V = np.linalg.eigh(Jf @ Jf.T)
         else:
             # Fewer free joints than task rows: (JmᵀJm + λ²I)⁻¹Jmᵀ on the m free columns.
-            Jm = J[:, free]
+            Jm = J if free is None else J[:, free]
             e, V = np.linalg.eigh(Jm.T @ Jm)
         sigma2 = max(float(e[0]), 0.0)
-        sigma_min = math.sqrt(sigma2)
         lam2 = (1.0 - sigma2 / eps2) * lam_max2 if sigma2 < eps2 else 0.0
         if m >= rows:
             x = Jf.T @ (V @ ((V.T @ rhs) / (e + lam2)))
         else:
-            x = np.zeros(n)
-            x[free] = V @ ((V.T @ (Jm.T @ rhs)) / (e + lam2))
+            x_free = V @ ((V.T @ (Jm.T @ rhs)) / (e + lam2))
+            if free is None:
+                x = x_free
+            else:
+                x = np.zeros(n)
+                x[free] = x_free
         if z is not None:
             x += z
-        if not all_free:
+        if free is None:
+            if (x <= room_high).all() and (x >= room_low).all():
+                dq = x
+                break
+            free = np.ones(n, dtype=bool)
+            over = np.maximum(x - room_high, room_low - x)
+        else:
             x[~free] = fixed[~free]
+            over = np.where(free, np.maximum(x - room_high, room_low - x), -np.inf)
         dq = x
-        over = np.maximum(x - room_high, room_low - x)
-        if not all_free:
-            over[~free] = -np.inf
         worst = int(np.argmax(over))
         if over[worst] <= 0.0:
             break
@@ -242,4 +247,5 @@ def limited_step(
     dq = np.minimum(np.maximum(dq, room_low), room_high)
     largest = float(np.abs(dq).max())
     scale = 1.0 if largest <= max_joint_step else max_joint_step / largest
-    return StepResult(dq * scale if scale < 1.0 else dq, ~free, sigma_min, scale)
+    saturated = np.zeros(n, dtype=bool) if free is None else ~free
+    return StepResult(dq * scale if scale < 1.0 else dq, saturated, math.sqrt(sigma2), scale)
