@@ -470,14 +470,17 @@ def _check_visualization(args: argparse.Namespace) -> None:
     """Reject bad --html / --plot / --fps before any planning or writing."""
     if not (math.isfinite(args.fps) and args.fps > 0):
         raise UsageError(f"--fps {args.fps!r}: expected a positive number of frames per second")
-    if args.html:
-        from planner.replay import check_html_path
+    if args.html or args.live:
+        from planner import replay
 
-        check_html_path(args.html)
+        replay.check_extra()
+        if args.html:
+            replay.check_html_path(args.html)
     if args.plot:
-        from planner.plot import output_paths
+        from planner import plot
 
-        output_paths(args.plot)
+        plot.check_extra()
+        plot.output_paths(args.plot)
 
 
 def _visualize(args: argparse.Namespace, result: Any, robot: Any) -> None:

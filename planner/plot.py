@@ -16,6 +16,7 @@ global backend change). Needs the ``[plot]`` extra (``pip install 'sclerp-planne
 
 from __future__ import annotations
 
+import importlib.util
 import logging
 import os
 from pathlib import Path
@@ -38,6 +39,12 @@ _PLOT_HINT = "pip install 'sclerp-planner[plot]'"
 _PATH_COLOR = "#ff7f0e"
 _SCREW_COLOR = "#2ca02c"
 _AXIS_COLORS = ("#d62728", "#2ca02c", "#1f77b4")  # x red, y green, z blue
+
+
+def check_extra() -> None:
+    """Raise MissingExtraError now (naming the ``[plot]`` extra) if matplotlib is not installed."""
+    if importlib.util.find_spec("matplotlib") is None:
+        raise MissingExtraError(f"plots need matplotlib: {_PLOT_HINT}")
 
 
 def _figure(width: float, height: float):

@@ -613,6 +613,11 @@ def _encode_meshes(meshes: dict[str, dict[str, Any]], compress: bool) -> dict[st
     return out
 
 
+def check_extra() -> None:
+    """Raise MissingExtraError now (naming the ``[viz]`` extra) if meshcat is not installed."""
+    _meshcat_dist()
+
+
 def check_html_path(path: str | os.PathLike) -> Path:
     """``path`` as a Path if it names an .html/.htm file, else InvalidOptionError."""
     target = Path(path)

@@ -128,14 +128,33 @@ def test_number_list_values():
 def test_plan_round_trip(baxter, tmp_path, capsys, suffix):
     goal = nearby_goal(baxter, Q0, (0.05, -0.03, 0.02))
     out_file = tmp_path / f"plan{suffix}"
-    code, out, err = run(capsys, "plan", "--robot", "baxter", "--tip", "left_gripper", "--q0", words(Q0),
-                         "--goal", words(goal), "--out", out_file)
+    code, out, err = run(
+        capsys,
+        "plan",
+        "--robot",
+        "baxter",
+        "--tip",
+        "left_gripper",
+        "--q0",
+        words(Q0),
+        "--goal",
+        words(goal),
+        "--out",
+        out_file,
+    )
     assert code == cli.EXIT_OK, err
     assert err == ""
     assert f"plan written to  : {out_file}" in out
     loaded, spec = pio.load_plan(out_file)
-    assert spec == {"example": "baxter", "urdf": None, "tip": "left_gripper", "base": "base",
-                    "joints": list(baxter.joint_names), "locked": dict(baxter.locked), "package_dirs": []}
+    assert spec == {
+        "example": "baxter",
+        "urdf": None,
+        "tip": "left_gripper",
+        "base": "base",
+        "joints": list(baxter.joint_names),
+        "locked": dict(baxter.locked),
+        "package_dirs": [],
+    }
     # The file holds what plan() returns for the same inputs (it is deterministic); the goal as
     # parsed from 16 printed numbers is the typed one up to rounding.
     np.testing.assert_allclose(loaded.goal, goal, atol=1e-15)
@@ -175,8 +194,9 @@ def test_negative_first_lists(baxter, tmp_path, capsys, form):
     goal = nearby_goal(baxter, NEG_Q0)
     assert goal[0, 0] < 0 and NEG_Q0[0] < 0  # both lists start with a minus sign
     out_file = tmp_path / "plan.json"
-    code, out, err = run(capsys, "plan", "--robot", "baxter", *form(NEG_Q0, goal), "--out", out_file,
-                         "--max-iterations", 5)
+    code, out, err = run(
+        capsys, "plan", "--robot", "baxter", *form(NEG_Q0, goal), "--out", out_file, "--max-iterations", 5
+    )
     assert code in (cli.EXIT_OK, cli.EXIT_NOT_REACHED), err
     loaded, _ = pio.load_plan(out_file)
     np.testing.assert_array_equal(loaded.path[0], NEG_Q0)
@@ -188,20 +208,54 @@ def test_pi_and_options_reach_the_planner(baxter, tmp_path, capsys):
     q0 = np.array([math.pi / 16, -math.pi / 6, 0.1, math.pi / 3, 0.1, 0.8, 0.1])
     goal = nearby_goal(baxter, q0)
     out_file = tmp_path / "plan.npz"
-    code, out, err = run(capsys, "plan", "--robot", "baxter", "--q0", "pi/16,-pi/6,0.1,pi/3,0.1,0.8,0.1",
-                         "--goal", words(goal), "--mode", "report", "--tau", "0.3", "--beta", "0.2",
-                         "--position-tolerance", "0.005", "--rotation-tolerance", "0.004",
-                         "--max-iterations", "300", "--out", out_file)
+    code, out, err = run(
+        capsys,
+        "plan",
+        "--robot",
+        "baxter",
+        "--q0",
+        "pi/16,-pi/6,0.1,pi/3,0.1,0.8,0.1",
+        "--goal",
+        words(goal),
+        "--mode",
+        "report",
+        "--tau",
+        "0.3",
+        "--beta",
+        "0.2",
+        "--position-tolerance",
+        "0.005",
+        "--rotation-tolerance",
+        "0.004",
+        "--max-iterations",
+        "300",
+        "--out",
+        out_file,
+    )
     assert code == cli.EXIT_OK, err
     loaded, _ = pio.load_plan(out_file)
     np.testing.assert_allclose(loaded.path[0], q0, atol=1e-15)
     assert loaded.mode == "report"
-    for name, value in [("tau", 0.3), ("beta", 0.2), ("position_tolerance", 0.005), ("rotation_tolerance", 0.004),
-                        ("max_iterations", 300)]:
+    for name, value in [
+        ("tau", 0.3),
+        ("beta", 0.2),
+        ("position_tolerance", 0.005),
+        ("rotation_tolerance", 0.004),
+        ("max_iterations", 300),
+    ]:
         assert loaded.options[name] == value
     assert loaded.position_error <= 0.005
-    direct = run_plan(baxter, q0, goal, mode="report", tau=0.3, beta=0.2, position_tolerance=0.005,
-                      rotation_tolerance=0.004, max_iterations=300)
+    direct = run_plan(
+        baxter,
+        q0,
+        goal,
+        mode="report",
+        tau=0.3,
+        beta=0.2,
+        position_tolerance=0.005,
+        rotation_tolerance=0.004,
+        max_iterations=300,
+    )
     np.testing.assert_allclose(loaded.path, direct.path, atol=1e-12)
 
 
@@ -221,8 +275,22 @@ def test_random_q0_is_seeded_and_inside_limits(baxter, tmp_path, capsys):
     starts = []
     for seed in (1, 1, 2):
         out_file = tmp_path / f"p{seed}.json"
-        code, _, err = run(capsys, "plan", "--robot", "baxter", "--q0", "random", "--seed", seed,
-                           "--goal", words(nearby_goal(baxter, Q0)), "--max-iterations", 1, "--out", out_file)
+        code, _, err = run(
+            capsys,
+            "plan",
+            "--robot",
+            "baxter",
+            "--q0",
+            "random",
+            "--seed",
+            seed,
+            "--goal",
+            words(nearby_goal(baxter, Q0)),
+            "--max-iterations",
+            1,
+            "--out",
+            out_file,
+        )
         assert code in (0, 1), err
         starts.append(pio.load_plan(out_file)[0].path[0])
     np.testing.assert_array_equal(starts[0], starts[1])
@@ -233,8 +301,20 @@ def test_random_q0_is_seeded_and_inside_limits(baxter, tmp_path, capsys):
 def test_unreachable_goal_exit_1_and_file_records_it(baxter, tmp_path, capsys):
     goal = nearby_goal(baxter, Q0, (10.0, 0.0, 0.0))  # 10 m away: far outside the workspace
     out_file = tmp_path / "far.json"
-    code, out, err = run(capsys, "plan", "--robot", "baxter", "--q0", words(Q0), "--goal", words(goal),
-                         "--max-iterations", 20, "--out", out_file)
+    code, out, err = run(
+        capsys,
+        "plan",
+        "--robot",
+        "baxter",
+        "--q0",
+        words(Q0),
+        "--goal",
+        words(goal),
+        "--max-iterations",
+        20,
+        "--out",
+        out_file,
+    )
     assert code == cli.EXIT_NOT_REACHED == 1
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("planner: goal not reached (") and str(out_file) in lines[0]
@@ -250,14 +330,16 @@ def test_urdf_robot(tmp_path, small_arm_urdf, capsys):
     q0 = np.array([0.2, 0.3, 0.05])
     goal = robot.fk(np.array([0.25, 0.35, 0.07]))
     out_file = tmp_path / "arm.csv"
-    code, out, err = run(capsys, "plan", "--robot", urdf, "--tip", "tool", "--q0", words(q0), "--goal", words(goal),
-                         "--out", out_file)
+    code, out, err = run(
+        capsys, "plan", "--robot", urdf, "--tip", "tool", "--q0", words(q0), "--goal", words(goal), "--out", out_file
+    )
     assert code in (0, 1), err
     loaded, spec = pio.load_plan(out_file)
     assert spec["urdf"] == str(urdf.resolve()) and spec["tip"] == "tool" and spec["example"] is None
     np.testing.assert_array_equal(loaded.path[0], q0)
-    np.testing.assert_allclose(robot.fk(loaded.path[-1])[:3, 3] - goal[:3, 3],
-                               np.zeros(3), atol=max(loaded.position_error, 1e-12) * 1.0001)
+    np.testing.assert_allclose(
+        robot.fk(loaded.path[-1])[:3, 3] - goal[:3, 3], np.zeros(3), atol=max(loaded.position_error, 1e-12) * 1.0001
+    )
     # A URDF needs --tip: the error names the links.
     code, _, err = run(capsys, "info", "--robot", urdf)
     assert code == 2
@@ -357,8 +439,9 @@ def test_info_lists_joints_limits_frames(baxter, capsys):
     code, out, err = run(capsys, "info", "--robot", "baxter", "--tip", "left_gripper")
     assert code == 0, err
     # Limits against the URDF read independently (yourdfpy), in rad and deg.
-    urdf = yourdfpy.URDF.load(str(baxter.urdf_path), load_meshes=False, build_scene_graph=False,
-                              load_collision_meshes=False)
+    urdf = yourdfpy.URDF.load(
+        str(baxter.urdf_path), load_meshes=False, build_scene_graph=False, load_collision_meshes=False
+    )
     joints = {j.name: j for j in urdf.robot.joints}
     for k, name in enumerate(["left_s0", "left_s1", "left_e0", "left_e1", "left_w0", "left_w1", "left_w2"]):
         lim = joints[name].limit
@@ -430,19 +513,38 @@ def fake_viz(monkeypatch):
         return [Path(out) / "path.png"]
 
     monkeypatch.setitem(
-        sys.modules, "planner.replay", types.SimpleNamespace(save_html=save_html, show=show, check_html_path=Path)
+        sys.modules,
+        "planner.replay",
+        types.SimpleNamespace(save_html=save_html, show=show, check_html_path=Path, check_extra=lambda: None),
     )
     monkeypatch.setitem(
-        sys.modules, "planner.plot", types.SimpleNamespace(save_plots=save_plots, output_paths=lambda out: {})
+        sys.modules,
+        "planner.plot",
+        types.SimpleNamespace(save_plots=save_plots, output_paths=lambda out: {}, check_extra=lambda: None),
     )
     return calls
 
 
 def test_plan_wires_html_and_plot(baxter, tmp_path, capsys, fake_viz):
     goal = nearby_goal(baxter, Q0)
-    code, out, err = run(capsys, "plan", "--robot", "baxter", "--q0", words(Q0), "--goal", words(goal),
-                         "--out", tmp_path / "p.npz", "--html", tmp_path / "r.html", "--plot", tmp_path / "figs",
-                         "--fps", 12)
+    code, out, err = run(
+        capsys,
+        "plan",
+        "--robot",
+        "baxter",
+        "--q0",
+        words(Q0),
+        "--goal",
+        words(goal),
+        "--out",
+        tmp_path / "p.npz",
+        "--html",
+        tmp_path / "r.html",
+        "--plot",
+        tmp_path / "figs",
+        "--fps",
+        12,
+    )
     assert code == 0, err
     kinds = [c[0] for c in fake_viz]
     assert kinds == ["html", "plot"]
@@ -468,7 +570,9 @@ def test_missing_extra_is_a_one_line_error(saved_plan, capsys, monkeypatch):
         raise MissingExtraError("the MeshCat replay needs the meshcat package: pip install 'sclerp-planner[viz]'")
 
     monkeypatch.setitem(
-        sys.modules, "planner.replay", types.SimpleNamespace(save_html=missing, show=missing, check_html_path=Path)
+        sys.modules,
+        "planner.replay",
+        types.SimpleNamespace(save_html=missing, show=missing, check_html_path=Path, check_extra=missing),
     )
     path, _ = saved_plan
     code, _, err = run(capsys, "replay", path, "--html", path.with_suffix(".html"))
@@ -515,8 +619,18 @@ def test_failed_write_leaves_nothing_and_keeps_old_file(baxter, tmp_path, capsys
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(pio.os, "replace", boom)
-    code, _, err = run(capsys, "plan", "--robot", "baxter", "--q0", words(Q0),
-                       "--goal", words(nearby_goal(baxter, Q0)), "--out", out_file)
+    code, _, err = run(
+        capsys,
+        "plan",
+        "--robot",
+        "baxter",
+        "--q0",
+        words(Q0),
+        "--goal",
+        words(nearby_goal(baxter, Q0)),
+        "--out",
+        out_file,
+    )
     assert code == 2
     assert_one_line_error(err, "cannot write plan file", "No space left on device")
     assert os.listdir(tmp_path) == ["plan.json"] and out_file.read_text() == "old content"
@@ -558,8 +672,10 @@ def _command() -> list[str]:
 @pytest.mark.parametrize(
     ("argv", "start"),
     [
-        (["plan", "--robot", "baxter", "--q0", "-0.1,0.2", "--goal", "-1,0,0,1,0,0,0"],
-         "planner: error: --q0: 2 values given"),
+        (
+            ["plan", "--robot", "baxter", "--q0", "-0.1,0.2", "--goal", "-1,0,0,1,0,0,0"],
+            "planner: error: --q0: 2 values given",
+        ),
         (["info", "--robot", "broken.urdf", "--tip", "a"], "planner: error: "),  # urdfdom prints to fd 2
     ],
 )
@@ -575,9 +691,26 @@ def test_installed_command_bad_input_no_traceback(tmp_path, argv, start):
 def test_python_dash_m_plans_and_writes(baxter, tmp_path):
     goal = nearby_goal(baxter, NEG_Q0)
     out_file = tmp_path / "plan.npz"
-    proc = subprocess.run([sys.executable, "-m", "planner.cli", "plan", "--robot", "baxter", "--q0", words(NEG_Q0),
-                           "--goal", words(goal), "--out", str(out_file)],
-                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "planner.cli",
+            "plan",
+            "--robot",
+            "baxter",
+            "--q0",
+            words(NEG_Q0),
+            "--goal",
+            words(goal),
+            "--out",
+            str(out_file),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+    )
     assert proc.returncode == 0, proc.stderr
     assert "status           : converged" in proc.stdout
     loaded, spec = pio.load_plan(out_file)
@@ -616,3 +749,22 @@ def test_broken_pipe_is_quiet():
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 0
     assert b"error" not in err
+
+
+def test_missing_extra_is_reported_before_planning(tmp_path, capsys, monkeypatch):
+    """Without meshcat (or matplotlib) installed, --html (--plot) fails at once, before any plan is written."""
+    import importlib.util
+
+    real_find_spec = importlib.util.find_spec
+
+    def find_spec(name, *args, **kwargs):
+        return None if name in ("meshcat", "matplotlib") else real_find_spec(name, *args, **kwargs)
+
+    monkeypatch.setattr(importlib.util, "find_spec", find_spec)
+    out_file = tmp_path / "plan.json"
+    base = ["plan", "--robot", "baxter", "--q0", words(Q0), "--goal", "0.7,0.6,0.0,1,0,0,0", "--out", out_file]
+    for extra, hint in ((["--html", tmp_path / "r.html"], "[viz]"), (["--plot", tmp_path / "p.png"], "[plot]")):
+        code, out, err = run(capsys, *base, *extra)
+        assert code == 2 and out == ""
+        assert_one_line_error(err, hint)
+        assert not out_file.exists()
