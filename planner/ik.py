@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from planner.step import limited_step
+
 __all__ = ["IkResult", "solve_ik", "tip_error", "tip_jacobian"]
 
 
@@ -83,8 +85,6 @@ def solve_ik(
     Returns:
         The first configuration within tolerance, or the best one seen.
     """
-    from planner.step import limited_step  # planner.step has no dependency back on ik
-
     lower = np.asarray(robot.lower, dtype=float)
     upper = np.asarray(robot.upper, dtype=float)
     best = None

@@ -523,6 +523,8 @@ class _DefaultLoop(_Loop):
             k = min(int(u), len(curve) - 2)
             p_target = curve[k] + (u - k) * (curve[k + 1] - curve[k])
             T, J = self.robot.fk_jacobian(q)
+            if taken:
+                self.poses.append(T)  # the pose of the configuration appended last round
             Jp = tip_jacobian(J, T[:3, 3])[:3]
             error = p_target - T[:3, 3]
             size = float(np.max(np.abs(error)))
@@ -534,8 +536,9 @@ class _DefaultLoop(_Loop):
                 break
             q = np.minimum(np.maximum(q + step.dq, self.lower), self.upper)
             self.path.append(q)
-            self.poses.append(self.robot.fk(q))
             taken += 1
+        if len(self.poses) < len(self.path):  # the loop ended before evaluating the last one
+            self.poses.append(self.robot.fk(q))
         self.iterations_used += taken
         self.extra["reconfiguration_left_rad"] = float(np.max(np.abs(q_to - q)))
         return taken
