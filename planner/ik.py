@@ -7,15 +7,16 @@ of :func:`planner.step.limited_step`, from a bounded list of seeds.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
+from planner.robot import tip_jacobian
 from planner.step import limited_step
 
-__all__ = ["IkResult", "solve_ik", "tip_error", "tip_jacobian"]
+__all__ = ["IkResult", "solve_ik", "tip_error", "tip_jacobian", "tip_kinematics"]
 
 
 def tip_error(target: np.ndarray, current: np.ndarray) -> np.ndarray:
@@ -30,15 +31,21 @@ def tip_error(target: np.ndarray, current: np.ndarray) -> np.ndarray:
     return out
 
 
-def tip_jacobian(J: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Jacobian (6, n) of [ṗ; ω] of the tip point p from the spatial one [v; ω].
+def tip_kinematics(robot) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """``q ↦ (pose (4, 4), tip-point Jacobian (6, n))`` for ``robot``, rows [ṗ; ω], base frame.
 
-    ṗ = v + ω × p = v − p̂ ω (Murray–Li–Sastry eq. 2.55); both in the base frame.
+    The robot's own ``fk_tip_jacobian`` when it has one (one Pinocchio call), else
+    ``fk_jacobian`` followed by :func:`tip_jacobian` (any duck-typed kinematics).
     """
-    px, py, pz = p
-    Jt = J.copy()
-    Jt[:3] -= np.array([[0.0, -pz, py], [pz, 0.0, -px], [-py, px, 0.0]]) @ J[3:]
-    return Jt
+    direct = getattr(robot, "fk_tip_jacobian", None)
+    if direct is not None:
+        return direct
+
+    def from_spatial(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        T, J = robot.fk_jacobian(q)
+        return T, tip_jacobian(J, T[:3, 3])
+
+    return from_spatial
 
 
 @dataclass(frozen=True)
@@ -73,7 +80,7 @@ def solve_ik(
     """Find q inside the limits with FK(q) = goal, trying each seed in turn.
 
     Args:
-        robot: kinematics (fk_jacobian, lower, upper).
+        robot: kinematics (fk_tip_jacobian or fk_jacobian, lower, upper).
         goal: goal pose (4, 4), base frame.
         seeds: start configurations (n,), tried in order; a finite iterable bounds the work.
         position_tolerance: m.
@@ -87,13 +94,14 @@ def solve_ik(
     """
     lower = np.asarray(robot.lower, dtype=float)
     upper = np.asarray(robot.upper, dtype=float)
+    kinematics = tip_kinematics(robot)
     best = None
     total = 0
     for seed in seeds:
         q = np.clip(np.asarray(seed, dtype=float), lower, upper)
         seed_best, seed_best_at = np.inf, 0
         for iteration in range(iterations_per_seed):
-            T, J = robot.fk_jacobian(q)
+            T, J = kinematics(q)
             err = tip_error(goal, T)
             e_p, e_r = float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
             if best is None or e_p + e_r < best[1] + best[2]:
@@ -105,7 +113,7 @@ def solve_ik(
             elif iteration - seed_best_at >= stall_iterations:
                 break  # no 1 % progress: a local minimum or a limit; next seed
             total += 1
-            step = limited_step(tip_jacobian(J, T[:3, 3]), err, lower - q, upper - q, max_joint_step)
+            step = limited_step(J, err, lower - q, upper - q, max_joint_step)
             q = np.clip(q + step.dq, lower, upper)
     if best is None:
         raise ValueError("solve_ik needs at least one seed")

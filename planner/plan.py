@@ -35,7 +35,7 @@ import numpy as np
 
 from planner import dualquat
 from planner.errors import InvalidConfigurationError, InvalidOptionError
-from planner.ik import solve_ik, tip_error, tip_jacobian
+from planner.ik import solve_ik, tip_error, tip_kinematics
 from planner.path import path_deviation, screw_length, screw_path, screw_positions
 from planner.result import Plan
 from planner.step import SingularJacobianError, limited_step, report_step
@@ -45,6 +45,10 @@ logger = logging.getLogger(__name__)
 __all__ = ["plan", "PlanOptions", "Kinematics", "MODES", "goal_errors"]
 
 MODES = ("default", "report")
+
+#: How far (m) the tip of a pass may have strayed from the screw path for its configurations
+#: to be used where a blocked forward pass is joined to the backward pass from the goal.
+JOIN_DEVIATION = 3e-3
 
 
 class Kinematics(Protocol):
@@ -342,7 +346,12 @@ class _DefaultLoop(_Loop):
         self.middle = np.where(finite, 0.5 * (lo + hi), 0.0)
         self.inv_half2 = np.where(finite, 1.0 / np.maximum(0.5 * (hi - lo), 1e-9) ** 2, 0.0)
         self.null_gain = opts.null_space_gain * opts.max_joint_step if robot.nq > 6 else 0.0
+        self.kinematics = tip_kinematics(robot)  # q ↦ (pose, tip-point Jacobian [ṗ; ω])
         self.iterations_used = 0
+        # Revolute joints whose range spans more than a turn: q and q ± 2π give the same pose.
+        types = getattr(robot, "joint_types", ("revolute",) * robot.nq)
+        turnable = np.array([t != "prismatic" for t in types]) & (self.upper - self.lower > 2.0 * np.pi + 1e-9)
+        self.period = np.where(turnable, 2.0 * np.pi, 0.0)
 
     def run(self, started: float) -> tuple[str, str]:
         opts = self.opts
@@ -362,16 +371,23 @@ class _DefaultLoop(_Loop):
             self._take(forward)
             return self._stopped(forward)
 
-        q_goal = self._goal_configuration(forward.configs[-1])
+        # Before a block is noticed (``patience`` iterations), saturated or damped steps trade
+        # position for orientation and the tip drifts off the path: only the part of each pass
+        # that stayed within JOIN_DEVIATION of it is used to join them.
+        on_forward = self._on_path(forward, start_pose)
+        q_goal = self._goal_configuration(forward.configs[:on_forward])
         if q_goal is None:
             self._take(forward)
             self.extra["ik_failed"] = True
             return self._stopped(forward)
         # Backward along the same screw (ScLERP(goal, start, u) is ScLERP(start, goal, 1 - u)).
-        stop_u = 1.0 - max(0.0, forward.s[-1] - opts.rejoin_overlap)
+        stop_u = 1.0 - max(0.0, forward.s[on_forward - 1] - opts.rejoin_overlap)
         backward = self._track(q_goal, targets[::-1], stop_u, started)
         backward.s = [1.0 - u for u in backward.s]
-        i, j = _closest_pair(forward, backward)
+        on_backward = self._on_path(backward, start_pose)
+        i, j, turns = _closest_pair(forward, backward, on_forward, on_backward, self._turns)
+        if np.any(turns):  # the same backward pass, whole turns away on some joints, is nearer
+            backward.configs = [q + turns for q in backward.configs]
         self._take(forward, upto=i)
         left_at = len(self.path) - 1
         held = self._reconfigure(backward.configs[j], start_pose, forward.s[i], backward.s[j], started)
@@ -422,7 +438,6 @@ class _DefaultLoop(_Loop):
         iterations ("blocked"), or on the iteration/time bounds.
         """
         opts = self.opts
-        robot = self.robot
         lower, upper = self.lower, self.upper
         step_limit = np.array([opts.max_position_step] * 3 + [opts.max_rotation_step] * 3)
         segments = len(targets) - 1
@@ -432,8 +447,9 @@ class _DefaultLoop(_Loop):
         best, best_at = math.inf, 0
         saturated = np.zeros(len(q), dtype=bool)
         sigma_min = math.inf
+        kinematics = self.kinematics
         for iteration in range(opts.max_iterations - self.iterations_used + 1):
-            T, J = robot.fk_jacobian(q)
+            T, J = kinematics(q)
             track.poses.append(T)
             err = tip_error(target, T)
             ratio = float((np.abs(err) / step_limit).max())
@@ -464,14 +480,7 @@ class _DefaultLoop(_Loop):
             if ratio > 1.0:
                 err = err / ratio
             null = None if not self.null_gain else -self.null_gain * (q - self.middle) * self.inv_half2
-            step = limited_step(
-                tip_jacobian(J, T[:3, 3]),
-                err,
-                lower - q,
-                upper - q,
-                opts.max_joint_step,
-                null_velocity=null,
-            )
+            step = limited_step(J, err, lower - q, upper - q, opts.max_joint_step, null_velocity=null)
             if not math.isfinite(float(step.dq.sum())):
                 track.reason = "nan"
                 break
@@ -522,10 +531,10 @@ class _DefaultLoop(_Loop):
             u = (s_from + (s_to - s_from) * frac) * (len(curve) - 1)
             k = min(int(u), len(curve) - 2)
             p_target = curve[k] + (u - k) * (curve[k + 1] - curve[k])
-            T, J = self.robot.fk_jacobian(q)
+            T, J = self.kinematics(q)
             if taken:
                 self.poses.append(T)  # the pose of the configuration appended last round
-            Jp = tip_jacobian(J, T[:3, 3])[:3]
+            Jp = J[:3]
             error = p_target - T[:3, 3]
             size = float(np.max(np.abs(error)))
             if size > opts.max_position_step:
@@ -553,16 +562,46 @@ class _DefaultLoop(_Loop):
             self.path.append(q)
             self.poses.append(self.robot.fk(q))
 
-    def _goal_configuration(self, near: np.ndarray) -> np.ndarray | None:
-        """A configuration inside the limits at the goal pose, or None (bounded, seeded IK)."""
+    def _goal_configuration(self, near: list[np.ndarray]) -> np.ndarray | None:
+        """A configuration inside the limits at the goal pose, or None (bounded, seeded IK).
+
+        Seeds: the on-path part ``near`` of the forward pass (its end, ¾, ½ and start), q0,
+        the middle of the ranges, then ``ik_restarts`` random ones. The solution is moved by
+        the whole turns that bring it nearest the end of ``near``.
+        """
         rng = np.random.default_rng(0)
         lo = np.where(np.isfinite(self.lower), self.lower, -np.pi)
         hi = np.where(np.isfinite(self.upper), self.upper, np.pi)
-        seeds = [near, self.q0, self.middle] + [rng.uniform(lo, hi) for _ in range(self.opts.ik_restarts)]
+        picks = sorted({len(near) - 1, (3 * len(near)) // 4, len(near) // 2, 0}, reverse=True)
+        seeds = [near[k] for k in picks] + [self.q0, self.middle]
+        seeds += [rng.uniform(lo, hi) for _ in range(self.opts.ik_restarts)]
         tol = 0.25 * min(self.opts.position_tolerance, self.opts.rotation_tolerance)
         result = solve_ik(self.robot, self.goal, seeds, position_tolerance=tol, rotation_tolerance=tol)
         self.extra["ik_iterations"] = result.iterations
-        return result.q if result.found else None
+        if not result.found:
+            return None
+        return result.q + self._turns(result.q[None], near[-1] - result.q)
+
+    def _on_path(self, track: _Track, start_pose: np.ndarray) -> int:
+        """How many configurations from the start of a pass keep the tip within JOIN_DEVIATION of the path (≥ 1)."""
+        poses = track.poses[: len(track.configs)]
+        if len(poses) < len(track.configs):  # the pass ended before evaluating its last configuration
+            poses = poses + [self.robot.fk(track.configs[-1])]
+        distance = path_deviation(np.asarray(poses)[:, :3, 3], start_pose, self.goal)
+        off = np.flatnonzero(distance > max(JOIN_DEVIATION, distance[0]))
+        return int(off[0]) if len(off) else len(track.configs)
+
+    def _turns(self, configs: np.ndarray, difference: np.ndarray) -> np.ndarray:
+        """Whole turns per joint (rad) that bring ``difference`` (..., n) nearest zero.
+
+        The turns are added to all of ``configs`` (k, n) and keep each of them inside the limits.
+        """
+        if not np.any(self.period):
+            return np.zeros_like(difference)
+        period = np.where(self.period > 0.0, self.period, 1.0)
+        fewest = np.ceil((self.lower - configs.min(axis=0)) / period - 1e-12)
+        most = np.floor((self.upper - configs.max(axis=0)) / period + 1e-12)
+        return np.where(self.period > 0.0, np.clip(np.round(difference / period), fewest, most) * period, 0.0)
 
     # -------------------------------------------------------------------------------- endings
     def _blocked_names(self, track: _Track) -> str:
@@ -590,26 +629,33 @@ class _DefaultLoop(_Loop):
         return "stalled", f"no progress for {self.opts.patience} iterations {where}"
 
 
-def _closest_pair(forward: _Track, backward: _Track) -> tuple[int, int]:
+def _closest_pair(
+    forward: _Track, backward: _Track, forward_count: int, backward_count: int, turns: Any
+) -> tuple[int, int, np.ndarray]:
     """Where to join the passes: indices (i, j) of a forward and a backward configuration.
 
-    Among pairs at about the same path parameter, the one whose joint-space distance (max
-    norm) is smallest; where the passes do not overlap, the two ends.
+    Only the first ``forward_count`` and ``backward_count`` configurations of the passes are
+    considered. Among pairs at about the same path parameter, the one whose joint-space
+    distance (max norm) is smallest once the backward configuration is moved by the whole
+    turns ``turns(backward configurations, difference)`` allows; where the passes do not
+    overlap, the two ends. Returns (i, j, those turns (n,)).
     """
-    fs = np.asarray(forward.s)
-    bs = np.asarray(backward.s)  # non-increasing, from 1
+    fs = np.asarray(forward.s[:forward_count])
+    bs = np.asarray(backward.s[:backward_count])  # non-increasing, from 1
+    f_configs = np.asarray(forward.configs[:forward_count])
+    b_configs = np.asarray(backward.configs[:backward_count])
     lowest = bs[-1]
     candidates = np.flatnonzero(fs >= lowest - 1e-12)
     if len(candidates) == 0:
-        return len(fs) - 1, len(bs) - 1
-    b_configs = np.asarray(backward.configs)
-    f_configs = np.asarray(forward.configs)
+        return len(fs) - 1, len(bs) - 1, turns(np.asarray(backward.configs), f_configs[-1] - b_configs[-1])
     # For each candidate, the backward configuration whose s is nearest (bs reversed is sorted).
     order = bs[::-1]  # non-decreasing
     right = np.clip(np.searchsorted(order, fs[candidates]), 0, len(order) - 1)
     left = np.clip(right - 1, 0, len(order) - 1)
     nearer = np.where(np.abs(order[left] - fs[candidates]) <= np.abs(order[right] - fs[candidates]), left, right)
     j = len(bs) - 1 - nearer
-    dist = np.max(np.abs(f_configs[candidates] - b_configs[j]), axis=1)
+    difference = f_configs[candidates] - b_configs[j]
+    shift = turns(np.asarray(backward.configs), difference)
+    dist = np.max(np.abs(difference - shift), axis=1)
     best = int(np.argmin(dist))
-    return int(candidates[best]), int(j[best])
+    return int(candidates[best]), int(j[best]), shift[best]

@@ -67,7 +67,7 @@ import numpy.typing as npt
 
 from planner.dualquat import check_transform
 from planner.errors import InvalidConfigurationError, InvalidPoseError, RobotError
-from planner.robot import JointSpace
+from planner.robot import JointSpace, tip_jacobian
 
 if TYPE_CHECKING:  # pragma: no cover
     from planner.robot import Robot
@@ -696,6 +696,11 @@ class PoeRobot(JointSpace):
         """``(fk(q), jacobian(q))`` from one pass over the joints: (4, 4) and (6, n)."""
         G = self._screws.prefixes(self._q(q))
         return G[-1] @ self.gst0, self._screws.jacobian_from_prefixes(G)
+
+    def fk_tip_jacobian(self, q: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """``(fk(q), J_tip)``: pose (4, 4) and Jacobian (6, n) of the tool point, rows [ṗ; ω], base frame."""
+        T, Js = self.fk_jacobian(q)
+        return T, tip_jacobian(Js, T[:3, 3])
 
     def body_jacobian(self, q: npt.ArrayLike) -> np.ndarray:
         """Body Jacobian (6, n) in the tool frame, rows [v; ω] (MLS eq. 3.55)."""

@@ -32,7 +32,7 @@ from planner.errors import InvalidConfigurationError, RobotError
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["Robot", "JointSpace", "example_names", "example_urdf_path", "frame_id", "DEFAULT_TIPS"]
+__all__ = ["Robot", "JointSpace", "example_names", "example_urdf_path", "frame_id", "tip_jacobian", "DEFAULT_TIPS"]
 
 #: Tip frames used by :meth:`Robot.from_example` when no ``tip`` is given.
 DEFAULT_TIPS: dict[str, str] = {
@@ -415,12 +415,38 @@ class Robot(JointSpace):
             jac = self._baseAdo @ jac
         return self._in_base(oMtip).homogeneous, jac
 
+    def fk_tip_jacobian(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """``(fk(q), J_tip)``: the pose (4, 4) and the Jacobian (6, n) of the tip *point*.
+
+        Rows [ṗ; ω]: the velocity of the tip's origin and the angular velocity, both in the
+        base frame (Pinocchio's LOCAL_WORLD_ALIGNED Jacobian, turned into the base frame);
+        equal to ``tip_jacobian(jacobian(q), fk(q)[:3, 3])``, from one cheaper call.
+        """
+        q_pin = self.to_pinocchio(self._q(q))
+        jac = pin.computeFrameJacobian(self.model, self.data, q_pin, self.tip_frame_id, pin.LOCAL_WORLD_ALIGNED)
+        jac = jac.reshape(6, self.n)  # a flat (6,) array for a one-joint model
+        if self._baseMo is not None:
+            R = self._baseMo.rotation
+            jac = np.vstack((R @ jac[:3], R @ jac[3:]))
+        return self._in_base(self.data.oMf[self.tip_frame_id]).homogeneous, jac
+
     def _in_base(self, oMtip: pin.SE3) -> pin.SE3:
         return oMtip if self._baseMo is None else self._baseMo * oMtip
 
     def __repr__(self) -> str:
         """Short description: name, chain and joint count."""
         return f"Robot({self.name!r}, base={self.base!r}, tip={self.tip!r}, n={self.n})"
+
+
+def tip_jacobian(J: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Jacobian (6, n) of [ṗ; ω] of the tip point p from the spatial one [v; ω].
+
+    ṗ = v + ω × p = v − p̂ ω (Murray–Li–Sastry eq. 2.55); both in the base frame.
+    """
+    px, py, pz = p
+    Jt = J.copy()
+    Jt[:3] -= np.array([[0.0, -pz, py], [pz, 0.0, -px], [-py, px, 0.0]]) @ J[3:]
+    return Jt
 
 
 def frame_id(model: pin.Model, name: str) -> int:

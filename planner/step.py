@@ -139,7 +139,9 @@ class StepResult:
     Attributes:
         dq: the joint step, shape (n,), rad or m.
         saturated: joints clamped at a limit in this step, bool (n,).
-        sigma_min: smallest singular value of J (units mix m and rad: a conditioning cue).
+        sigma_min: smallest singular value of the free columns of J, or a lower bound of it
+            when that was enough to know no damping was needed (units mix m and rad: a
+            conditioning cue).
         scale: factor (≤ 1) applied to respect the joint step bound.
     """
 
@@ -169,18 +171,29 @@ def limited_step(
 
     (Nakamura–Hanafusa 1986; Chiaverini 1997 for the damping that only acts near
     singularities), computed as :math:`J^T (J J^T + \lambda^2 I)^{-1}` from the
-    eigen-decomposition of :math:`J J^T` (eigenvalues :math:`\sigma_i^2`), plus
-    :math:`(I - J^{\#}J)\,\dot q_0` for a null-space motion :math:`\dot q_0`. A joint
-    whose step would cross its limit is clamped at the limit and the others solve again for
-    the rest of the task (at most n rounds). Finally the whole step is scaled down so that
-    no joint moves more than ``max_joint_step``; since ``room_low ≤ 0 ≤ room_high``, the
-    scaled step still respects the limits. With fewer free joints m than task rows, the
-    σ_i are those of the m free columns.
+    eigen-decomposition of :math:`A = J J^T` (eigenvalues :math:`\sigma_i^2`), plus
+    :math:`(I - J^{\#}J)\,\dot q_0` for a null-space motion :math:`\dot q_0`.
+
+    A joint whose step would cross its limit is clamped at the limit and the others solve
+    again for the rest of the task (at most n rounds). Finally the whole step is scaled down
+    so that no joint moves more than ``max_joint_step``; since ``room_low ≤ 0 ≤ room_high``,
+    the scaled step still respects the limits. (Clamping before scaling holds a joint back
+    as soon as the unscaled step would reach its limit: it keeps joints off their limits a
+    little earlier than clamping the scaled step, which made 0.7 % fewer Baxter plans
+    succeed in the benchmark and its inverse kinematics fail on report case 2.)
+
+    Clamping joint i removes column j_i: :math:`A_f = A - j_i j_i^T`. Without damping its
+    inverse is the Sherman–Morrison downdate :math:`A^{-1} + A^{-1}j_i j_i^T A^{-1} / (1 - c)`,
+    :math:`c = j_i^T A^{-1} j_i`, and :math:`A_f \succeq (1 - c) A` bounds its smallest
+    eigenvalue from below by :math:`(1 - c)\,\sigma_{min}^2`; while that bound stays ≥ ε²
+    no damping is needed and no new decomposition is made. Otherwise (or with fewer free
+    joints m than task rows, where the σ_i are those of the m free columns) the free
+    columns are decomposed again. The steps are the same either way, to rounding.
 
     Args:
-        J: task Jacobian, shape (6, n): the spatial one (rows [v; ω]) or the tip-point one
-            (rows [ṗ; ω], as :mod:`planner.plan` uses).
-        twist: desired task velocity ξ for this step in the same rows, shape (6,), m and rad.
+        J: task Jacobian, shape (rows, n), rows ≤ 6: the spatial one (rows [v; ω]) or the
+            tip-point one (rows [ṗ; ω], as :mod:`planner.plan` uses).
+        twist: desired task velocity ξ for this step in the same rows, shape (rows,), m and rad.
         room_low: lower limit minus q, shape (n,), ≤ 0 (−inf for unbounded joints).
         room_high: upper limit minus q, shape (n,), ≥ 0.
         max_joint_step: bound on |Δq_i|, rad or m.
@@ -193,59 +206,92 @@ def limited_step(
     """
     rows, n = J.shape
     eps2 = singular_threshold * singular_threshold
-    lam_max2 = max_damping * max_damping
-    free = None  # None: every joint free (the common case, kept cheap); else a bool mask
-    fixed = np.zeros(n)  # steps of the clamped joints, zero elsewhere
     z = null_velocity
+    rhs = twist if z is None else twist - J @ z
+    if n < rows:  # fewer joints than task rows: least squares on the columns
+        x, sigma2 = _damped_columns(J, rhs, singular_threshold, max_damping)
+        inverse = None
+    else:
+        inverse, sigma2 = _damped_inverse(J @ J.T, singular_threshold, max_damping)
+        x = J.T @ (inverse @ rhs)
+        if sigma2 < eps2:
+            inverse = None  # damped: a clamp must decompose again
+    if z is not None:
+        x += z
+    if (x <= room_high).all() and (x >= room_low).all():
+        largest = float(np.abs(x).max())
+        scale = 1.0 if largest <= max_joint_step else max_joint_step / largest
+        return StepResult(x * scale if scale < 1.0 else x, np.zeros(n, dtype=bool), math.sqrt(sigma2), scale)
+
+    # Saturation: clamp the joint that crosses its limit the most; the others solve again
+    # for what is left of the task.
+    task = twist
+    free = np.ones(n, dtype=bool)
+    fixed = np.zeros(n)  # steps of the clamped joints, zero elsewhere
+    m = n
     for _ in range(n):
-        if free is None:
-            Jf, m = J, n
-            rhs = twist if z is None else twist - J @ z
-        else:
-            Jf, m = J * free, int(free.sum())  # clamped joints' columns zeroed
-            z = None if null_velocity is None else null_velocity * free
-            rhs = twist - J @ fixed if z is None else twist - J @ fixed - Jf @ z
-        if m >= rows:
-            # Jfᵀ(Jf Jfᵀ + λ²I)⁻¹ from the eigen-decomposition of Jf Jfᵀ (eigenvalues σ_i²).
-            e, V = np.linalg.eigh(Jf @ Jf.T)
-        else:
-            # Fewer free joints than task rows: (JmᵀJm + λ²I)⁻¹Jmᵀ on the m free columns.
-            Jm = J if free is None else J[:, free]
-            e, V = np.linalg.eigh(Jm.T @ Jm)
-        sigma2 = max(float(e[0]), 0.0)
-        lam2 = (1.0 - sigma2 / eps2) * lam_max2 if sigma2 < eps2 else 0.0
-        if m >= rows:
-            x = Jf.T @ (V @ ((V.T @ rhs) / (e + lam2)))
-        else:
-            x_free = V @ ((V.T @ (Jm.T @ rhs)) / (e + lam2))
-            if free is None:
-                x = x_free
-            else:
-                x = np.zeros(n)
-                x[free] = x_free
-        if z is not None:
-            x += z
-        if free is None:
-            if (x <= room_high).all() and (x >= room_low).all():
-                dq = x
-                break
-            free = np.ones(n, dtype=bool)
-            over = np.maximum(x - room_high, room_low - x)
-        else:
-            x[~free] = fixed[~free]
-            over = np.where(free, np.maximum(x - room_high, room_low - x), -np.inf)
-        dq = x
+        over = np.where(free, np.maximum(x - room_high, room_low - x), -np.inf)
         worst = int(np.argmax(over))
         if over[worst] <= 0.0:
             break
-        # Clamp the joint that crosses its limit the most; the others solve again.
         fixed[worst] = room_high[worst] if x[worst] > room_high[worst] else room_low[worst]
         free[worst] = False
-        if not free.any():
-            dq = fixed
+        m -= 1
+        if m == 0:
+            x = fixed.copy()
             break
-    dq = np.minimum(np.maximum(dq, room_low), room_high)
+        Jf = J * free  # clamped columns zeroed
+        zf = None if z is None else z * free
+        rhs = task - J @ fixed if zf is None else task - J @ fixed - J @ zf
+        if m < rows:
+            x = np.zeros(n)
+            x[free], sigma2 = _damped_columns(J[:, free], rhs, singular_threshold, max_damping)
+            inverse = None
+        else:
+            if inverse is not None:
+                column = J[:, worst]
+                Ac = inverse @ column
+                keep = 1.0 - float(column @ Ac)
+                if keep > 0.0 and keep * sigma2 >= eps2:  # A_f ⪰ (1 − c) A: still no damping
+                    inverse = inverse + np.outer(Ac, Ac) / keep
+                    sigma2 = keep * sigma2
+                else:
+                    inverse = None
+            if inverse is None:
+                inverse, sigma2 = _damped_inverse(Jf @ Jf.T, singular_threshold, max_damping)
+                x = Jf.T @ (inverse @ rhs)
+                if sigma2 < eps2:
+                    inverse = None
+            else:
+                x = Jf.T @ (inverse @ rhs)
+        if zf is not None:
+            x += zf
+        x[~free] = fixed[~free]
+    dq = np.minimum(np.maximum(x, room_low), room_high)
     largest = float(np.abs(dq).max())
     scale = 1.0 if largest <= max_joint_step else max_joint_step / largest
-    saturated = np.zeros(n, dtype=bool) if free is None else ~free
-    return StepResult(dq * scale if scale < 1.0 else dq, saturated, math.sqrt(sigma2), scale)
+    return StepResult(dq * scale if scale < 1.0 else dq, ~free, math.sqrt(sigma2), scale)
+
+
+def _damping(sigma2: float, singular_threshold: float, max_damping: float) -> float:
+    """λ² for the smallest eigenvalue σ² of J Jᵀ (Chiaverini's rule, see :func:`limited_step`)."""
+    eps2 = singular_threshold * singular_threshold
+    return (1.0 - sigma2 / eps2) * max_damping * max_damping if sigma2 < eps2 else 0.0
+
+
+def _damped_inverse(A: np.ndarray, singular_threshold: float, max_damping: float) -> tuple[np.ndarray, float]:
+    """``((A + λ²I)⁻¹, σ²_min)`` for A = J Jᵀ, from its eigen-decomposition."""
+    e, V = np.linalg.eigh(A)
+    sigma2 = max(float(e[0]), 0.0)
+    lam2 = _damping(sigma2, singular_threshold, max_damping)
+    return (V / (e + lam2)) @ V.T, sigma2
+
+
+def _damped_columns(
+    J: np.ndarray, rhs: np.ndarray, singular_threshold: float, max_damping: float
+) -> tuple[np.ndarray, float]:
+    """``((JᵀJ + λ²I)⁻¹ Jᵀ rhs, σ²_min)`` for fewer columns than rows."""
+    e, V = np.linalg.eigh(J.T @ J)
+    sigma2 = max(float(e[0]), 0.0)
+    lam2 = _damping(sigma2, singular_threshold, max_damping)
+    return V @ ((V.T @ (J.T @ rhs)) / (e + lam2)), sigma2

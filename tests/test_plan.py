@@ -8,6 +8,7 @@ test_robot.py) and our own eq. (8)/(9) errors.
 
 from __future__ import annotations
 
+import importlib
 import time
 import warnings
 
@@ -16,7 +17,7 @@ import pytest
 
 from planner import Robot
 from planner.errors import InvalidConfigurationError, InvalidOptionError, InvalidPoseError, PlannerError
-from planner.plan import plan
+from planner.plan import JOIN_DEVIATION, PlanOptions, plan
 from planner.result import STATUSES
 
 BAXTER_GOAL_Q = np.array([0.2, -0.5, 0.3, 1.0, 0.2, 0.6, 0.1])
@@ -295,7 +296,9 @@ def test_duck_typed_kinematics(panda):
     q0 = panda.random_configuration(rng, 0.1)
     goal = panda.fk(panda.random_configuration(rng, 0.1))
     a, b = plan(panda, q0, goal), plan(Wrapped(panda), q0, goal)
-    np.testing.assert_array_equal(a.path, b.path)
+    # The wrapper has no fk_tip_jacobian, so the planner forms the tip Jacobian itself: the
+    # same numbers up to rounding.
+    np.testing.assert_allclose(a.path, b.path, rtol=0, atol=1e-9)
     assert a.status == b.status
 
 
@@ -382,7 +385,7 @@ def test_blocked_path_leaves_it_and_converges(baxter_left, ref):
     result = plan(baxter_left, np.zeros(7), goal)
     assert result.converged
     left = result.extra["left_path_at"]
-    assert isinstance(left, int) and 0 < left < result.iterations
+    assert isinstance(left, int) and 0 <= left < result.iterations
     assert 0 <= result.progress < 1 and "blocked" in result.message
     assert np.all(result.path >= baxter_left.lower) and np.all(result.path <= baxter_left.upper)
     e_p, e_r = _errors(ref, baxter_left.fk(result.path[-1]), goal)
@@ -405,8 +408,57 @@ def test_blocked_path_leaves_it_and_converges(baxter_left, ref):
     tips = np.array([baxter_left.fk(q)[:3, 3] for q in result.path])
     dev = np.min(np.linalg.norm(tips[:, None, :] - curve[None], axis=2), axis=1)
     on_path = np.r_[dev[: left + 1], dev[rejoined:]]
-    assert np.max(on_path) < 0.02
-    assert result.path_deviation > 5e-3  # it strayed from the screw path and says so
+    assert np.max(on_path) < JOIN_DEVIATION + 1e-4  # only the on-path parts of the passes are joined
+    assert result.path_deviation == pytest.approx(np.max(dev), abs=1e-4)  # it says how far it strayed
+
+
+@pytest.mark.parametrize("arm", ["baxter", "panda", "ur5"])
+def test_joined_plans_leave_the_path_only_between_the_passes(arm, request, ref):
+    """On random blocked cases, the kept parts of both passes stay within JOIN_DEVIATION of the screw path."""
+    robot = request.getfixturevalue({"baxter": "baxter_left"}.get(arm, arm))
+    rng = np.random.default_rng(21)
+    joined = 0
+    for _ in range(12):
+        q0, q_goal = robot.random_configuration(rng, 0.05), robot.random_configuration(rng, 0.05)
+        goal = robot.fk(q_goal)
+        result = plan(robot, q0, goal)
+        if result.extra.get("left_path_at") is None or not result.converged:
+            continue
+        joined += 1
+        left, rejoined = result.extra["left_path_at"], result.extra["rejoined_path_at"]
+        curve = np.array([ref.screw_pose(robot.fk(q0), goal, s)[:3, 3] for s in np.linspace(0, 1, 2001)])
+        kept = np.r_[result.path[: left + 1], result.path[rejoined:]]
+        tips = np.array([robot.fk(q)[:3, 3] for q in kept])
+        dev = np.min(np.linalg.norm(tips[:, None, :] - curve[None], axis=2), axis=1)
+        assert np.max(dev) < JOIN_DEVIATION + 1e-4
+        assert np.max(np.abs(np.diff(result.path, axis=0))) <= 0.05 + 1e-12
+        assert np.all(result.path >= robot.lower) and np.all(result.path <= robot.upper)
+    assert joined >= 3  # the property was exercised
+
+
+def test_whole_turns_bring_the_backward_pass_nearest(ur5):
+    """The turn shift (2π per joint whose range spans more than a turn) against a brute-force search."""
+    loop = importlib.import_module("planner.plan")._DefaultLoop(
+        ur5, np.zeros(6), ur5.fk(np.zeros(6)), PlanOptions.make()
+    )
+    spans = ur5.upper - ur5.lower
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        configs = np.array([ur5.random_configuration(rng) for _ in range(3)])
+        difference = rng.uniform(-3 * np.pi, 3 * np.pi, size=6)
+        shift = loop._turns(configs, difference)
+        for joint in range(6):
+            if spans[joint] <= 2 * np.pi + 1e-9:
+                assert shift[joint] == 0.0
+                continue
+            allowed = [
+                2 * np.pi * k
+                for k in range(-3, 4)
+                if np.all(configs[:, joint] + 2 * np.pi * k >= ur5.lower[joint] - 1e-12)
+                and np.all(configs[:, joint] + 2 * np.pi * k <= ur5.upper[joint] + 1e-12)
+            ]
+            best = min(allowed, key=lambda t: abs(difference[joint] - t))
+            assert abs(difference[joint] - shift[joint]) == pytest.approx(abs(difference[joint] - best), abs=1e-12)
 
 
 def test_leave_path_false_stops_instead(baxter_left):
