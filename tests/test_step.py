@@ -272,3 +272,53 @@ def test_limited_step_fewer_than_six_joints():
     assert res.sigma_min == pytest.approx(0.5, rel=1e-9)
     np.testing.assert_allclose(res.dq, np.linalg.pinv(J) @ twist, atol=1e-12)
 
+
+
+def _reference_limited_step(J, twist, low, high, bound, z=None, eps=0.04, lam_max=0.04):
+    """limited_step's rule written plainly with SVDs and a fresh solve per clamped joint."""
+    rows, n = J.shape
+
+    def dls(columns, rhs):
+        U, S, Vt = np.linalg.svd(columns, full_matrices=False)
+        s2 = S.min() ** 2
+        lam2 = (1 - s2 / eps**2) * lam_max**2 if s2 < eps**2 else 0.0
+        return Vt.T @ ((S / (S**2 + lam2)) * (U.T @ rhs))
+
+    z = np.zeros(n) if z is None else z
+    x = dls(J, twist - J @ z) + z
+    free, fixed = np.ones(n, dtype=bool), np.zeros(n)
+    for _ in range(n):
+        over = np.where(free, np.maximum(x - high, low - x), -np.inf)
+        worst = int(np.argmax(over))
+        if over[worst] <= 0:
+            break
+        fixed[worst] = high[worst] if x[worst] > high[worst] else low[worst]
+        free[worst] = False
+        if not free.any():
+            x = fixed.copy()
+            break
+        x = fixed.copy()
+        x[free] = dls(J[:, free], twist - J @ fixed - J @ (z * free)) + z[free]
+    dq = np.clip(x, low, high)
+    return dq * min(1.0, bound / np.abs(dq).max())
+
+
+def test_limited_step_matches_a_plain_svd_implementation():
+    """The downdated inverses of the saturation rounds give the same steps as fresh SVD solves."""
+    rng = np.random.default_rng(8)
+    saturated = 0
+    for _ in range(1500):
+        n = int(rng.integers(6, 8))
+        rows = 6 if rng.random() < 0.8 else 3
+        J = rng.normal(size=(rows, n)) * rng.uniform(0.05, 1.0, size=n)
+        if rng.random() < 0.2:
+            J[:, 0] = 0.999 * J[:, 1]  # nearly dependent columns: damping after a clamp
+        twist = 0.05 * rng.normal(size=rows)
+        near = rng.random(n) < 0.5  # half the joints close to a limit
+        low = np.where(near, -rng.uniform(0, 0.1, n), -1.0)
+        high = np.where(near, rng.uniform(0, 0.1, n), 1.0)
+        z = 0.01 * rng.normal(size=n) if rng.random() < 0.5 else None
+        step = limited_step(J, twist, low, high, 0.05, null_velocity=z)
+        saturated += bool(step.saturated.any())
+        np.testing.assert_allclose(step.dq, _reference_limited_step(J, twist, low, high, 0.05, z), atol=1e-10)
+    assert saturated > 500  # the saturation rounds were exercised
