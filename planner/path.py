@@ -13,7 +13,7 @@ import numpy as np
 
 from planner import dualquat
 
-__all__ = ["screw_path", "screw_positions", "screw_length", "path_deviation"]
+__all__ = ["screw_path", "screw_positions", "screw_length", "path_deviation", "curve_distance"]
 
 
 def screw_path(start: np.ndarray, goal: np.ndarray, samples: int = 101) -> np.ndarray:
@@ -92,7 +92,11 @@ def path_deviation(positions: np.ndarray, start: np.ndarray, goal: np.ndarray, s
     Returns:
         Shape (k,) distances, m.
     """
-    curve = screw_positions(start, goal, samples)
+    return curve_distance(positions, screw_positions(start, goal, samples))
+
+
+def curve_distance(positions: np.ndarray, curve: np.ndarray) -> np.ndarray:
+    """Distance from each position (k, 3) to the polyline through ``curve`` (samples, 3), m, shape (k,)."""
     points = np.asarray(positions, dtype=float).reshape(-1, 3)
     # The nearest samples by |p|² − 2 p·c + |c|² (one matrix product), then the exact distance
     # to the segments on either side of each: the nearest point of the polyline lies on a

@@ -36,7 +36,7 @@ import numpy as np
 from planner import dualquat
 from planner.errors import InvalidConfigurationError, InvalidOptionError
 from planner.ik import solve_ik, tip_error, tip_kinematics
-from planner.path import path_deviation, screw_length, screw_path, screw_positions
+from planner.path import curve_distance, path_deviation, screw_length, screw_path, screw_positions
 from planner.result import Plan
 from planner.step import SingularJacobianError, limited_step, report_step
 
@@ -49,6 +49,8 @@ MODES = ("default", "report")
 #: How far (m) the tip of a pass may have strayed from the screw path for its configurations
 #: to be used where a blocked forward pass is joined to the backward pass from the goal.
 JOIN_DEVIATION = 3e-3
+#: Every how many iterations a pass that stops off the path checks its distance to it.
+OFF_PATH_CHECK = 8
 
 
 class Kinematics(Protocol):
@@ -362,6 +364,7 @@ class _DefaultLoop(_Loop):
 
         targets = screw_path(start_pose, self.goal, segments + 1)  # ScLERP points, eq. (1)
         targets[0] = start_pose
+        self.curve = screw_positions(start_pose, self.goal, 257)  # the path's tip positions
         forward = self._track(self.q0, targets, 1.0, started)
         self.progress = forward.s[-1]
         if forward.reached:
@@ -382,7 +385,8 @@ class _DefaultLoop(_Loop):
             return self._stopped(forward)
         # Backward along the same screw (ScLERP(goal, start, u) is ScLERP(start, goal, 1 - u)).
         stop_u = 1.0 - max(0.0, forward.s[on_forward - 1] - opts.rejoin_overlap)
-        backward = self._track(q_goal, targets[::-1], stop_u, started)
+        # Only its on-path part can be joined: it stops once the tip is that far off.
+        backward = self._track(q_goal, targets[::-1], stop_u, started, off_path=JOIN_DEVIATION)
         backward.s = [1.0 - u for u in backward.s]
         on_backward = self._on_path(backward, start_pose)
         i, j, turns = _closest_pair(forward, backward, on_forward, on_backward, self._turns)
@@ -429,13 +433,18 @@ class _DefaultLoop(_Loop):
         return len(self.path) - 1
 
     # -------------------------------------------------------------------------------- passes
-    def _track(self, q: np.ndarray, targets: np.ndarray, stop_s: float, started: float) -> _Track:
+    def _track(
+        self, q: np.ndarray, targets: np.ndarray, stop_s: float, started: float, off_path: float = math.inf
+    ) -> _Track:
         """Track the screw path points ``targets`` (segments + 1, 4, 4) from configuration q.
 
         The target advances from point k to k + 1 while the tip is within one pose step of
         it. Stops on reaching the last point within tolerance, on reaching ``s ≥ stop_s``
-        (when ``stop_s < 1``), when the remaining distance has not dropped by ``min_progress`` for ``patience``
-        iterations ("blocked"), or on the iteration/time bounds.
+        (when ``stop_s < 1``), when the remaining distance has not dropped by ``min_progress``
+        for ``patience`` iterations ("blocked"), on the iteration/time bounds, or once the tip
+        is farther than ``off_path`` (m) from the path's position curve (``self.curve``, checked
+        every OFF_PATH_CHECK iterations; the pass then ends at its first configuration that far
+        off, reason "off_path").
         """
         opts = self.opts
         lower, upper = self.lower, self.upper
@@ -448,9 +457,14 @@ class _DefaultLoop(_Loop):
         saturated = np.zeros(len(q), dtype=bool)
         sigma_min = math.inf
         kinematics = self.kinematics
+        checked = 0  # poses before this index were found within off_path of the curve
         for iteration in range(opts.max_iterations - self.iterations_used + 1):
             T, J = kinematics(q)
             track.poses.append(T)
+            if off_path < math.inf and len(track.poses) - checked >= OFF_PATH_CHECK:
+                if self._first_off_path(track, checked, off_path):
+                    break
+                checked = len(track.poses)
             err = tip_error(target, T)
             ratio = float((np.abs(err) / step_limit).max())
             while k < segments and ratio <= 1.0:
@@ -489,6 +503,8 @@ class _DefaultLoop(_Loop):
             track.s.append(k / segments)
             saturated, sigma_min = step.saturated, step.sigma_min
         self.iterations_used += len(track.configs) - 1
+        if off_path < math.inf and track.reason != "off_path" and checked < len(track.poses):
+            self._first_off_path(track, checked, off_path)
         self.extra["tracking_iterations"] = self.iterations_used
         track.saturated = tuple(int(i) for i in np.flatnonzero(saturated))
         track.sigma_min = sigma_min
@@ -515,7 +531,7 @@ class _DefaultLoop(_Loop):
         """
         opts = self.opts
         q = self.path[-1]
-        curve = screw_positions(start_pose, self.goal, 257)
+        curve = self.curve
         d0 = max(float(np.max(np.abs(q_to - q))), 1e-12)
         best, best_at, taken, frac = math.inf, 0, 0, 0.0
         for iteration in range(max(0, opts.max_iterations - self.iterations_used)):
@@ -582,12 +598,26 @@ class _DefaultLoop(_Loop):
             return None
         return result.q + self._turns(result.q[None], near[-1] - result.q)
 
+    def _first_off_path(self, track: _Track, checked: int, limit: float) -> bool:
+        """Whether a pose of ``track`` from index ``checked`` on is farther than ``limit`` (m) from the curve.
+
+        If so, the pass is cut just after the first such configuration (reason "off_path").
+        """
+        positions = np.array([T[:3, 3] for T in track.poses[checked:]])
+        off = np.flatnonzero(curve_distance(positions, self.curve) > limit)
+        if not len(off):
+            return False
+        end = checked + int(off[0]) + 1
+        del track.configs[end:], track.poses[end:], track.s[end:]
+        track.reason = "off_path"
+        return True
+
     def _on_path(self, track: _Track, start_pose: np.ndarray) -> int:
         """How many configurations from the start of a pass keep the tip within JOIN_DEVIATION of the path (≥ 1)."""
         poses = track.poses[: len(track.configs)]
         if len(poses) < len(track.configs):  # the pass ended before evaluating its last configuration
             poses = poses + [self.robot.fk(track.configs[-1])]
-        distance = path_deviation(np.asarray(poses)[:, :3, 3], start_pose, self.goal)
+        distance = curve_distance(np.asarray(poses)[:, :3, 3], self.curve)
         off = np.flatnonzero(distance > max(JOIN_DEVIATION, distance[0]))
         return int(off[0]) if len(off) else len(track.configs)
 
