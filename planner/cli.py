@@ -65,6 +65,7 @@ NUMBER_OPTIONS = (
     "--rotation-tolerance",
     "--max-iterations",
     "--max-joint-step",
+    "--path-tolerance",
     "--max-time",
     "--seed",
     "--fps",
@@ -269,6 +270,9 @@ def build_parser() -> argparse.ArgumentParser:
     opts.add_argument("--rotation-tolerance", type=_float_value, metavar="PHI", help="rotation tolerance (eq. 9)")
     opts.add_argument("--max-iterations", type=int, metavar="N", help="iteration bound")
     opts.add_argument("--max-joint-step", type=_float_value, metavar="RAD", help="largest joint move per step")
+    opts.add_argument(
+        "--path-tolerance", type=_float_value, metavar="M", help="how far the tip may stray from the screw path, m"
+    )
     opts.add_argument("--max-time", type=_float_value, metavar="S", help="wall-time bound of the loop, s")
     _view_arguments(p)
     p.set_defaults(func=_cmd_plan)
@@ -411,7 +415,7 @@ def _goal(args: argparse.Namespace) -> np.ndarray:
 
 def _plan_options(args: argparse.Namespace) -> dict[str, Any]:
     names = ("mode", "tau", "beta", "position_tolerance", "rotation_tolerance", "max_iterations", "max_joint_step",
-             "max_time")
+             "path_tolerance", "max_time")
     return {name: getattr(args, name) for name in names if getattr(args, name) is not None}
 
 

@@ -46,11 +46,10 @@ __all__ = ["plan", "PlanOptions", "Kinematics", "MODES", "goal_errors"]
 
 MODES = ("default", "report")
 
-#: How far (m) the tip of a pass may have strayed from the screw path for its configurations
-#: to be used where a blocked forward pass is joined to the backward pass from the goal.
-JOIN_DEVIATION = 3e-3
-#: Every how many iterations a pass that stops off the path checks its distance to it.
+#: Every how many iterations a tracking pass checks its tip's distance to the path.
 OFF_PATH_CHECK = 8
+#: σ_min below which :func:`planner.step.limited_step` damps (its default ``singular_threshold``).
+DAMPING_THRESHOLD = 0.04
 
 
 class Kinematics(Protocol):
@@ -89,6 +88,7 @@ class PlanOptions:
     max_position_step: float = 0.02
     max_rotation_step: float = 0.08
     patience: int = 40
+    path_tolerance: float = 3e-3
     leave_path: bool = True
     null_space_gain: float = 0.2
     ik_restarts: int = 8
@@ -132,8 +132,9 @@ class PlanOptions:
             "max_position_step",
             "max_rotation_step",
             "max_time",
+            "path_tolerance",
         ):
-            positive(name, closed=name == "max_time")
+            positive(name, closed=name in ("max_time", "path_tolerance"))
         positive("tau", 1.0, closed=True)
         positive("min_progress", 1.0)
         positive("beta", 1.0, closed=True)
@@ -167,6 +168,9 @@ def plan(robot: Kinematics, q0: Any, goal: Any, mode: str = "default", **options
             default mode: ``max_joint_step`` (rad or m per iteration, 0.05),
             ``max_position_step`` (m, 0.02) and ``max_rotation_step`` (rad, 0.08) along the
             screw path, ``patience`` (iterations without progress before stopping, 40),
+            ``path_tolerance`` (m, 3e-3: a tracking pass whose tip strays farther than this
+            from the screw path is blocked, and passes are joined only where they were
+            within it; ``inf`` turns the check off),
             ``leave_path`` (when the path is blocked, track it backward from an IK goal
             configuration and join the two passes, True), ``rejoin_overlap`` (how far, in s,
             the backward pass runs past the block, 0.25), ``null_space_gain`` (0.2),
@@ -321,7 +325,7 @@ class _Track:
     poses: list[np.ndarray]
     s: list[float]
     reached: bool = False
-    reason: str = ""  # why the pass stopped: "reached", "stop_s", "blocked", "budget", "time", "nan"
+    reason: str = ""  # why the pass stopped: "reached", "stop_s", "blocked", "off_path", "budget", "time", "nan"
     saturated: tuple[int, ...] = ()
     sigma_min: float = math.inf
 
@@ -365,7 +369,7 @@ class _DefaultLoop(_Loop):
         targets = screw_path(start_pose, self.goal, segments + 1)  # ScLERP points, eq. (1)
         targets[0] = start_pose
         self.curve = screw_positions(start_pose, self.goal, 257)  # the path's tip positions
-        forward = self._track(self.q0, targets, 1.0, started)
+        forward = self._track(self.q0, targets, 1.0, started, off_path=opts.path_tolerance)
         self.progress = forward.s[-1]
         if forward.reached:
             self._take(forward)
@@ -374,9 +378,9 @@ class _DefaultLoop(_Loop):
             self._take(forward)
             return self._stopped(forward)
 
-        # Before a block is noticed (``patience`` iterations), saturated or damped steps trade
-        # position for orientation and the tip drifts off the path: only the part of each pass
-        # that stayed within JOIN_DEVIATION of it is used to join them.
+        # Before a block is noticed, saturated or damped steps trade position for orientation
+        # and the tip drifts off the path: only the part of each pass that stayed within
+        # path_tolerance of it is used to join them.
         on_forward = self._on_path(forward, start_pose)
         q_goal = self._goal_configuration(forward.configs[:on_forward])
         if q_goal is None:
@@ -385,8 +389,7 @@ class _DefaultLoop(_Loop):
             return self._stopped(forward)
         # Backward along the same screw (ScLERP(goal, start, u) is ScLERP(start, goal, 1 - u)).
         stop_u = 1.0 - max(0.0, forward.s[on_forward - 1] - opts.rejoin_overlap)
-        # Only its on-path part can be joined: it stops once the tip is that far off.
-        backward = self._track(q_goal, targets[::-1], stop_u, started, off_path=JOIN_DEVIATION)
+        backward = self._track(q_goal, targets[::-1], stop_u, started, off_path=opts.path_tolerance)
         backward.s = [1.0 - u for u in backward.s]
         on_backward = self._on_path(backward, start_pose)
         i, j, turns = _closest_pair(forward, backward, on_forward, on_backward, self._turns)
@@ -443,8 +446,8 @@ class _DefaultLoop(_Loop):
         (when ``stop_s < 1``), when the remaining distance has not dropped by ``min_progress``
         for ``patience`` iterations ("blocked"), on the iteration/time bounds, or once the tip
         is farther than ``off_path`` (m) from the path's position curve (``self.curve``, checked
-        every OFF_PATH_CHECK iterations; the pass then ends at its first configuration that far
-        off, reason "off_path").
+        every OFF_PATH_CHECK iterations and when blocked; the pass then ends at its first
+        configuration that far off, reason "off_path").
         """
         opts = self.opts
         lower, upper = self.lower, self.upper
@@ -503,8 +506,8 @@ class _DefaultLoop(_Loop):
             track.s.append(k / segments)
             saturated, sigma_min = step.saturated, step.sigma_min
         self.iterations_used += len(track.configs) - 1
-        if off_path < math.inf and track.reason != "off_path" and checked < len(track.poses):
-            self._first_off_path(track, checked, off_path)
+        if track.reason == "blocked" and off_path < math.inf and checked < len(track.poses):
+            self._first_off_path(track, checked, off_path)  # did it stray since the last check?
         self.extra["tracking_iterations"] = self.iterations_used
         track.saturated = tuple(int(i) for i in np.flatnonzero(saturated))
         track.sigma_min = sigma_min
@@ -613,12 +616,12 @@ class _DefaultLoop(_Loop):
         return True
 
     def _on_path(self, track: _Track, start_pose: np.ndarray) -> int:
-        """How many configurations from the start of a pass keep the tip within JOIN_DEVIATION of the path (≥ 1)."""
+        """How many configurations from the start of a pass keep the tip within path_tolerance of the path (≥ 1)."""
         poses = track.poses[: len(track.configs)]
         if len(poses) < len(track.configs):  # the pass ended before evaluating its last configuration
             poses = poses + [self.robot.fk(track.configs[-1])]
         distance = curve_distance(np.asarray(poses)[:, :3, 3], self.curve)
-        off = np.flatnonzero(distance > max(JOIN_DEVIATION, distance[0]))
+        off = np.flatnonzero(distance > max(self.opts.path_tolerance, distance[0]))
         return int(off[0]) if len(off) else len(track.configs)
 
     def _turns(self, configs: np.ndarray, difference: np.ndarray) -> np.ndarray:
@@ -651,6 +654,16 @@ class _DefaultLoop(_Loop):
             return "numerical_failure", f"non-finite joint step {where}"
         if self.extra.get("ik_failed"):
             where += "; IK found no configuration inside the limits at the goal"
+        if track.reason == "off_path":
+            # The tip strayed from the path: pinned joints or damping near a singularity gave
+            # up position to follow the rest of the task.
+            strayed = f"the tip strayed more than path_tolerance = {self.opts.path_tolerance:g} m from the screw path"
+            if track.saturated:
+                self.blocked = tuple(self.robot.joint_names[i] for i in track.saturated)
+                return "joint_limit", f"{strayed} with joints {', '.join(self.blocked)} at their limits {where}"
+            if track.sigma_min < DAMPING_THRESHOLD:
+                return "singular", f"{strayed} near a singular configuration (σ_min = {track.sigma_min:.2g}) {where}"
+            return "stalled", f"{strayed} {where}"
         if track.saturated:
             self.blocked = tuple(self.robot.joint_names[i] for i in track.saturated)
             return "joint_limit", f"joints {', '.join(self.blocked)} are pinned at their limits {where}"

@@ -17,7 +17,7 @@ import pytest
 
 from planner import Robot
 from planner.errors import InvalidConfigurationError, InvalidOptionError, InvalidPoseError, PlannerError
-from planner.plan import JOIN_DEVIATION, PlanOptions, plan
+from planner.plan import PlanOptions, plan
 from planner.result import STATUSES
 
 BAXTER_GOAL_Q = np.array([0.2, -0.5, 0.3, 1.0, 0.2, 0.6, 0.1])
@@ -338,6 +338,9 @@ def test_no_runtime_warning_with_continuous_joints(kinova):
         ({"printed_j1": 1}, r"printed_j1 = 1 must be True or False"),
         ({"tau": np.array([0.5])}, r"tau = array\(\[0\.5\]\) is out of range"),
         ({"min_progress": 0.0}, r"min_progress = 0\.0 is out of range"),
+        ({"path_tolerance": 0.0}, r"path_tolerance = 0\.0 is out of range"),
+        ({"path_tolerance": -0.003}, r"path_tolerance = -0\.003 is out of range"),
+        ({"path_tolerance": float("nan")}, r"path_tolerance = nan is out of range"),
         ({"step_size": 0.1}, r"unknown option\(s\) step_size; options are: .*max_joint_step"),
     ],
 )
@@ -408,13 +411,13 @@ def test_blocked_path_leaves_it_and_converges(baxter_left, ref):
     tips = np.array([baxter_left.fk(q)[:3, 3] for q in result.path])
     dev = np.min(np.linalg.norm(tips[:, None, :] - curve[None], axis=2), axis=1)
     on_path = np.r_[dev[: left + 1], dev[rejoined:]]
-    assert np.max(on_path) < JOIN_DEVIATION + 1e-4  # only the on-path parts of the passes are joined
+    assert np.max(on_path) < result.options["path_tolerance"] + 1e-4  # only on-path parts are joined
     assert result.path_deviation == pytest.approx(np.max(dev), abs=1e-4)  # it says how far it strayed
 
 
 @pytest.mark.parametrize("arm", ["baxter", "panda", "ur5"])
 def test_joined_plans_leave_the_path_only_between_the_passes(arm, request, ref):
-    """On random blocked cases, the kept parts of both passes stay within JOIN_DEVIATION of the screw path."""
+    """On random blocked cases, the kept parts of both passes stay within path_tolerance of the screw path."""
     robot = request.getfixturevalue({"baxter": "baxter_left"}.get(arm, arm))
     rng = np.random.default_rng(21)
     joined = 0
@@ -430,10 +433,45 @@ def test_joined_plans_leave_the_path_only_between_the_passes(arm, request, ref):
         kept = np.r_[result.path[: left + 1], result.path[rejoined:]]
         tips = np.array([robot.fk(q)[:3, 3] for q in kept])
         dev = np.min(np.linalg.norm(tips[:, None, :] - curve[None], axis=2), axis=1)
-        assert np.max(dev) < JOIN_DEVIATION + 1e-4
+        assert np.max(dev) < result.options["path_tolerance"] + 1e-4
         assert np.max(np.abs(np.diff(result.path, axis=0))) <= 0.05 + 1e-12
         assert np.all(result.path >= robot.lower) and np.all(result.path <= robot.upper)
     assert joined >= 3  # the property was exercised
+
+
+@pytest.mark.parametrize("tolerance", [3e-3, 1e-2])
+def test_a_pass_that_strays_from_the_path_stops_there(baxter_left, ref, tolerance):
+    """leave_path=False: a forward pass ends at its first configuration farther than path_tolerance off the path."""
+    rng = np.random.default_rng(4)
+    strayed = 0
+    for _ in range(15):
+        q0 = baxter_left.random_configuration(rng, 0.05)
+        goal = baxter_left.fk(baxter_left.random_configuration(rng, 0.05))
+        result = plan(baxter_left, q0, goal, leave_path=False, path_tolerance=tolerance)
+        curve = np.array([ref.screw_pose(baxter_left.fk(q0), goal, s)[:3, 3] for s in np.linspace(0, 1, 2001)])
+        tips = np.array([baxter_left.fk(q)[:3, 3] for q in result.path])
+        dev = np.min(np.linalg.norm(tips[:, None, :] - curve[None], axis=2), axis=1)
+        if result.status != "max_iterations" and not result.converged:  # (those are checked periodically)
+            assert np.max(dev[:-1]) < tolerance + 1e-4
+        if "strayed" in result.message:
+            strayed += 1
+            assert dev[-1] > tolerance - 1e-4 and result.status in ("joint_limit", "singular", "stalled")
+            assert f"path_tolerance = {tolerance:g} m" in result.message
+    assert strayed >= 2
+
+
+def test_path_tolerance_inf_turns_the_check_off(baxter_left):
+    """With no tolerance the forward pass may drift: it then runs longer than with the default one."""
+    rng = np.random.default_rng(4)
+    longer = 0
+    for _ in range(10):
+        q0 = baxter_left.random_configuration(rng, 0.05)
+        goal = baxter_left.fk(baxter_left.random_configuration(rng, 0.05))
+        tight = plan(baxter_left, q0, goal, leave_path=False)
+        loose = plan(baxter_left, q0, goal, leave_path=False, path_tolerance=float("inf"))
+        assert "strayed" not in loose.message
+        longer += loose.iterations > tight.iterations
+    assert longer >= 1
 
 
 def test_whole_turns_bring_the_backward_pass_nearest(ur5):
