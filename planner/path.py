@@ -13,7 +13,7 @@ import numpy as np
 
 from planner import dualquat
 
-__all__ = ["screw_path", "screw_positions", "screw_length", "path_deviation", "curve_distance"]
+__all__ = ["screw_path", "screw_positions", "screw_length", "path_deviation", "curve_distance", "beyond_curve"]
 
 
 def screw_path(start: np.ndarray, goal: np.ndarray, samples: int = 101) -> np.ndarray:
@@ -101,16 +101,32 @@ def curve_distance(positions: np.ndarray, curve: np.ndarray) -> np.ndarray:
     # The nearest samples by |p|² − 2 p·c + |c|² (one matrix product), then the exact distance
     # to the segments on either side of each: the nearest point of the polyline lies on a
     # segment next to one of the nearest samples (checked against all segments in the tests).
-    d2 = np.einsum("ij,ij->i", points, points)[:, None] - 2.0 * points @ curve.T + np.einsum("ij,ij->i", curve, curve)
+    d2 = _squared_sample_distances(points, curve)
     near = np.argpartition(d2, min(3, len(curve) - 1), axis=1)[:, :4]
-    out = np.full(len(points), np.inf)
-    for column in near.T:
-        for offset in (-1, 0):
-            lo = np.clip(column + offset, 0, len(curve) - 2)
-            a = curve[lo]
-            ab = curve[lo + 1] - a
-            length2 = np.einsum("ij,ij->i", ab, ab)
-            t = np.clip(np.einsum("ij,ij->i", points - a, ab) / np.where(length2 > 0.0, length2, 1.0), 0.0, 1.0)
-            gap = points - (a + t[:, None] * ab)
-            out = np.minimum(out, np.einsum("ij,ij->i", gap, gap))
-    return np.sqrt(out)
+    first = np.clip(np.concatenate((near - 1, near), axis=1), 0, len(curve) - 2)  # segment starts, (k, 8)
+    a = curve[first]  # (k, 8, 3)
+    ab = curve[first + 1] - a
+    rel = points[:, None, :] - a
+    length2 = (ab * ab).sum(axis=2)
+    t = np.clip((rel * ab).sum(axis=2) / np.where(length2 > 0.0, length2, 1.0), 0.0, 1.0)
+    gap = rel - t[:, :, None] * ab
+    return np.sqrt((gap * gap).sum(axis=2).min(axis=1))
+
+
+def beyond_curve(positions: np.ndarray, curve: np.ndarray, limit: float) -> np.ndarray:
+    """Whether each position (k, 3) is farther than ``limit`` (m) from the polyline through ``curve``, bool (k,).
+
+    Cheap when all are near: the distance to the nearest sample bounds the distance to the
+    polyline from above, so only positions that test fails for get :func:`curve_distance`.
+    """
+    points = np.asarray(positions, dtype=float).reshape(-1, 3)
+    maybe = _squared_sample_distances(points, curve).min(axis=1) > limit * limit
+    out = np.zeros(len(points), dtype=bool)
+    if maybe.any():
+        out[maybe] = curve_distance(points[maybe], curve) > limit
+    return out
+
+
+def _squared_sample_distances(points: np.ndarray, curve: np.ndarray) -> np.ndarray:
+    """|p − c|² for every position p (k, 3) and curve sample c (samples, 3): shape (k, samples)."""
+    return (points * points).sum(axis=1)[:, None] - 2.0 * points @ curve.T + (curve * curve).sum(axis=1)

@@ -36,7 +36,7 @@ import numpy as np
 from planner import dualquat
 from planner.errors import InvalidConfigurationError, InvalidOptionError
 from planner.ik import solve_ik, tip_error, tip_kinematics
-from planner.path import curve_distance, path_deviation, screw_length, screw_path, screw_positions
+from planner.path import beyond_curve, curve_distance, path_deviation, screw_length, screw_path, screw_positions
 from planner.result import Plan
 from planner.step import SingularJacobianError, limited_step, report_step
 
@@ -607,7 +607,7 @@ class _DefaultLoop(_Loop):
         If so, the pass is cut just after the first such configuration (reason "off_path").
         """
         positions = np.array([T[:3, 3] for T in track.poses[checked:]])
-        off = np.flatnonzero(curve_distance(positions, self.curve) > limit)
+        off = np.flatnonzero(beyond_curve(positions, self.curve, limit))
         if not len(off):
             return False
         end = checked + int(off[0]) + 1

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from planner.path import path_deviation, screw_length, screw_path, screw_positions
+from planner.path import beyond_curve, path_deviation, screw_length, screw_path, screw_positions
 
 
 def _random_pose(rng: np.random.Generator, angle_scale: float = 1.0) -> np.ndarray:
@@ -109,3 +109,22 @@ def test_path_deviation_equals_distance_to_every_segment(ref):
             t = np.clip(np.sum((p - a) * ab, axis=1) / np.maximum(np.sum(ab * ab, axis=1), 1e-300), 0, 1)
             expected.append(np.min(np.linalg.norm(p - (a + t[:, None] * ab), axis=1)))
         np.testing.assert_allclose(path_deviation(points, Ta, Tb), expected, rtol=0, atol=1e-12)
+
+
+def test_beyond_curve_agrees_with_the_distance_to_every_segment(ref):
+    """The cheap sample pre-test of beyond_curve never changes the answer (brute force over segments)."""
+    rng = np.random.default_rng(22)
+    flagged = 0
+    for _ in range(30):
+        Ta, Tb = _random_pose(rng, angle_scale=2.0), _random_pose(rng, angle_scale=2.0)
+        curve = np.array([ref.screw_pose(Ta, Tb, s)[:3, 3] for s in np.linspace(0, 1, 257)])
+        a, ab = curve[:-1], np.diff(curve, axis=0)
+        points = curve[rng.integers(0, 257, 40)] + rng.normal(scale=rng.choice([1e-3, 3e-3, 1e-2]), size=(40, 3))
+        distance = []
+        for p in points:
+            t = np.clip(np.sum((p - a) * ab, axis=1) / np.maximum(np.sum(ab * ab, axis=1), 1e-300), 0, 1)
+            distance.append(np.min(np.linalg.norm(p - (a + t[:, None] * ab), axis=1)))
+        expected = np.array(distance) > 3e-3
+        np.testing.assert_array_equal(beyond_curve(points, curve, 3e-3), expected)
+        flagged += int(expected.sum())
+    assert 0 < flagged < 30 * 40  # both answers occur
