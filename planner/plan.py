@@ -529,14 +529,17 @@ class _DefaultLoop(_Loop):
         damped least squares keeps the tip on the screw path's position curve, at a parameter
         that moves from ``s_from`` to ``s_to`` as the configuration nears q_to (where the passes
         did not overlap); the orientation turns on the way. Bounded by ``patience``
-        iterations without getting closer and by the iteration budget; what is left is closed
-        by :meth:`_joint_line`. Returns the steps taken.
+        iterations without getting closer (the path then goes back to the closest
+        configuration, dropping those steps) and by the iteration budget; what is left is
+        closed by :meth:`_joint_line`. Returns the steps kept.
         """
         opts = self.opts
         q = self.path[-1]
+        first = len(self.path) - 1  # path[first + i] is the configuration of iteration i
         curve = self.curve
         d0 = max(float(np.max(np.abs(q_to - q))), 1e-12)
         best, best_at, taken, frac = math.inf, 0, 0, 0.0
+        stalled = False
         for iteration in range(max(0, opts.max_iterations - self.iterations_used)):
             gap = q_to - q
             distance = float(np.max(np.abs(gap)))
@@ -545,6 +548,7 @@ class _DefaultLoop(_Loop):
             if distance < best * (1.0 - opts.min_progress):
                 best, best_at = distance, iteration
             elif iteration - best_at >= opts.patience:
+                stalled = True
                 break
             frac = max(frac, 1.0 - distance / d0)
             u = (s_from + (s_to - s_from) * frac) * (len(curve) - 1)
@@ -568,6 +572,10 @@ class _DefaultLoop(_Loop):
         if len(self.poses) < len(self.path):  # the loop ended before evaluating the last one
             self.poses.append(self.robot.fk(q))
         self.iterations_used += taken
+        if stalled:  # the last ``patience`` steps got no closer: go back to the closest one
+            del self.path[first + best_at + 1 :], self.poses[first + best_at + 1 :]
+            taken = best_at
+            q = self.path[-1]
         self.extra["reconfiguration_left_rad"] = float(np.max(np.abs(q_to - q)))
         return taken
 
