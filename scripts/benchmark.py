@@ -17,6 +17,8 @@ Methods:
     * ``default`` — ``planner.plan.plan(robot, q_start, goal)`` (the default mode);
     * ``report`` — ``plan(..., mode="report")``, the report's rule, with the benchmark's
       tolerances (1 mm, 1e-3) instead of the mode's default 1 cm / 1e-2;
+    * ``default@0.1`` — the default mode with ``max_joint_step=0.1``, the protocol's own
+      bound on a joint's move between configurations (the default, 0.05 rad, is half of it);
     * ``pink`` — pink's differential IK with the settings of its own arm examples, run to
       the same tolerances (see ``scripts/pink_driver.py`` for settings and stopping rule).
 
@@ -58,7 +60,13 @@ from planner.path import path_deviation
 from planner.plan import plan
 from planner.robot import Robot
 
-METHODS = ("report", "default", "pink")
+METHODS = ("report", "default", "default@0.1", "pink")
+#: plan() options of the planner's methods (the tolerances are added to each).
+PLANNER_OPTIONS: dict[str, dict[str, Any]] = {
+    "report": {"mode": "report"},
+    "default": {"mode": "default"},
+    "default@0.1": {"mode": "default", "max_joint_step": 0.1},
+}
 DEFAULT_ARMS = ("baxter", "panda", "ur5")
 POSITION_TOLERANCE = 1e-3  # m, eq. (8)
 ROTATION_TOLERANCE = 1e-3  # eq. (9) metric
@@ -263,17 +271,12 @@ def summarize(arm: str, method: str, per_case: list[CaseResult], fk_jacobian_us:
 # ------------------------------------------------------------------------------------ running
 
 
-def _run_planner(robot: Robot, case: Case, mode: str) -> tuple[np.ndarray, str, float, int, float]:
+def _run_planner(robot: Robot, case: Case, method: str) -> tuple[np.ndarray, str, float, int, float]:
+    tolerances = {"position_tolerance": POSITION_TOLERANCE, "rotation_tolerance": ROTATION_TOLERANCE}
+    options = dict(PLANNER_OPTIONS[method], **tolerances)
     started = time.perf_counter()
     try:
-        result = plan(
-            robot,
-            case.q_start,
-            case.goal,
-            mode=mode,
-            position_tolerance=POSITION_TOLERANCE,
-            rotation_tolerance=ROTATION_TOLERANCE,
-        )
+        result = plan(robot, case.q_start, case.goal, **options)
     except PlannerError as err:
         elapsed = time.perf_counter() - started
         return case.q_start[None, :], f"error:{type(err).__name__}", elapsed, 0, math.nan
@@ -358,8 +361,8 @@ def run_benchmark(
         "limit_slack": LIMIT_SLACK,
         "limit_margin": LIMIT_MARGIN,
         "planner_options": {
-            "default": {"position_tolerance": POSITION_TOLERANCE, "rotation_tolerance": ROTATION_TOLERANCE},
-            "report": {"position_tolerance": POSITION_TOLERANCE, "rotation_tolerance": ROTATION_TOLERANCE},
+            method: dict(options, position_tolerance=POSITION_TOLERANCE, rotation_tolerance=ROTATION_TOLERANCE)
+            for method, options in PLANNER_OPTIONS.items()
         },
         "pink": pink_settings if "pink" in methods else None,
         "versions": _versions(),
@@ -386,14 +389,14 @@ def _versions() -> dict[str, str]:
 def format_table(bench: BenchmarkResult) -> str:
     """The results as a fixed-width text table, plus the pink/default time ratios."""
     header = (
-        f"{'arm':<7} {'method':<8} {'succ%':>6} {'med ms':>8} {'cpu ms':>7} {'p95 ms':>8} {'med it':>7} {'us/it':>7} "
+        f"{'arm':<7} {'method':<11} {'succ%':>6} {'med ms':>8} {'cpu ms':>7} {'p95 ms':>8} {'med it':>7} {'us/it':>7} "
         f"{'FK+J us':>7} {'ratio':>6} {'e_p mm':>8} {'e_r':>8} {'viol':>5} {'jumps':>5} {'max step':>8} "
         f"{'dev med':>7} {'dev max':>7} {'fail/ok t':>9}"
     )
     lines = [header, "-" * len(header)]
     for r in bench.results:
         lines.append(
-            f"{r.arm:<7} {r.method:<8} {100 * r.success_rate:>6.1f} {r.median_time_ms:>8.2f} "
+            f"{r.arm:<7} {r.method:<11} {100 * r.success_rate:>6.1f} {r.median_time_ms:>8.2f} "
             f"{r.median_cpu_time_ms:>7.2f} {r.p95_time_ms:>8.2f} "
             f"{r.median_iterations:>7.0f} {r.us_per_iteration:>7.1f} {r.fk_jacobian_us:>7.2f} "
             f"{r.iteration_cost_ratio:>6.1f} {r.median_position_error_mm:>8.3g} {r.median_rotation_error:>8.2g} "
@@ -404,24 +407,27 @@ def format_table(bench: BenchmarkResult) -> str:
     lines.append("statuses of failed plans:")
     for r in bench.results:
         failed = ", ".join(f"{k} {v}" for k, v in r.failure_statuses.items()) or "none"
-        lines.append(f"  {r.arm:<7} {r.method:<8} {failed}")
+        lines.append(f"  {r.arm:<7} {r.method:<11} {failed}")
     lines.append("")
     lines.append("screw-path deviation of successful plans, mm: 25th / 50th / 75th percentile, share within 5 mm:")
     for r in bench.results:
         q1, q2, q3 = r.deviation_quartiles_mm
-        lines.append(f"  {r.arm:<7} {r.method:<8} {q1:8.2f} {q2:8.2f} {q3:8.2f}   {100 * r.within_5mm:5.1f} %")
+        lines.append(f"  {r.arm:<7} {r.method:<11} {q1:8.2f} {q2:8.2f} {q3:8.2f}   {100 * r.within_5mm:5.1f} %")
     by = {(r.arm, r.method): r for r in bench.results}
     ratios = []
     for arm in bench.settings["arms"]:
-        d, p = by.get((arm, "default")), by.get((arm, "pink"))
-        if d is not None and p is not None:
-            ratios.append(
-                f"  {arm:<7} pink median time / default median time = {p.median_time_ms / d.median_time_ms:.2f}"
-                f"  (success: default {100 * d.success_rate:.1f} %, pink {100 * p.success_rate:.1f} %)"
-            )
+        p = by.get((arm, "pink"))
+        for method in ("default", "default@0.1"):
+            d = by.get((arm, method))
+            if d is not None and p is not None:
+                ratios.append(
+                    f"  {arm:<7} {method:<11} wall {p.median_time_ms / d.median_time_ms:5.2f}  "
+                    f"cpu {p.median_cpu_time_ms / d.median_cpu_time_ms:5.2f}"
+                    f"  (success: {method} {100 * d.success_rate:.1f} %, pink {100 * p.success_rate:.1f} %)"
+                )
     if ratios:
         lines.append("")
-        lines.append("pink vs default:")
+        lines.append("pink median time / planner median time (wall clock and CPU time of the thread):")
         lines.extend(ratios)
     lines.append("")
     lines.append(
@@ -507,7 +513,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--methods",
         type=lambda s: _parse_list(s, METHODS, "methods"),
         default=list(METHODS),
-        help="comma-separated methods from report,default,pink (default: all)",
+        help="comma-separated methods from report,default,default@0.1,pink (default: all)",
     )
     parser.add_argument("--cases", type=int, default=500, help="cases per arm (default: 500)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")

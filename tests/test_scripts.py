@@ -39,11 +39,11 @@ def test_report_cases_reproduces_the_printed_rotation(tmp_path):
 def test_benchmark_smoke_run_is_consistent(tmp_path):
     """Three UR5 cases, default and pink: each case's success flag follows from its own numbers."""
     out = tmp_path / "bench.json"
-    proc = _run(str(SCRIPTS / "benchmark.py"), "--arms", "ur5", "--cases", "3", "--methods", "default,pink",
+    proc = _run(str(SCRIPTS / "benchmark.py"), "--arms", "ur5", "--cases", "3", "--methods", "default,default@0.1,pink",
                 "--json", str(out), "--quiet")
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(out.read_text())
-    assert {r["method"] for r in doc["results"]} == {"default", "pink"}
+    assert {r["method"] for r in doc["results"]} == {"default", "default@0.1", "pink"}
     for result in doc["results"]:
         assert len(result["per_case"]) == 3
         for case in result["per_case"]:
@@ -55,4 +55,6 @@ def test_benchmark_smoke_run_is_consistent(tmp_path):
             )
             assert case["success"] == expected
         assert result["success_rate"] == pytest.approx(np.mean([c["success"] for c in result["per_case"]]))
-    assert "pink median time / default median time" in proc.stdout
+    assert "pink median time / planner median time" in proc.stdout
+    steps = {r["method"]: r["largest_joint_step"] for r in doc["results"]}
+    assert steps["default"] <= 0.05 + 1e-12 and steps["default@0.1"] <= 0.1 + 1e-12
