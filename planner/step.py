@@ -23,7 +23,7 @@ Conventions: Jacobians are spatial, (6, n), rows [v; ω] in the base frame; twis
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -132,8 +132,7 @@ def report_step(
     return beta * (J.T @ np.linalg.solve(JJt, twist))
 
 
-@dataclass(frozen=True)
-class StepResult:
+class StepResult(NamedTuple):
     """A joint step of :func:`limited_step`.
 
     Attributes:
@@ -208,14 +207,14 @@ def limited_step(
     eps2 = singular_threshold * singular_threshold
     z = null_velocity
     rhs = twist if z is None else twist - J @ z
+    inverse = None
     if n < rows:  # fewer joints than task rows: least squares on the columns
         x, sigma2 = _damped_columns(J, rhs, singular_threshold, max_damping)
-        inverse = None
     else:
-        inverse, sigma2 = _damped_inverse(J @ J.T, singular_threshold, max_damping)
-        x = J.T @ (inverse @ rhs)
-        if sigma2 < eps2:
-            inverse = None  # damped: a clamp must decompose again
+        e, V = np.linalg.eigh(J @ J.T)
+        sigma2 = max(float(e[0]), 0.0)
+        d = e + _damping(sigma2, singular_threshold, max_damping)
+        x = J.T @ (V @ ((rhs @ V) / d))
     if z is not None:
         x += z
     if (x <= room_high).all() and (x >= room_low).all():
@@ -225,6 +224,8 @@ def limited_step(
 
     # Saturation: clamp the joint that crosses its limit the most; the others solve again
     # for what is left of the task.
+    if n >= rows:  # (J Jᵀ)⁻¹ for the downdates, unless damped (then a clamp decomposes again)
+        inverse = (V / d) @ V.T if sigma2 >= eps2 else None
     task = twist
     free = np.ones(n, dtype=bool)
     fixed = np.zeros(n)  # steps of the clamped joints, zero elsewhere
