@@ -350,8 +350,11 @@ class _DefaultLoop(_Loop):
         finite = np.isfinite(self.lower) & np.isfinite(self.upper)
         lo, hi = np.where(finite, self.lower, -1.0), np.where(finite, self.upper, 1.0)
         self.middle = np.where(finite, 0.5 * (lo + hi), 0.0)
-        self.inv_half2 = np.where(finite, 1.0 / np.maximum(0.5 * (hi - lo), 1e-9) ** 2, 0.0)
-        self.null_gain = opts.null_space_gain * opts.max_joint_step if robot.nq > 6 else 0.0
+        inv_half2 = np.where(finite, 1.0 / np.maximum(0.5 * (hi - lo), 1e-9) ** 2, 0.0)
+        # Null-space velocity toward the middle of the ranges on redundant arms:
+        # q̇₀ = −k (q − q_mid) / half_range², k = null_space_gain · max_joint_step (None: no pull).
+        gain = opts.null_space_gain * opts.max_joint_step if robot.nq > 6 else 0.0
+        self.null_coefficient = -gain * inv_half2 if gain else None
         self.kinematics = tip_kinematics(robot)  # q ↦ (pose, tip-point Jacobian [ṗ; ω])
         self.iterations_used = 0
         # Revolute joints whose range spans more than a turn: q and q ± 2π give the same pose.
@@ -496,7 +499,7 @@ class _DefaultLoop(_Loop):
                 break
             if ratio > 1.0:
                 err = err / ratio
-            null = None if not self.null_gain else -self.null_gain * (q - self.middle) * self.inv_half2
+            null = None if self.null_coefficient is None else self.null_coefficient * (q - self.middle)
             step = limited_step(J, err, lower - q, upper - q, opts.max_joint_step, null_velocity=null)
             if not math.isfinite(float(step.dq.sum())):
                 track.reason = "nan"
