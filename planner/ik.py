@@ -1,12 +1,13 @@
 """Inverse kinematics for one goal pose: a configuration inside the joint limits.
 
 The planner uses it when the screw path is blocked, to find a goal configuration it can
-reach by a straight line in joint space. Damped least squares with the limit-saturating step
-of :func:`planner.step.limited_step`, from a bounded list of seeds.
+reach by a straight line in joint space. Damped least squares (Levenberg–Marquardt damping)
+with an active set of joints held at their limits, from a bounded list of seeds.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
@@ -14,9 +15,10 @@ import numpy as np
 import pinocchio as pin
 
 from planner.robot import tip_jacobian
-from planner.step import limited_step
 
 __all__ = ["IkResult", "solve_ik", "tip_error", "tip_jacobian", "tip_kinematics"]
+
+_MIN_DAMPING2 = 1e-4  # (0.01)²: the floor of λ² far from the goal (m², rad²)
 
 
 def tip_error(target: np.ndarray, current: np.ndarray) -> np.ndarray:
@@ -76,8 +78,24 @@ def solve_ik(
     iterations_per_seed: int = 150,
     max_joint_step: float = 0.3,
     stall_iterations: int = 10,
+    damping: float = 0.3,
 ) -> IkResult:
     """Find q inside the limits with FK(q) = goal, trying each seed in turn.
+
+    Each iteration is one damped least-squares (Levenberg–Marquardt) step on the tip error
+    e = [Δp; Δθ] (:func:`tip_error`): Δq = J_fᵀ (J_f J_fᵀ + λ²I)⁻¹ e, scaled so that no joint
+    moves more than ``max_joint_step``. The damping adapts like a trust region: λ starts at
+    ``damping`` for each seed, grows 2× when the step came out over twice the bound (the
+    linear model asks for far more than one step can do: a more damped, gradient-like
+    direction spreads the motion over the joints) and halves when it came out within the
+    bound, so the last steps are Gauss–Newton (quadratic convergence). It never goes below
+    min(0.01, 0.1 (‖Δp‖ + ‖Δθ‖)), which keeps J_f J_fᵀ + λ²I well conditioned at singularities.
+
+    Joint limits by an active set kept from one iteration to the next: a joint whose step
+    would cross its limit stops at the limit and is *held* there (its column of J, J_f, is
+    zeroed so that the other joints take over its share of the task); a held joint is
+    released as soon as the error gradient Jᵀe pulls it back inside. One 6×6 solve per
+    iteration, none of the clamp-and-solve-again rounds of :func:`planner.step.limited_step`.
 
     Args:
         robot: kinematics (fk_tip_jacobian or fk_jacobian, lower, upper).
@@ -87,7 +105,10 @@ def solve_ik(
         rotation_tolerance: rad.
         iterations_per_seed: bound on DLS iterations from each seed.
         max_joint_step: bound on each iteration's joint step, rad or m.
-        stall_iterations: a seed is dropped after this many iterations without 1 % progress.
+        stall_iterations: a seed is dropped after this many iterations without 1 % progress
+            (after 2 when it stalls within 0.05 rad of where an earlier seed got stuck; a seed
+            equal to an earlier one is skipped).
+        damping: initial damping λ of each seed (m, rad).
 
     Returns:
         The first configuration within tolerance, or the best one seen.
@@ -95,26 +116,71 @@ def solve_ik(
     lower = np.asarray(robot.lower, dtype=float)
     upper = np.asarray(robot.upper, dtype=float)
     kinematics = tip_kinematics(robot)
-    best = None
+    goal = np.asarray(goal, dtype=float)
+    p_goal, R_goal = goal[:3, 3].copy(), goal[:3, :3].copy()
+    lam_start2 = damping * damping
+    err = np.empty(6)
+    best: tuple[np.ndarray, float, float] | None = None
+    best_cost = math.inf
     total = 0
+    tried: list[np.ndarray] = []
+    failed: list[np.ndarray] = []  # where the seeds tried so far got stuck
     for seed in seeds:
-        q = np.clip(np.asarray(seed, dtype=float), lower, upper)
-        seed_best, seed_best_at = np.inf, 0
+        q = np.minimum(np.maximum(np.asarray(seed, dtype=float), lower), upper)
+        if not np.all(np.isfinite(q)):
+            continue  # a NaN seed: nothing to descend from
+        if any(float(np.abs(q - f).max()) <= 1e-12 for f in tried):
+            continue  # the same start again: the same (failed) descent
+        tried.append(q)
+        held = None  # joints held at a limit, bool (n,), or None when none is
+        seed_best, seed_best_at = math.inf, 0
+        lam2 = lam_start2
         for iteration in range(iterations_per_seed):
             T, J = kinematics(q)
-            err = tip_error(goal, T)
-            e_p, e_r = float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
-            if best is None or e_p + e_r < best[1] + best[2]:
-                best = (q.copy(), e_p, e_r)
+            err[:3] = p_goal - T[:3, 3]
+            err[3:] = pin.log3(R_goal @ T[:3, :3].T)
+            ex, ey, ez, rx, ry, rz = err.tolist()
+            e_p, e_r = math.sqrt(ex * ex + ey * ey + ez * ez), math.sqrt(rx * rx + ry * ry + rz * rz)
+            cost = e_p + e_r
+            if not math.isfinite(cost):
+                break  # NaN kinematics: give up this seed
+            if cost < best_cost:
+                best, best_cost = (q, e_p, e_r), cost
             if e_p <= position_tolerance and e_r <= rotation_tolerance:
                 return IkResult(q, True, e_p, e_r, total)
-            if e_p + e_r < 0.99 * seed_best:
-                seed_best, seed_best_at = e_p + e_r, iteration
+            if cost < 0.99 * seed_best:
+                seed_best, seed_best_at = cost, iteration
             elif iteration - seed_best_at >= stall_iterations:
                 break  # no 1 % progress: a local minimum or a limit; next seed
+            elif iteration - seed_best_at >= 2 and any(float(np.abs(q - f).max()) < 0.05 for f in failed):
+                break  # stalling where an earlier seed got stuck
             total += 1
-            step = limited_step(J, err, lower - q, upper - q, max_joint_step)
-            q = np.clip(q + step.dq, lower, upper)
+            if held is not None:  # release the joints that the error pulls back inside
+                pull = J.T @ err
+                held &= ((q <= lower) & (pull < 0.0)) | ((q >= upper) & (pull > 0.0))
+                if held.any():
+                    J = J * ~held
+                else:
+                    held = None
+            A = J @ J.T
+            A.flat[:: A.shape[0] + 1] += max(lam2, min(_MIN_DAMPING2, 0.01 * cost * cost)) + 1e-12
+            dq = J.T @ np.linalg.solve(A, err)
+            largest = float(np.abs(dq).max())
+            if largest > 2.0 * max_joint_step:
+                lam2 = min(4.0 * lam2, 1.0)
+            elif largest < max_joint_step:
+                lam2 = max(0.25 * lam2, 1e-10)
+            if largest > max_joint_step:
+                dq *= max_joint_step / largest
+            q_next = q + dq
+            out = (q_next < lower) | (q_next > upper)
+            if out.any():  # stop at the limit and hold the joint there from the next iteration
+                q_next = np.minimum(np.maximum(q_next, lower), upper)
+                held = out if held is None else held | out
+            q = q_next
+        failed.append(q)
     if best is None:
-        raise ValueError("solve_ik needs at least one seed")
+        if not tried:
+            raise ValueError("solve_ik needs at least one seed (with finite coordinates)")
+        return IkResult(tried[0], False, math.inf, math.inf, total)  # NaN kinematics from every seed
     return IkResult(best[0], False, best[1], best[2], total)
