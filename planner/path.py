@@ -113,14 +113,26 @@ def curve_distance(positions: np.ndarray, curve: np.ndarray) -> np.ndarray:
     return np.sqrt((gap * gap).sum(axis=2).min(axis=1))
 
 
-def beyond_curve(positions: np.ndarray, curve: np.ndarray, limit: float) -> np.ndarray:
+def beyond_curve(
+    positions: np.ndarray, curve: np.ndarray, limit: float, near: tuple[int, int] | None = None
+) -> np.ndarray:
     """Whether each position (k, 3) is farther than ``limit`` (m) from the polyline through ``curve``, bool (k,).
 
     Cheap when all are near: the distance to the nearest sample bounds the distance to the
     polyline from above, so only positions that test fails for get :func:`curve_distance`.
+    ``near``, a range (first, last) of sample indices the positions are expected near, is
+    tried first (fewer samples); it does not change the answer.
     """
     points = np.asarray(positions, dtype=float).reshape(-1, 3)
-    maybe = _squared_sample_distances(points, curve).min(axis=1) > limit * limit
+    limit2 = limit * limit
+    maybe = np.ones(len(points), dtype=bool)
+    if near is not None:
+        first, last = max(0, near[0]), min(len(curve) - 1, near[1])
+        maybe = _squared_sample_distances(points, curve[first : last + 1]).min(axis=1) > limit2
+    if maybe.any() and near is not None:
+        maybe[maybe] = _squared_sample_distances(points[maybe], curve).min(axis=1) > limit2
+    elif near is None:
+        maybe = _squared_sample_distances(points, curve).min(axis=1) > limit2
     out = np.zeros(len(points), dtype=bool)
     if maybe.any():
         out[maybe] = curve_distance(points[maybe], curve) > limit

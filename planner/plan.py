@@ -372,7 +372,7 @@ class _DefaultLoop(_Loop):
         targets = screw_path(start_pose, self.goal, segments + 1)  # ScLERP points, eq. (1)
         targets[0] = start_pose
         self.curve = screw_positions(start_pose, self.goal, 257)  # the path's tip positions
-        forward = self._track(self.q0, targets, 1.0, started, off_path=opts.path_tolerance)
+        forward = self._track(self.q0, targets, 1.0, started, opts.path_tolerance, self.curve)
         self.progress = forward.s[-1]
         if forward.reached:
             self._take(forward)
@@ -392,7 +392,7 @@ class _DefaultLoop(_Loop):
             return self._stopped(forward)
         # Backward along the same screw (ScLERP(goal, start, u) is ScLERP(start, goal, 1 - u)).
         stop_u = 1.0 - max(0.0, forward.s[on_forward - 1] - opts.rejoin_overlap)
-        backward = self._track(q_goal, targets[::-1], stop_u, started, off_path=opts.path_tolerance)
+        backward = self._track(q_goal, targets[::-1], stop_u, started, opts.path_tolerance, self.curve[::-1])
         backward.s = [1.0 - u for u in backward.s]
         on_backward = self._on_path(backward, start_pose)
         i, j, turns = _closest_pair(forward, backward, on_forward, on_backward, self._turns)
@@ -440,7 +440,13 @@ class _DefaultLoop(_Loop):
 
     # -------------------------------------------------------------------------------- passes
     def _track(
-        self, q: np.ndarray, targets: np.ndarray, stop_s: float, started: float, off_path: float = math.inf
+        self,
+        q: np.ndarray,
+        targets: np.ndarray,
+        stop_s: float,
+        started: float,
+        off_path: float = math.inf,
+        curve: np.ndarray | None = None,
     ) -> _Track:
         """Track the screw path points ``targets`` (segments + 1, 4, 4) from configuration q.
 
@@ -450,7 +456,8 @@ class _DefaultLoop(_Loop):
         for ``patience`` iterations ("blocked"), on the iteration/time bounds, or once the tip
         is farther than ``off_path`` (m) from the path's position curve (``self.curve``, checked
         every OFF_PATH_CHECK iterations and when blocked; the pass then ends at its first
-        configuration that far off, reason "off_path").
+        configuration that far off, reason "off_path"). ``curve``: the path's tip positions
+        (samples, 3) in the pass's direction (``self.curve`` reversed for a backward pass).
         """
         opts = self.opts
         lower, upper = self.lower, self.upper
@@ -468,7 +475,7 @@ class _DefaultLoop(_Loop):
             T, J = kinematics(q)
             track.poses.append(T)
             if off_path < math.inf and len(track.poses) - checked >= OFF_PATH_CHECK:
-                if self._first_off_path(track, checked, off_path):
+                if self._first_off_path(track, checked, off_path, curve):
                     break
                 checked = len(track.poses)
             err = tip_error(target, T)
@@ -510,7 +517,7 @@ class _DefaultLoop(_Loop):
             saturated, sigma_min = step.saturated, step.sigma_min
         self.iterations_used += len(track.configs) - 1
         if track.reason == "blocked" and off_path < math.inf and checked < len(track.poses):
-            self._first_off_path(track, checked, off_path)  # did it stray since the last check?
+            self._first_off_path(track, checked, off_path, curve)  # did it stray since the last check?
         self.extra["tracking_iterations"] = self.iterations_used
         track.saturated = tuple(int(i) for i in np.flatnonzero(saturated))
         track.sigma_min = sigma_min
@@ -612,13 +619,17 @@ class _DefaultLoop(_Loop):
             return None
         return result.q + self._turns(result.q[None], near[-1] - result.q)
 
-    def _first_off_path(self, track: _Track, checked: int, limit: float) -> bool:
-        """Whether a pose of ``track`` from index ``checked`` on is farther than ``limit`` (m) from the curve.
+    def _first_off_path(self, track: _Track, checked: int, limit: float, curve: np.ndarray) -> bool:
+        """Whether a pose of ``track`` from index ``checked`` on is farther than ``limit`` (m) from ``curve``.
 
         If so, the pass is cut just after the first such configuration (reason "off_path").
+        The samples near the path parameters the poses were tracking are tried first.
         """
         positions = np.array([T[:3, 3] for T in track.poses[checked:]])
-        off = np.flatnonzero(beyond_curve(positions, self.curve, limit))
+        s = track.s[checked : len(track.poses)]
+        margin = 2.0 / max(1, self.extra["segments"])  # the tip may lag its target by a step or so
+        near = (int((s[0] - margin) * (len(curve) - 1)), int(math.ceil((s[-1] + margin) * (len(curve) - 1))))
+        off = np.flatnonzero(beyond_curve(positions, curve, limit, near))
         if not len(off):
             return False
         end = checked + int(off[0]) + 1

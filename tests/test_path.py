@@ -126,5 +126,8 @@ def test_beyond_curve_agrees_with_the_distance_to_every_segment(ref):
             distance.append(np.min(np.linalg.norm(p - (a + t[:, None] * ab), axis=1)))
         expected = np.array(distance) > 3e-3
         np.testing.assert_array_equal(beyond_curve(points, curve, 3e-3), expected)
+        first = int(rng.integers(-5, 250))
+        near = (first, first + int(rng.integers(0, 40)))  # any window, even a wrong one: same answer
+        np.testing.assert_array_equal(beyond_curve(points, curve, 3e-3, near), expected)
         flagged += int(expected.sum())
     assert 0 < flagged < 30 * 40  # both answers occur
