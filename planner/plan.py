@@ -385,7 +385,7 @@ class _DefaultLoop(_Loop):
         # and the tip drifts off the path: only the part of each pass that stayed within
         # path_tolerance of it is used to join them.
         on_forward = self._on_path(forward, start_pose)
-        q_goal = self._goal_configuration(forward.configs[:on_forward])
+        q_goal = self._goal_configuration(forward.configs[:on_forward], forward.saturated)
         if q_goal is None:
             self._take(forward)
             self.extra["ik_failed"] = True
@@ -599,18 +599,26 @@ class _DefaultLoop(_Loop):
             self.path.append(q)
             self.poses.append(self.robot.fk(q))
 
-    def _goal_configuration(self, near: list[np.ndarray]) -> np.ndarray | None:
+    def _goal_configuration(self, near: list[np.ndarray], blocked: tuple[int, ...] = ()) -> np.ndarray | None:
         """A configuration inside the limits at the goal pose, or None (bounded, seeded IK).
 
-        Seeds: the on-path part ``near`` of the forward pass (its end, ¾, ½ and start), q0,
-        the middle of the ranges, then ``ik_restarts`` random ones. The solution is moved by
-        the whole turns that bring it nearest the end of ``near``.
+        Seeds: the on-path part ``near`` of the forward pass (its end; then that end with
+        each ``blocked`` joint whose range spans more than a turn moved a turn back toward
+        the middle, the same arm pose with that joint unwound; then ¾, ½ and the start of
+        ``near``), q0, the middle of the ranges, then ``ik_restarts`` random ones. The
+        solution is moved by the whole turns that bring it nearest the end of ``near``.
         """
         rng = np.random.default_rng(0)
         lo = np.where(np.isfinite(self.lower), self.lower, -np.pi)
         hi = np.where(np.isfinite(self.upper), self.upper, np.pi)
         picks = sorted({len(near) - 1, (3 * len(near)) // 4, len(near) // 2, 0}, reverse=True)
         seeds = [near[k] for k in picks] + [self.q0, self.middle]
+        for i in blocked:  # a joint pinned at the end of a range over a turn: also try it unwound
+            if self.period[i] > 0.0:
+                unwound = near[-1].copy()
+                unwound[i] -= math.copysign(self.period[i], near[-1][i] - self.middle[i])
+                if self.lower[i] <= unwound[i] <= self.upper[i]:
+                    seeds.insert(1, unwound)
         seeds += [rng.uniform(lo, hi) for _ in range(self.opts.ik_restarts)]
         tol = 0.25 * min(self.opts.position_tolerance, self.opts.rotation_tolerance)
         result = solve_ik(self.robot, self.goal, seeds, position_tolerance=tol, rotation_tolerance=tol)

@@ -474,6 +474,21 @@ def test_path_tolerance_inf_turns_the_check_off(baxter_left):
     assert longer >= 1
 
 
+def test_a_joint_pinned_at_the_end_of_its_turns_is_unwound_on_the_path(ur5, ref):
+    """UR5's wrist 1 (range ±2π) hits +2π-side limit on the way; the same arm pose with it a
+    turn back is a goal configuration whose backward pass joins without leaving the path."""
+    q0 = np.array([-1.8219, 1.206, -2.3461, -5.2709, -1.5111, 1.9375])
+    goal = ur5.fk(np.array([4.5206, 0.8306, 0.3711, -4.3352, -2.8287, -0.7666]))
+    result = plan(ur5, q0, goal)
+    assert result.converged and "wrist_1_joint" in result.message
+    curve = np.array([ref.screw_pose(ur5.fk(q0), goal, s)[:3, 3] for s in np.linspace(0, 1, 2001)])
+    tips = np.array([ur5.fk(q)[:3, 3] for q in result.path])
+    dev = np.min(np.linalg.norm(tips[:, None, :] - curve[None], axis=2), axis=1)
+    assert np.max(dev) < 5e-3  # (from the pass's own branch it strayed 0.3 m)
+    assert np.ptp(result.path[:, 3]) > np.pi  # wrist 1 went most of a turn back
+    assert np.all(result.path >= ur5.lower) and np.all(result.path <= ur5.upper)
+
+
 def test_whole_turns_bring_the_backward_pass_nearest(ur5):
     """The turn shift (2π per joint whose range spans more than a turn) against a brute-force search."""
     loop = importlib.import_module("planner.plan")._DefaultLoop(
