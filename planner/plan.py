@@ -47,7 +47,7 @@ __all__ = ["plan", "PlanOptions", "Kinematics", "MODES", "goal_errors"]
 MODES = ("default", "report")
 
 #: Every how many iterations a tracking pass checks its tip's distance to the path.
-OFF_PATH_CHECK = 8
+OFF_PATH_CHECK = 16
 #: σ_min below which :func:`planner.step.limited_step` damps (its default ``singular_threshold``).
 DAMPING_THRESHOLD = 0.04
 
@@ -552,7 +552,7 @@ class _DefaultLoop(_Loop):
         stalled = False
         for iteration in range(max(0, opts.max_iterations - self.iterations_used)):
             gap = q_to - q
-            distance = float(np.max(np.abs(gap)))
+            distance = float(np.abs(gap).max())
             if distance <= opts.max_joint_step or self.out_of_time(started):
                 break
             if distance < best * (1.0 - opts.min_progress):
@@ -569,12 +569,13 @@ class _DefaultLoop(_Loop):
                 self.poses.append(T)  # the pose of the configuration appended last round
             Jp = J[:3]
             error = p_target - T[:3, 3]
-            size = float(np.max(np.abs(error)))
+            size = float(np.abs(error).max())
             if size > opts.max_position_step:
                 error *= opts.max_position_step / size
             pull = gap * (opts.max_joint_step / distance)
             step = limited_step(Jp, error, self.lower - q, self.upper - q, opts.max_joint_step, null_velocity=pull)
-            if not np.all(np.isfinite(step.dq)) or float(np.max(np.abs(step.dq))) < 1e-9:
+            moved = float(np.abs(step.dq).max())
+            if not math.isfinite(moved) or moved < 1e-9:  # a non-finite or vanishing step: stop
                 break
             q = np.minimum(np.maximum(q + step.dq, self.lower), self.upper)
             self.path.append(q)
