@@ -471,6 +471,7 @@ class _DefaultLoop(_Loop):
         sigma_min = math.inf
         kinematics = self.kinematics
         checked = 0  # poses before this index were found within off_path of the curve
+        steps = 0
         for iteration in range(opts.max_iterations - self.iterations_used + 1):
             T, J = kinematics(q)
             track.poses.append(T)
@@ -515,10 +516,11 @@ class _DefaultLoop(_Loop):
             track.configs.append(q)
             track.s.append(k / segments)
             saturated, sigma_min = step.saturated, step.sigma_min
-        self.iterations_used += len(track.configs) - 1
+            steps += 1
+        self.iterations_used += steps  # (an off-path tail cut from the pass was work too)
         if track.reason == "blocked" and off_path < math.inf and checked < len(track.poses):
             self._first_off_path(track, checked, off_path, curve)  # did it stray since the last check?
-        self.extra["tracking_iterations"] = self.iterations_used
+        self.extra["tracking_iterations"] = self.iterations_used  # both passes' steps so far
         track.saturated = tuple(int(i) for i in np.flatnonzero(saturated))
         track.sigma_min = sigma_min
         return track
@@ -583,6 +585,7 @@ class _DefaultLoop(_Loop):
         if len(self.poses) < len(self.path):  # the loop ended before evaluating the last one
             self.poses.append(self.robot.fk(q))
         self.iterations_used += taken
+        self.extra["reconfiguration_iterations"] = taken  # including those dropped below
         if stalled:  # the last ``patience`` steps got no closer: go back to the closest one
             del self.path[first + best_at + 1 :], self.poses[first + best_at + 1 :]
             taken = best_at

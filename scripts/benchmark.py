@@ -29,7 +29,9 @@ deviation of a plan is the largest distance (mm) from the tip positions along it
 densely sampled ScLERP curve T(s) = T_start·exp(s·log(T_start⁻¹T_goal))
 (:func:`planner.path.path_deviation`), computed outside the timed region, for successful plans.
 The per-iteration cost (time / iterations, median over plans) is compared with one Pinocchio
-FK + Jacobian evaluation (``Robot.fk_jacobian``), timed in the same run.
+FK + Jacobian evaluation (``Robot.fk_jacobian``), timed in the same run; so is the cost per
+*step computed* (``us/step``: time over every step of the plan's loops, the discarded ones, the
+reconfiguration's and the inverse kinematics' included; pink: its iterations).
 
 Run ``python scripts/benchmark.py --help``.
 """
@@ -105,6 +107,7 @@ class CaseResult:
     deviation_mm: float  # largest distance to the screw path, mm (nan unless success)
     loop_time_s: float = math.nan  # the method's own timing of its loop (Plan.elapsed), s
     cpu_time_s: float = math.nan  # CPU time of this thread over the call (time.thread_time), s
+    steps: int = 0  # every step the method computed: kept or not, tracking, reconfiguration and IK
 
 
 @dataclass(frozen=True)
@@ -123,6 +126,8 @@ class MethodResult:
     p95_time_ms: float
     median_iterations: float
     us_per_iteration: float
+    us_per_step: float
+    step_cost_ratio: float
     fk_jacobian_us: float
     iteration_cost_ratio: float
     median_position_error_mm: float
@@ -233,6 +238,7 @@ def summarize(arm: str, method: str, per_case: list[CaseResult], fk_jacobian_us:
     failed = [r for r in per_case if not r.success]
     per_iter = [r.time_s / r.iterations * 1e6 for r in per_case if r.iterations > 0]
     us_iter = _median(per_iter)
+    us_step = _median([r.time_s / r.steps * 1e6 for r in per_case if r.steps > 0])
     t_ok = _median([r.time_s for r in ok]) * 1e3
     t_fail = _median([r.time_s for r in failed]) * 1e3
     deviations = [r.deviation_mm for r in ok]
@@ -248,6 +254,8 @@ def summarize(arm: str, method: str, per_case: list[CaseResult], fk_jacobian_us:
         us_per_iteration=us_iter,
         fk_jacobian_us=fk_jacobian_us,
         iteration_cost_ratio=us_iter / fk_jacobian_us,
+        us_per_step=us_step,
+        step_cost_ratio=us_step / fk_jacobian_us,
         median_position_error_mm=_median([r.position_error for r in per_case]) * 1e3,
         median_rotation_error=_median([r.rotation_error for r in per_case]),
         limit_violations=sum(r.limit_violation for r in per_case),
@@ -271,7 +279,8 @@ def summarize(arm: str, method: str, per_case: list[CaseResult], fk_jacobian_us:
 # ------------------------------------------------------------------------------------ running
 
 
-def _run_planner(robot: Robot, case: Case, method: str) -> tuple[np.ndarray, str, float, int, float]:
+def _run_planner(robot: Robot, case: Case, method: str) -> tuple[np.ndarray, str, float, int, float, int]:
+    """Plan one case: (path, status, wall time s, iterations, the loop's own time s, steps computed)."""
     tolerances = {"position_tolerance": POSITION_TOLERANCE, "rotation_tolerance": ROTATION_TOLERANCE}
     options = dict(PLANNER_OPTIONS[method], **tolerances)
     started = time.perf_counter()
@@ -279,9 +288,12 @@ def _run_planner(robot: Robot, case: Case, method: str) -> tuple[np.ndarray, str
         result = plan(robot, case.q_start, case.goal, **options)
     except PlannerError as err:
         elapsed = time.perf_counter() - started
-        return case.q_start[None, :], f"error:{type(err).__name__}", elapsed, 0, math.nan
+        return case.q_start[None, :], f"error:{type(err).__name__}", elapsed, 0, math.nan, 0
     elapsed = time.perf_counter() - started
-    return np.asarray(result.path), result.status, elapsed, result.iterations, result.elapsed
+    extra = result.extra
+    steps = sum(extra.get(k, 0) for k in ("tracking_iterations", "reconfiguration_iterations", "ik_iterations"))
+    path = np.asarray(result.path)
+    return path, result.status, elapsed, result.iterations, result.elapsed, steps or result.iterations
 
 
 def run_arm(
@@ -320,12 +332,12 @@ def run_arm(
             if method == "pink" and driver is not None:
                 res = driver.run(case.q_start, case.goal)
                 path, status, elapsed, iterations = res.path, res.status, res.elapsed, res.iterations
-                loop_time = math.nan
+                loop_time, steps = math.nan, res.iterations
             else:
-                path, status, elapsed, iterations, loop_time = _run_planner(robot, case, method)
+                path, status, elapsed, iterations, loop_time, steps = _run_planner(robot, case, method)
             cpu = time.thread_time() - cpu_started
             scored = score(robot, case, path, status, elapsed, iterations)
-            per_case[method].append(replace(scored, loop_time_s=loop_time, cpu_time_s=cpu))
+            per_case[method].append(replace(scored, loop_time_s=loop_time, cpu_time_s=cpu, steps=steps))
         if (case.index + 1) % max(1, n // 10) == 0:
             fkj_samples.append(measure_fk_jacobian(robot, seed))
         if progress is not None:
@@ -390,7 +402,8 @@ def format_table(bench: BenchmarkResult) -> str:
     """The results as a fixed-width text table, plus the pink/default time ratios."""
     header = (
         f"{'arm':<7} {'method':<11} {'succ%':>6} {'med ms':>8} {'cpu ms':>7} {'p95 ms':>8} {'med it':>7} {'us/it':>7} "
-        f"{'FK+J us':>7} {'ratio':>6} {'e_p mm':>8} {'e_r':>8} {'viol':>5} {'jumps':>5} {'max step':>8} "
+        f"{'FK+J us':>7} {'ratio':>6} {'us/step':>7} {'ratio':>6} {'e_p mm':>8} {'e_r':>8} {'viol':>5} {'jumps':>5} "
+        f"{'max step':>8} "
         f"{'dev med':>7} {'dev max':>7} {'fail/ok t':>9}"
     )
     lines = [header, "-" * len(header)]
@@ -399,7 +412,8 @@ def format_table(bench: BenchmarkResult) -> str:
             f"{r.arm:<7} {r.method:<11} {100 * r.success_rate:>6.1f} {r.median_time_ms:>8.2f} "
             f"{r.median_cpu_time_ms:>7.2f} {r.p95_time_ms:>8.2f} "
             f"{r.median_iterations:>7.0f} {r.us_per_iteration:>7.1f} {r.fk_jacobian_us:>7.2f} "
-            f"{r.iteration_cost_ratio:>6.1f} {r.median_position_error_mm:>8.3g} {r.median_rotation_error:>8.2g} "
+            f"{r.iteration_cost_ratio:>6.1f} {r.us_per_step:>7.1f} {r.step_cost_ratio:>6.1f} "
+            f"{r.median_position_error_mm:>8.3g} {r.median_rotation_error:>8.2g} "
             f"{r.limit_violations:>5d} {r.jumps:>5d} {r.largest_joint_step:>8.3g} "
             f"{r.deviation_median_mm:>7.2f} {r.deviation_max_mm:>7.1f} {r.failure_success_time_ratio:>9.2f}"
         )
