@@ -128,11 +128,10 @@ def beyond_curve(
     maybe = np.ones(len(points), dtype=bool)
     if near is not None:
         first, last = max(0, near[0]), min(len(curve) - 1, near[1])
-        maybe = _squared_sample_distances(points, curve[first : last + 1]).min(axis=1) > limit2
-    if maybe.any() and near is not None:
+        if first <= last:  # (a window with no sample in it gives no hint)
+            maybe = _squared_sample_distances(points, curve[first : last + 1]).min(axis=1) > limit2
+    if maybe.any():
         maybe[maybe] = _squared_sample_distances(points[maybe], curve).min(axis=1) > limit2
-    elif near is None:
-        maybe = _squared_sample_distances(points, curve).min(axis=1) > limit2
     out = np.zeros(len(points), dtype=bool)
     if maybe.any():
         out[maybe] = curve_distance(points[maybe], curve) > limit

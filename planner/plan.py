@@ -28,7 +28,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -38,7 +38,7 @@ from planner.errors import InvalidConfigurationError, InvalidOptionError
 from planner.ik import solve_ik, tip_error, tip_kinematics
 from planner.path import beyond_curve, curve_distance, path_deviation, screw_length, screw_path, screw_positions
 from planner.result import Plan
-from planner.step import SingularJacobianError, limited_step, report_step
+from planner.step import SingularJacobianError, StepResult, limited_step, report_step
 
 logger = logging.getLogger(__name__)
 
@@ -328,6 +328,8 @@ class _Track:
     reason: str = ""  # why the pass stopped: "reached", "stop_s", "blocked", "off_path", "budget", "time", "nan"
     saturated: tuple[int, ...] = ()
     sigma_min: float = math.inf
+    steps: list[StepResult] = field(default_factory=list)  # steps[i] took configs[i] to configs[i + 1]
+    off_path_limit: float = math.inf
 
 
 class _DefaultLoop(_Loop):
@@ -340,7 +342,8 @@ class _DefaultLoop(_Loop):
        configurations are closest: first a reconfiguration in the null space of the tip
        position task (the tip stays on the path's position curve while the orientation
        turns, :meth:`_reconfigure`), then a straight line in joint space for what is left
-       (always feasible in the box of joint limits). The tip leaves the path only there.
+       (always feasible in the box of joint limits). The tip leaves the path there, and where
+       the reconfiguration cannot hold it (it corrects the tip's position every step).
     """
 
     def __init__(self, robot: Kinematics, q0: np.ndarray, goal: np.ndarray, opts: PlanOptions) -> None:
@@ -467,8 +470,6 @@ class _DefaultLoop(_Loop):
         track = _Track(configs=[q], poses=[], s=[0.0])
         k, target = 0, targets[0]
         best, best_at = math.inf, 0
-        saturated = np.zeros(len(q), dtype=bool)
-        sigma_min = math.inf
         kinematics = self.kinematics
         checked = 0  # poses before this index were found within off_path of the curve
         steps = 0
@@ -515,14 +516,16 @@ class _DefaultLoop(_Loop):
             q = np.minimum(np.maximum(q + step.dq, lower), upper)
             track.configs.append(q)
             track.s.append(k / segments)
-            saturated, sigma_min = step.saturated, step.sigma_min
+            track.steps.append(step)
             steps += 1
         self.iterations_used += steps  # (an off-path tail cut from the pass was work too)
         if track.reason == "blocked" and off_path < math.inf and checked < len(track.poses):
             self._first_off_path(track, checked, off_path, curve)  # did it stray since the last check?
         self.extra["tracking_iterations"] = self.iterations_used  # both passes' steps so far
-        track.saturated = tuple(int(i) for i in np.flatnonzero(saturated))
-        track.sigma_min = sigma_min
+        if track.steps:  # the last step kept: why the pass ended where it did
+            last = track.steps[-1]
+            track.saturated = tuple(int(i) for i in np.flatnonzero(last.saturated))
+            track.sigma_min = last.sigma_min
         return track
 
     def _take(self, track: _Track, upto: int | None = None) -> None:
@@ -629,7 +632,9 @@ class _DefaultLoop(_Loop):
         self.extra["ik_iterations"] = result.iterations
         if not result.found:
             return None
-        return result.q + self._turns(result.q[None], near[-1] - result.q)
+        turns = self._turns(result.q[None], near[-1] - result.q)
+        turns[list(blocked)] = 0.0  # (a blocked joint a turn back is what an unwound seed is for)
+        return result.q + turns
 
     def _first_off_path(self, track: _Track, checked: int, limit: float, curve: np.ndarray) -> bool:
         """Whether a pose of ``track`` from index ``checked`` on is farther than ``limit`` (m) from ``curve``.
@@ -637,6 +642,10 @@ class _DefaultLoop(_Loop):
         If so, the pass is cut just after the first such configuration (reason "off_path").
         The samples near the path parameters the poses were tracking are tried first.
         """
+        if checked == 0:  # a pass may start off the path by up to the IK tolerance: not a stray
+            first = float(curve_distance(track.poses[0][None, :3, 3], curve)[0])
+            track.off_path_limit = max(limit, first)
+        limit = track.off_path_limit
         positions = np.array([T[:3, 3] for T in track.poses[checked:]])
         s = track.s[checked : len(track.poses)]
         margin = 2.0 / max(1, self.extra["segments"])  # the tip may lag its target by a step or so
@@ -645,7 +654,7 @@ class _DefaultLoop(_Loop):
         if not len(off):
             return False
         end = checked + int(off[0]) + 1
-        del track.configs[end:], track.poses[end:], track.s[end:]
+        del track.configs[end:], track.poses[end:], track.s[end:], track.steps[end - 1 :]
         track.reason = "off_path"
         return True
 

@@ -94,10 +94,13 @@ def test_seed_outside_limits_and_duplicates():
     far = robot.upper + 10.0  # clipped into the limits before use
     r = solve_ik(robot, goal, [far, far, far] + _seeds(robot, rng))
     assert np.all(r.q >= robot.lower) and np.all(r.q <= robot.upper)
-    single = solve_ik(robot, goal, [far], iterations_per_seed=150)
-    repeated = solve_ik(robot, goal, [far] * 5, iterations_per_seed=150)
-    if not single.found:  # the same seed again cannot help: it is not run again
-        assert repeated.iterations == single.iterations
+    # A goal out of reach: every seed fails, and the same seed again is not run again.
+    unreachable = goal.copy()
+    unreachable[:3, 3] += [3.0, 0.0, 0.0]
+    single = solve_ik(robot, unreachable, [far], iterations_per_seed=150)
+    repeated = solve_ik(robot, unreachable, [far] * 5, iterations_per_seed=150)
+    assert not single.found and single.iterations > 0
+    assert repeated.iterations == single.iterations
 
 
 def test_goal_at_joint_limit():

@@ -129,5 +129,7 @@ def test_beyond_curve_agrees_with_the_distance_to_every_segment(ref):
         first = int(rng.integers(-5, 250))
         near = (first, first + int(rng.integers(0, 40)))  # any window, even a wrong one: same answer
         np.testing.assert_array_equal(beyond_curve(points, curve, 3e-3, near), expected)
+        for empty in ((-5, -1), (300, 310), (10, 5)):  # windows with no sample in them
+            np.testing.assert_array_equal(beyond_curve(points, curve, 3e-3, empty), expected)
         flagged += int(expected.sum())
     assert 0 < flagged < 30 * 40  # both answers occur

@@ -131,6 +131,13 @@ def test_other_base_frame(base, baxter_left, urdf_fk, ref):
         np.testing.assert_allclose(J, ref.fd_jacobian(robot.fk, q), atol=1e-8)
         np.testing.assert_allclose(J, ref.adjoint(np.linalg.inv(T_world_base)) @ baxter_left.jacobian(q),
                                    atol=1e-12)
+        # the tip-point Jacobian [ṗ; ω]: ṗ by finite differences of the tip position, ω as above
+        T, J_tip = robot.fk_tip_jacobian(q)
+        np.testing.assert_allclose(T, robot.fk(q), atol=1e-15)
+        p_of = lambda x: robot.fk(x)[:3, 3]  # noqa: E731
+        dp = np.column_stack([(p_of(q + h) - p_of(q - h)) / 2e-6 for h in 1e-6 * np.eye(robot.n)])
+        np.testing.assert_allclose(J_tip[:3], dp, atol=1e-8)
+        np.testing.assert_allclose(J_tip[3:], J[3:], atol=1e-12)
 
 
 def test_joint_subset_and_locked_values(urdf_fk, ref):
