@@ -17,8 +17,9 @@ Methods:
     * ``default`` — ``planner.plan.plan(robot, q_start, goal)`` (the default mode);
     * ``report`` — ``plan(..., mode="report")``, the report's rule, with the benchmark's
       tolerances (1 mm, 1e-3) instead of the mode's default 1 cm / 1e-2;
-    * ``default@0.1`` — the default mode with ``max_joint_step=0.1``, the protocol's own
-      bound on a joint's move between configurations (the default, 0.05 rad, is half of it);
+    * ``default@0.1`` — the default mode with ``max_joint_step`` at the protocol's own bound
+      on a joint's move between configurations, 0.1 rad (less 1e-9 for rounding; the
+      default, 0.05 rad, is half of it);
     * ``pink`` — pink's differential IK with the settings of its own arm examples, run to
       the same tolerances (see ``scripts/pink_driver.py`` for settings and stopping rule).
 
@@ -63,18 +64,19 @@ from planner.plan import plan
 from planner.robot import Robot
 
 METHODS = ("report", "default", "default@0.1", "pink")
-#: plan() options of the planner's methods (the tolerances are added to each).
-PLANNER_OPTIONS: dict[str, dict[str, Any]] = {
-    "report": {"mode": "report"},
-    "default": {"mode": "default"},
-    "default@0.1": {"mode": "default", "max_joint_step": 0.1},
-}
 DEFAULT_ARMS = ("baxter", "panda", "ur5")
 POSITION_TOLERANCE = 1e-3  # m, eq. (8)
 ROTATION_TOLERANCE = 1e-3  # eq. (9) metric
 MAX_JOINT_STEP = 0.1  # rad (or m) between consecutive configurations
 LIMIT_SLACK = 1e-9  # rad or m
 LIMIT_MARGIN = 0.05  # fraction of each joint range left out on each side when drawing cases
+#: plan() options of the planner's methods (the tolerances are added to each).
+PLANNER_OPTIONS: dict[str, dict[str, Any]] = {
+    "report": {"mode": "report"},
+    "default": {"mode": "default"},
+    # (less 1e-9: a step scaled to exactly 0.1 can come out a rounding error above the bound)
+    "default@0.1": {"mode": "default", "max_joint_step": MAX_JOINT_STEP - 1e-9},
+}
 
 
 # ------------------------------------------------------------------------------------ values
