@@ -229,6 +229,8 @@ def test_pi_and_options_reach_the_planner(baxter, tmp_path, capsys):
         "0.004",
         "--max-iterations",
         "300",
+        "--path-tolerance",
+        "0.004",
         "--out",
         out_file,
     )
@@ -242,6 +244,7 @@ def test_pi_and_options_reach_the_planner(baxter, tmp_path, capsys):
         ("position_tolerance", 0.005),
         ("rotation_tolerance", 0.004),
         ("max_iterations", 300),
+        ("path_tolerance", 0.004),
     ]:
         assert loaded.options[name] == value
     assert loaded.position_error <= 0.005
@@ -359,6 +362,7 @@ BAD_INPUTS = [
     (["--robot", "baxter", "--tau", "2", "--mode", "report"], ["tau = 2.0 is out of range"]),
     (["--robot", "baxter", "--max-iterations", "0"], ["max_iterations = 0"]),
     (["--robot", "baxter", "--max-iterations", "abc"], ["--max-iterations", "'abc'"]),
+    (["--robot", "baxter", "--path-tolerance", "-0.003"], ["path_tolerance = -0.003 is out of range"]),
     (["--robot", "baxter", "--mode", "fast"], ["--mode", "'fast'", "default", "report"]),
     (["--robot", "baxter", "--q0", "0.1,x"], ["--q0", "not a list of numbers", "'neutral' or 'random'"]),
     (["--robot", "baxter", "--out", "plan.txt"], ["'.txt'", ".json, .csv, .npz"]),
