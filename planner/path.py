@@ -103,14 +103,8 @@ def curve_distance(positions: np.ndarray, curve: np.ndarray) -> np.ndarray:
     # segment next to one of the nearest samples (checked against all segments in the tests).
     d2 = _squared_sample_distances(points, curve)
     near = np.argpartition(d2, min(3, len(curve) - 1), axis=1)[:, :4]
-    first = np.clip(np.concatenate((near - 1, near), axis=1), 0, len(curve) - 2)  # segment starts, (k, 8)
-    a = curve[first]  # (k, 8, 3)
-    ab = curve[first + 1] - a
-    rel = points[:, None, :] - a
-    length2 = (ab * ab).sum(axis=2)
-    t = np.clip((rel * ab).sum(axis=2) / np.where(length2 > 0.0, length2, 1.0), 0.0, 1.0)
-    gap = rel - t[:, :, None] * ab
-    return np.sqrt((gap * gap).sum(axis=2).min(axis=1))
+    starts = np.clip(np.concatenate((near - 1, near), axis=1), 0, len(curve) - 2)  # (k, 8)
+    return _segment_distances(points, curve, starts).min(axis=1)
 
 
 def beyond_curve(
@@ -118,24 +112,42 @@ def beyond_curve(
 ) -> np.ndarray:
     """Whether each position (k, 3) is farther than ``limit`` (m) from the polyline through ``curve``, bool (k,).
 
-    Cheap when all are near: the distance to the nearest sample bounds the distance to the
-    polyline from above, so only positions that test fails for get :func:`curve_distance`.
-    ``near``, a range (first, last) of sample indices the positions are expected near, is
-    tried first (fewer samples); it does not change the answer.
+    Cheap when all are near: the distance to the two segments next to a position's nearest
+    sample bounds its distance to the whole polyline from above, so only positions that test
+    fails for get :func:`curve_distance`. ``near``, a range (first, last) of sample indices
+    the positions are expected near, is where that nearest sample is looked for first (fewer
+    samples); it does not change the answer.
     """
     points = np.asarray(positions, dtype=float).reshape(-1, 3)
-    limit2 = limit * limit
     maybe = np.ones(len(points), dtype=bool)
     if near is not None:
         first, last = max(0, near[0]), min(len(curve) - 1, near[1])
         if first <= last:  # (a window with no sample in it gives no hint)
-            maybe = _squared_sample_distances(points, curve[first : last + 1]).min(axis=1) > limit2
+            maybe = _near_segments_distance(points, curve, first, last) > limit
     if maybe.any():
-        maybe[maybe] = _squared_sample_distances(points[maybe], curve).min(axis=1) > limit2
+        maybe[maybe] = _near_segments_distance(points[maybe], curve, 0, len(curve) - 1) > limit
     out = np.zeros(len(points), dtype=bool)
     if maybe.any():
         out[maybe] = curve_distance(points[maybe], curve) > limit
     return out
+
+
+def _near_segments_distance(points: np.ndarray, curve: np.ndarray, first: int, last: int) -> np.ndarray:
+    """Distance (k,) from each point to the two segments next to its nearest sample among ``curve[first:last + 1]``."""
+    nearest = first + _squared_sample_distances(points, curve[first : last + 1]).argmin(axis=1)
+    starts = np.clip(np.stack((nearest - 1, nearest), axis=1), 0, len(curve) - 2)
+    return _segment_distances(points, curve, starts).min(axis=1)
+
+
+def _segment_distances(points: np.ndarray, curve: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """Distance (k, m) from each point (k, 3) to the curve segments starting at ``starts`` (k, m)."""
+    a = curve[starts]  # (k, m, 3)
+    ab = curve[starts + 1] - a
+    rel = points[:, None, :] - a
+    length2 = (ab * ab).sum(axis=2)
+    t = np.clip((rel * ab).sum(axis=2) / np.where(length2 > 0.0, length2, 1.0), 0.0, 1.0)
+    gap = rel - t[:, :, None] * ab
+    return np.sqrt((gap * gap).sum(axis=2))
 
 
 def _squared_sample_distances(points: np.ndarray, curve: np.ndarray) -> np.ndarray:

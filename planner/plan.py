@@ -329,7 +329,7 @@ class _Track:
     saturated: tuple[int, ...] = ()
     sigma_min: float = math.inf
     steps: list[StepResult] = field(default_factory=list)  # steps[i] took configs[i] to configs[i + 1]
-    off_path_limit: float = math.inf
+    off_path_limit: float = 0.0  # how far off the path the pass started (allowed for it)
 
 
 class _DefaultLoop(_Loop):
@@ -642,15 +642,16 @@ class _DefaultLoop(_Loop):
         If so, the pass is cut just after the first such configuration (reason "off_path").
         The samples near the path parameters the poses were tracking are tried first.
         """
-        if checked == 0:  # a pass may start off the path by up to the IK tolerance: not a stray
-            first = float(curve_distance(track.poses[0][None, :3, 3], curve)[0])
-            track.off_path_limit = max(limit, first)
-        limit = track.off_path_limit
+        limit = max(limit, track.off_path_limit)
         positions = np.array([T[:3, 3] for T in track.poses[checked:]])
         s = track.s[checked : len(track.poses)]
         margin = 2.0 / max(1, self.extra["segments"])  # the tip may lag its target by a step or so
         near = (int((s[0] - margin) * (len(curve) - 1)), int(math.ceil((s[-1] + margin) * (len(curve) - 1))))
-        off = np.flatnonzero(beyond_curve(positions, curve, limit, near))
+        beyond = beyond_curve(positions, curve, limit, near)
+        if checked == 0 and beyond[0]:  # a pass may start off the path by up to the IK tolerance
+            limit = track.off_path_limit = float(curve_distance(positions[:1], curve)[0])
+            beyond = beyond_curve(positions, curve, limit, near)
+        off = np.flatnonzero(beyond)
         if not len(off):
             return False
         end = checked + int(off[0]) + 1
