@@ -16,11 +16,13 @@ r"""The planner: move the tip from its pose at q0 to a goal pose along the screw
     next point with a damped least-squares step (:func:`planner.step.limited_step`) that
     never leaves the joint limits and never moves a joint more than ``max_joint_step``,
     using the null space of 7-joint arms to stay away from the limits. If the path is
-    blocked (a joint pinned at a limit, a singularity), the planner finds a goal
-    configuration inside the limits (:func:`planner.ik.solve_ik`), tracks the same screw
-    backward from it, and joins the two passes where they are closest by a straight line
-    in joint space; ``Plan.path_deviation`` and ``Plan.extra`` say how far and where the tip
-    left the path. It stops early, with a status that says why, when no progress is made.
+    blocked (the tip strays more than ``path_tolerance`` from it, or no progress: a joint
+    pinned at a limit, a singularity), the planner finds a goal configuration inside the
+    limits (:func:`planner.ik.solve_ik`), tracks the same screw backward from it, and joins
+    the on-path parts of the two passes where they are closest, by a reconfiguration that
+    holds the tip on the path's position curve and a straight line in joint space;
+    ``Plan.path_deviation`` and ``Plan.extra`` say how far and where the tip left the path.
+    It stops early, with a status that says why, when no progress is made.
 """
 
 from __future__ import annotations
@@ -387,7 +389,7 @@ class _DefaultLoop(_Loop):
         # Before a block is noticed, saturated or damped steps trade position for orientation
         # and the tip drifts off the path: only the part of each pass that stayed within
         # path_tolerance of it is used to join them.
-        on_forward = self._on_path(forward, start_pose)
+        on_forward = self._on_path(forward)
         q_goal = self._goal_configuration(forward.configs[:on_forward], forward.saturated)
         if q_goal is None:
             self._take(forward)
@@ -397,7 +399,7 @@ class _DefaultLoop(_Loop):
         stop_u = 1.0 - max(0.0, forward.s[on_forward - 1] - opts.rejoin_overlap)
         backward = self._track(q_goal, targets[::-1], stop_u, started, opts.path_tolerance, self.curve[::-1])
         backward.s = [1.0 - u for u in backward.s]
-        on_backward = self._on_path(backward, start_pose)
+        on_backward = self._on_path(backward)
         i, j, turns = _closest_pair(forward, backward, on_forward, on_backward, self._turns)
         if np.any(turns):  # the same backward pass, whole turns away on some joints, is nearer
             backward.configs = [q + turns for q in backward.configs]
@@ -429,9 +431,10 @@ class _DefaultLoop(_Loop):
                 f"from the goal needs more than max_iterations = {opts.max_iterations} iterations "
                 f"({e_p[0]:.4g} m and {e_r[0]:.4g} from the goal)"
             )
+        why = "the tip strayed from it" if forward.reason == "off_path" else "no progress"
         return "converged", (
             f"reached the goal in {self.iterations} iterations; the screw path was blocked at "
-            f"s = {forward.s[-1]:.2f} ({self._blocked_names(forward) or 'no progress'}), so it was also tracked "
+            f"s = {forward.s[-1]:.2f} ({self._blocked_names(forward) or why}), so it was also tracked "
             f"backward from an inverse-kinematics goal configuration; the two passes were joined at "
             f"s = {forward.s[i]:.2f} by {held} reconfiguration steps that hold the tip on the path and a "
             f"joint-space line of {self.extra['reconfiguration_left_rad']:.3g} rad"
@@ -659,7 +662,7 @@ class _DefaultLoop(_Loop):
         track.reason = "off_path"
         return True
 
-    def _on_path(self, track: _Track, start_pose: np.ndarray) -> int:
+    def _on_path(self, track: _Track) -> int:
         """How many configurations from the start of a pass keep the tip within path_tolerance of the path (≥ 1)."""
         poses = track.poses[: len(track.configs)]
         if len(poses) < len(track.configs):  # the pass ended before evaluating its last configuration
