@@ -463,9 +463,11 @@ class _DefaultLoop(_Loop):
         is farther than ``off_path`` (m) from the path's position curve (``self.curve``, checked
         every OFF_PATH_CHECK iterations and when blocked; the pass then ends at its first
         configuration that far off, reason "off_path"). ``curve``: the path's tip positions
-        (samples, 3) in the pass's direction (``self.curve`` reversed for a backward pass).
+        (samples, 3) in the pass's direction (default ``self.curve``; reversed for a backward
+        pass).
         """
         opts = self.opts
+        curve = self.curve if curve is None else curve
         lower, upper = self.lower, self.upper
         step_limit = np.array([opts.max_position_step] * 3 + [opts.max_rotation_step] * 3)
         segments = len(targets) - 1
