@@ -328,10 +328,18 @@ class _Track:
     s: list[float]
     reached: bool = False
     reason: str = ""  # why the pass stopped: "reached", "stop_s", "blocked", "off_path", "budget", "time", "nan"
-    saturated: tuple[int, ...] = ()
-    sigma_min: float = math.inf
     steps: list[StepResult] = field(default_factory=list)  # steps[i] took configs[i] to configs[i + 1]
     off_path_limit: float = 0.0  # how far off the path the pass started (allowed for it)
+
+    @property
+    def saturated(self) -> tuple[int, ...]:
+        """Joints clamped at a limit in the last step kept: why the pass ended where it did."""
+        return tuple(int(i) for i in np.flatnonzero(self.steps[-1].saturated)) if self.steps else ()
+
+    @property
+    def sigma_min(self) -> float:
+        """σ_min of the last step kept (inf before any step)."""
+        return self.steps[-1].sigma_min if self.steps else math.inf
 
 
 class _DefaultLoop(_Loop):
@@ -527,10 +535,6 @@ class _DefaultLoop(_Loop):
         if track.reason == "blocked" and off_path < math.inf and checked < len(track.poses):
             self._first_off_path(track, checked, off_path, curve)  # did it stray since the last check?
         self.extra["tracking_iterations"] = self.iterations_used  # both passes' steps so far
-        if track.steps:  # the last step kept: why the pass ended where it did
-            last = track.steps[-1]
-            track.saturated = tuple(int(i) for i in np.flatnonzero(last.saturated))
-            track.sigma_min = last.sigma_min
         return track
 
     def _take(self, track: _Track, upto: int | None = None) -> None:
