@@ -1,8 +1,8 @@
 """Inverse kinematics for one goal pose: a configuration inside the joint limits.
 
-The planner uses it when the screw path is blocked, to find a goal configuration it can
-reach by a straight line in joint space. Damped least squares (Levenberg–Marquardt damping)
-with an active set of joints held at their limits, from a bounded list of seeds.
+The planner uses it when the screw path is blocked, to find a goal configuration to track
+the path backward from. Damped least squares (Levenberg–Marquardt damping) with an active
+set of joints held at their limits, from a bounded list of seeds.
 """
 
 from __future__ import annotations

@@ -177,9 +177,9 @@ def limited_step(
     again for the rest of the task (at most n rounds). Finally the whole step is scaled down
     so that no joint moves more than ``max_joint_step``; since ``room_low ≤ 0 ≤ room_high``,
     the scaled step still respects the limits. (Clamping before scaling holds a joint back
-    as soon as the unscaled step would reach its limit: it keeps joints off their limits a
-    little earlier than clamping the scaled step, which made 0.7 % fewer Baxter plans
-    succeed in the benchmark and its inverse kinematics fail on report case 2.)
+    as soon as the unscaled step would reach its limit, a little earlier than clamping the
+    scaled step would; tried, clamping the scaled step saved no time and lost one Baxter
+    plan in 150 benchmark cases.)
 
     Clamping joint i removes column j_i: :math:`A_f = A - j_i j_i^T`. Without damping its
     inverse is the Sherman–Morrison downdate :math:`A^{-1} + A^{-1}j_i j_i^T A^{-1} / (1 - c)`,
@@ -226,7 +226,6 @@ def limited_step(
     # for what is left of the task.
     if n >= rows:  # (J Jᵀ)⁻¹ for the downdates, unless damped (then a clamp decomposes again)
         inverse = (V / d) @ V.T if sigma2 >= eps2 else None
-    task = twist
     free = np.ones(n, dtype=bool)
     fixed = np.zeros(n)  # steps of the clamped joints, zero elsewhere
     m = n
@@ -243,7 +242,7 @@ def limited_step(
             break
         Jf = J * free  # clamped columns zeroed
         zf = None if z is None else z * free
-        rhs = task - J @ fixed if zf is None else task - J @ fixed - J @ zf
+        rhs = twist - J @ fixed if zf is None else twist - J @ fixed - J @ zf
         if m < rows:
             x = np.zeros(n)
             x[free], sigma2 = _damped_columns(J[:, free], rhs, singular_threshold, max_damping)
