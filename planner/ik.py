@@ -117,9 +117,7 @@ def solve_ik(
     upper = np.asarray(robot.upper, dtype=float)
     kinematics = tip_kinematics(robot)
     goal = np.asarray(goal, dtype=float)
-    p_goal, R_goal = goal[:3, 3].copy(), goal[:3, :3].copy()
     lam_start2 = damping * damping
-    err = np.empty(6)
     best: tuple[np.ndarray, float, float] | None = None
     best_cost = math.inf
     total = 0
@@ -137,8 +135,7 @@ def solve_ik(
         lam2 = lam_start2
         for iteration in range(iterations_per_seed):
             T, J = kinematics(q)
-            err[:3] = p_goal - T[:3, 3]
-            err[3:] = pin.log3(R_goal @ T[:3, :3].T)
+            err = tip_error(goal, T)
             ex, ey, ez, rx, ry, rz = err.tolist()
             e_p, e_r = math.sqrt(ex * ex + ey * ey + ez * ez), math.sqrt(rx * rx + ry * ry + rz * rz)
             cost = e_p + e_r

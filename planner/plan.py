@@ -413,7 +413,7 @@ class _DefaultLoop(_Loop):
             backward.configs = [q + turns for q in backward.configs]
         self._take(forward, upto=i)
         left_at = len(self.path) - 1
-        held = self._reconfigure(backward.configs[j], start_pose, forward.s[i], backward.s[j], started)
+        held = self._reconfigure(backward.configs[j], forward.s[i], backward.s[j], started)
         line_at = len(self.path) - 1
         self._joint_line(backward.configs[j])
         rejoined_at = len(self.path) - 1
@@ -543,7 +543,7 @@ class _DefaultLoop(_Loop):
         self.path.extend(track.configs[1:end])
         self.poses.extend(track.poses[:end])
 
-    def _reconfigure(self, q_to: np.ndarray, start_pose: np.ndarray, s_from: float, s_to: float, started: float) -> int:
+    def _reconfigure(self, q_to: np.ndarray, s_from: float, s_to: float, started: float) -> int:
         """Move toward q_to in the null space of the tip *position* task, the tip on the path.
 
         The two passes meet at about the same path point but, in general, on different
