@@ -142,12 +142,15 @@ class StepResult(NamedTuple):
             when that was enough to know no damping was needed (units mix m and rad: a
             conditioning cue).
         scale: factor (≤ 1) applied to respect the joint step bound.
+        constrained: indices of the rows of ``G Δq ≤ h`` (the step's linear constraints, e.g.
+            collision distances) that the step holds at their bound, () when none binds.
     """
 
     dq: np.ndarray
     saturated: np.ndarray
     sigma_min: float
     scale: float
+    constrained: tuple[int, ...] = ()
 
 
 def limited_step(
@@ -159,6 +162,8 @@ def limited_step(
     singular_threshold: float = 0.04,
     max_damping: float = 0.04,
     null_velocity: np.ndarray | None = None,
+    G: np.ndarray | None = None,
+    h: np.ndarray | None = None,
 ) -> StepResult:
     r"""Damped least-squares step, saturating joints at their limits, bounded in size.
 
@@ -199,10 +204,38 @@ def limited_step(
         singular_threshold: ε, the σ_min below which damping starts.
         max_damping: λ_max, the damping at σ_min = 0.
         null_velocity: q̇₀ for the null space, shape (n,), or None.
+        G: linear constraints ``G Δq ≤ h`` that come before the task (the collision
+            distances of :mod:`planner.avoidance`), shape (m, n), or None; see
+            :func:`_constrained_step`.
+        h: their bounds, shape (m,).
 
     Returns:
         A :class:`StepResult`.
     """
+    step = _box_step(J, twist, room_low, room_high, max_joint_step, singular_threshold, max_damping, null_velocity)
+    if G is not None:
+        G, h = np.asarray(G, dtype=float), np.asarray(h, dtype=float)
+    if G is None or len(G) == 0 or bool(np.all(G @ step.dq <= h + _ROW_TOLERANCE * (1.0 + np.abs(h)))):
+        return step
+    return _constrained_step(
+        J, twist, room_low, room_high, max_joint_step, singular_threshold, max_damping, null_velocity, G, h
+    )
+
+
+_ROW_TOLERANCE = 1e-12  # relative slack when testing G Δq ≤ h
+
+
+def _box_step(
+    J: np.ndarray,
+    twist: np.ndarray,
+    room_low: np.ndarray,
+    room_high: np.ndarray,
+    max_joint_step: float,
+    singular_threshold: float,
+    max_damping: float,
+    null_velocity: np.ndarray | None,
+) -> StepResult:
+    """:func:`limited_step` without the linear constraints (the joint limits only)."""
     rows, n = J.shape
     eps2 = singular_threshold * singular_threshold
     z = null_velocity
@@ -295,3 +328,106 @@ def _damped_columns(
     sigma2 = max(float(e[0]), 0.0)
     lam2 = _damping(sigma2, singular_threshold, max_damping)
     return V @ ((V.T @ (J.T @ rhs)) / (e + lam2)), sigma2
+
+
+def _constrained_step(
+    J: np.ndarray,
+    twist: np.ndarray,
+    room_low: np.ndarray,
+    room_high: np.ndarray,
+    max_joint_step: float,
+    singular_threshold: float,
+    max_damping: float,
+    null_velocity: np.ndarray | None,
+    G: np.ndarray,
+    h: np.ndarray,
+) -> StepResult:
+    r"""The step with linear constraints ``G Δq ≤ h`` ahead of the task, and the joint limits.
+
+    The same greedy active set as the joint limits' saturation, extended to general rows:
+    the most violated row of ``G Δq ≤ h`` (relative to ‖G_i‖) is held at its bound as an
+    equality, or, when no row is violated, the joint that crosses its limit the most is
+    clamped; then the task is solved again in what is left — the null space of the held
+    rows, over the free joints:
+
+    .. math:: \Delta q = \Delta q_{fixed} + u_p + N y, \qquad
+              E u_p = f \ (\text{min-norm}), \quad E N = 0,
+
+    with E the held rows over the free joints, f their bounds less the clamped joints'
+    share, and y the damped least-squares solution of :math:`J N y ≈ ξ − J(\Delta q_{fixed} +
+    u_p)` about the null-space preference :math:`N^T(\dot q_0 − u_p)` (damping by the rule of
+    :func:`limited_step` on the singular values of J N). The rows come first and the task
+    second: with too few joints left the task is met in the least-squares sense (the tip
+    strays) while the rows hold. At most m + n rounds. Finally the step is scaled to
+    ``max_joint_step`` like every step (a row with ``h ≥ 0`` still holds after scaling).
+    """
+    rows, n = J.shape
+    z = np.zeros(n) if null_velocity is None else null_velocity
+    norms = np.maximum(np.linalg.norm(G, axis=1), 1e-300)
+    free = np.ones(n, dtype=bool)
+    fixed = np.zeros(n)
+    held: list[int] = []
+    x, sigma2 = _solve_held(J, twist, z, free, fixed, G, h, held, singular_threshold, max_damping)
+    for _ in range(len(G) + n):
+        excess = (G @ x - h) / norms
+        excess[held] = -np.inf
+        worst_row = int(np.argmax(excess))
+        if excess[worst_row] > _ROW_TOLERANCE * (1.0 + abs(float(h[worst_row]))):
+            held.append(worst_row)
+        else:
+            over = np.where(free, np.maximum(x - room_high, room_low - x), -np.inf)
+            worst = int(np.argmax(over))
+            if over[worst] <= 0.0:
+                break
+            fixed[worst] = room_high[worst] if x[worst] > room_high[worst] else room_low[worst]
+            free[worst] = False
+        x, sigma2 = _solve_held(J, twist, z, free, fixed, G, h, held, singular_threshold, max_damping)
+    dq = np.minimum(np.maximum(x, room_low), room_high)
+    largest = float(np.abs(dq).max())
+    scale = 1.0 if largest <= max_joint_step else max_joint_step / largest
+    return StepResult(dq * scale if scale < 1.0 else dq, ~free, math.sqrt(sigma2), scale, tuple(sorted(held)))
+
+
+def _solve_held(
+    J: np.ndarray,
+    twist: np.ndarray,
+    z: np.ndarray,
+    free: np.ndarray,
+    fixed: np.ndarray,
+    G: np.ndarray,
+    h: np.ndarray,
+    held: list[int],
+    singular_threshold: float,
+    max_damping: float,
+) -> tuple[np.ndarray, float]:
+    """One solve of :func:`_constrained_step`: ``(Δq (n,), σ²_min of J N)`` for the held rows and clamps."""
+    x = fixed.copy()
+    if not free.any():
+        return x, 0.0
+    Jf = J[:, free]
+    zf = z[free]
+    rhs = twist - J @ fixed
+    if held:
+        E = G[held][:, free]
+        f = h[held] - G[held] @ fixed
+        U, S, Vt = np.linalg.svd(E)
+        rank = int(np.sum(S > 1e-10 * max(float(S[0]), 1e-300))) if len(S) else 0
+        u = Vt[:rank].T @ ((U[:, :rank].T @ f) / S[:rank])
+        N = Vt[rank:].T
+    else:
+        u = np.zeros(len(zf))
+        N = np.eye(len(zf))
+    sigma2 = 0.0
+    if N.shape[1]:
+        JN = Jf @ N
+        y0 = N.T @ (zf - u)
+        residual = rhs - Jf @ u - JN @ y0
+        if N.shape[1] >= len(rhs):
+            inverse, sigma2 = _damped_inverse(JN @ JN.T, singular_threshold, max_damping)
+            y = y0 + JN.T @ (inverse @ residual)
+        else:
+            dy, sigma2 = _damped_columns(JN, residual, singular_threshold, max_damping)
+            y = y0 + dy
+        u = u + N @ y
+    x[free] = u
+    return x, sigma2

@@ -322,3 +322,97 @@ def test_limited_step_matches_a_plain_svd_implementation():
         saturated += bool(step.saturated.any())
         np.testing.assert_allclose(step.dq, _reference_limited_step(J, twist, low, high, 0.05, z), atol=1e-10)
     assert saturated > 500  # the saturation rounds were exercised
+
+
+# ---------------------------------------------------------------------------------------
+# limited_step with linear constraints G Δq ≤ h (collision distances)
+# ---------------------------------------------------------------------------------------
+
+
+def _kkt_min_norm(J, twist, E, f, z):
+    """min ‖x − z‖ subject to J x = ξ and E x = f, from the KKT system (an independent solve)."""
+    A = np.vstack([J, E])
+    b = np.concatenate([twist, f])
+    n, m = A.shape[1], A.shape[0]
+    K = np.block([[np.eye(n), A.T], [A, np.zeros((m, m))]])
+    return np.linalg.solve(K, np.concatenate([z, b]))[:n]
+
+
+def test_constraint_row_held_at_its_bound_matches_kkt():
+    """One violated row, wide limits, no damping: the step is the equality-constrained minimum-norm solution."""
+    rng = np.random.default_rng(21)
+    checked = 0
+    for _ in range(60):
+        n = int(rng.integers(7, 9))
+        J = rng.normal(size=(6, n))
+        twist = 0.01 * rng.normal(size=6)
+        z = 0.005 * rng.normal(size=n) if rng.random() < 0.5 else None
+        free = limited_step(J, twist, -WIDE * np.ones(n), WIDE * np.ones(n), WIDE, null_velocity=z)
+        g = rng.normal(size=n)
+        h = float(g @ free.dq) - 0.003  # the free step violates the row by 3 mm
+        res = limited_step(J, twist, -WIDE * np.ones(n), WIDE * np.ones(n), WIDE, null_velocity=z, G=g[None], h=[h])
+        A = np.vstack([J, g])
+        if np.linalg.svd(A, compute_uv=False).min() < 0.1 or np.linalg.svd(J, compute_uv=False).min() < 0.1:
+            continue
+        # With the row held, the rest of J N keeps σ_min ≥ ε here, so no damping: exact KKT.
+        expected = _kkt_min_norm(J, twist, g[None], np.array([h]), np.zeros(n) if z is None else z)
+        if np.abs(expected).max() >= WIDE:
+            continue
+        assert res.constrained == (0,)
+        np.testing.assert_allclose(res.dq, expected, atol=1e-10)
+        assert g @ res.dq == pytest.approx(h, abs=1e-12)
+        np.testing.assert_allclose(J @ res.dq, twist, atol=1e-10)
+        checked += 1
+    assert checked >= 20
+
+
+def test_constraints_hold_and_bounds_hold_on_random_cases():
+    """Rows with h ≥ 0 hold after clamping and scaling; limits and the step bound hold; slack rows change nothing."""
+    rng = np.random.default_rng(22)
+    binding = 0
+    for trial in range(400):
+        n = int(rng.integers(6, 8))
+        J = rng.normal(size=(6, n)) * rng.uniform(0.1, 1.0, size=n)
+        twist = 0.05 * rng.normal(size=6)
+        low = -rng.uniform(0.0, 0.2, size=n)
+        high = rng.uniform(0.0, 0.2, size=n)
+        z = 0.01 * rng.normal(size=n) if trial % 2 else None
+        m = int(rng.integers(1, 4))
+        G = rng.normal(size=(m, n))
+        h = rng.uniform(0.0, 0.01, size=m)
+        res = limited_step(J, twist, low, high, 0.05, null_velocity=z, G=G, h=h)
+        plain = limited_step(J, twist, low, high, 0.05, null_velocity=z)
+        assert np.all(res.dq >= low - 1e-12) and np.all(res.dq <= high + 1e-12)
+        assert np.abs(res.dq).max() <= 0.05 + 1e-12
+        if np.all(G @ plain.dq <= h):
+            np.testing.assert_array_equal(res.dq, plain.dq)  # nothing binds: the same step
+            assert res.constrained == ()
+            continue
+        binding += 1
+        # Feasible here (Δq = 0 satisfies every row since h ≥ 0); the greedy set holds them unless
+        # clamped joints leave a held row without free columns.
+        if not res.saturated.any():
+            assert np.all(G @ res.dq <= h + 1e-10), (G @ res.dq - h)
+    assert binding > 100
+
+
+def test_constraint_comes_before_the_task_with_too_few_joints():
+    """6 joints, 6 task rows, one violated row: the row holds and the task is met only in least squares."""
+    rng = np.random.default_rng(23)
+    J = _matrix_with_singular_values(rng, [2.0, 1.5, 1.2, 1.0, 0.8, 0.6], 6)
+    twist = 0.01 * rng.normal(size=6)
+    exact = np.linalg.solve(J, twist)
+    g = rng.normal(size=6)
+    h = float(g @ exact) - 0.002
+    res = limited_step(J, twist, -WIDE * np.ones(6), WIDE * np.ones(6), WIDE, G=g[None], h=[h])
+    assert g @ res.dq == pytest.approx(h, abs=1e-12)
+    assert np.linalg.norm(J @ res.dq - twist) > 1e-5
+    # Among the steps on the row, it is the (damped) least-squares one: compare with a direct
+    # parametrisation of the row's null space and an SVD least-squares solve.
+    U, S, Vt = np.linalg.svd(g[None])
+    N = Vt[1:].T
+    xp = g * (h / (g @ g))
+    y, *_ = np.linalg.lstsq(J @ N, twist - J @ xp, rcond=None)
+    # σ_min(J N) decides whether the solver damped; here it is well conditioned
+    assert np.linalg.svd(J @ N, compute_uv=False).min() > 0.04
+    np.testing.assert_allclose(res.dq, xp + N @ y, atol=1e-10)
