@@ -13,7 +13,15 @@ import numpy as np
 
 from planner import dualquat
 
-__all__ = ["screw_path", "screw_positions", "screw_length", "path_deviation", "curve_distance", "beyond_curve"]
+__all__ = [
+    "ScrewTargets",
+    "screw_path",
+    "screw_positions",
+    "screw_length",
+    "path_deviation",
+    "curve_distance",
+    "beyond_curve",
+]
 
 
 def screw_path(start: np.ndarray, goal: np.ndarray, samples: int = 101) -> np.ndarray:
@@ -30,41 +38,96 @@ def screw_path(start: np.ndarray, goal: np.ndarray, samples: int = 101) -> np.nd
     (Rodrigues; Lynch–Park eq. 3.88), T(s) = T_start exp(s ξ̂), with series for small θ. The
     tests check it against :func:`planner.dualquat.sclerp` and Pinocchio's ``SE3.Interpolate``.
     """
-    s, c0, c1, c2, w_hat, w_hat2, v = _screw_terms(start, goal, samples)
-    eye = np.eye(3)
-    rot = eye + c0[:, None, None] * w_hat + c1[:, None, None] * w_hat2
-    local = s[:, None] * v + c1[:, None] * (w_hat @ v) + c2[:, None] * (w_hat2 @ v)
-    out = np.zeros((samples, 4, 4))
-    out[:, :3, :3] = start[:3, :3] @ rot
-    out[:, :3, 3] = local @ start[:3, :3].T + start[:3, 3]
-    out[:, 3, 3] = 1.0
+    out = _ScrewTwist(start, goal).poses(np.linspace(0.0, 1.0, samples))
     out[-1] = goal  # s = 1 is the goal itself (the closed form reaches it to round-off)
     return out
 
 
 def screw_positions(start: np.ndarray, goal: np.ndarray, samples: int = 257) -> np.ndarray:
     """Tip positions along the screw path, shape (samples, 3), m (see :func:`screw_path`)."""
-    s, _, c1, c2, w_hat, w_hat2, v = _screw_terms(start, goal, samples)
-    local = s[:, None] * v + c1[:, None] * (w_hat @ v) + c2[:, None] * (w_hat2 @ v)
-    return local @ start[:3, :3].T + start[:3, 3]
+    return _ScrewTwist(start, goal).positions(np.linspace(0.0, 1.0, samples))
 
 
-def _screw_terms(start: np.ndarray, goal: np.ndarray, samples: int):
-    a = dualquat.from_matrix(start, check=False)
-    b = dualquat.from_matrix(goal, check=False)
-    twist = dualquat.log(dualquat.mul(dualquat.conj(a), b))
-    v, w = twist[:3], twist[3:]
-    theta = float(np.linalg.norm(w))
-    s = np.linspace(0.0, 1.0, samples)
-    st = s * theta
-    if theta < 1e-6:  # series: sin(sθ)/θ → s, (1−cos)/θ² → s²/2, (sθ − sin sθ)/θ³ → s³/6
-        c0, c1, c2 = s, s * s / 2.0, s**3 / 6.0
-    else:
-        c0 = np.sin(st) / theta
-        c1 = (1.0 - np.cos(st)) / theta**2
-        c2 = (st - np.sin(st)) / theta**3
-    w_hat = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-    return s, c0, c1, c2, w_hat, w_hat @ w_hat, v
+class ScrewTargets:
+    """The pose targets T(k / segments), k = 0 … segments, of the screw path, made on demand.
+
+    ``targets[k]`` is :func:`screw_path`'s pose k with ``targets[0]`` the start pose and
+    ``targets[segments]`` the goal pose, exactly; with ``reverse=True``, the same poses from the
+    goal back to the start (``targets[k]`` is the forward ``targets[segments − k]``). Poses are
+    computed in blocks of :attr:`BLOCK` and only the current block is kept, so memory does not
+    grow with ``segments`` (a goal far away or tiny pose steps cost time, bounded by the
+    planner's iteration and time bounds, not memory).
+    """
+
+    BLOCK = 64
+
+    def __init__(self, start: np.ndarray, goal: np.ndarray, segments: int, reverse: bool = False) -> None:
+        """Targets of the screw path from ``start`` to ``goal`` (4, 4) cut into ``segments`` (≥ 1) steps."""
+        self.start, self.goal, self.segments, self.reverse = start, goal, int(segments), reverse
+        self._twist = _ScrewTwist(start, goal)
+        self._first = -1  # forward index of the first pose in the block held
+        self._block = np.empty((0, 4, 4))
+
+    def __len__(self) -> int:
+        """The number of poses, segments + 1."""
+        return self.segments + 1
+
+    def __getitem__(self, k: int) -> np.ndarray:
+        """The k-th target pose (4, 4), 0 ≤ k ≤ segments."""
+        if not 0 <= k <= self.segments:
+            raise IndexError(f"target {k} is not in 0..{self.segments}")
+        i = self.segments - k if self.reverse else k
+        if i == 0:
+            return self.start
+        if i == self.segments:
+            return self.goal
+        if not self._first <= i < self._first + len(self._block):
+            first = max(0, i - self.BLOCK + 1) if self.reverse else i
+            last = min(self.segments, first + self.BLOCK)
+            # s = i · (1 / segments), as np.linspace computes it (the same poses as screw_path's)
+            self._block = self._twist.poses(np.arange(first, last) * (1.0 / self.segments))
+            self._first = first
+        return self._block[i - self._first]
+
+
+class _ScrewTwist:
+    """The constant terms of ScLERP from ``start`` to ``goal`` (see :func:`screw_path`)."""
+
+    def __init__(self, start: np.ndarray, goal: np.ndarray) -> None:
+        a = dualquat.from_matrix(start, check=False)
+        b = dualquat.from_matrix(goal, check=False)
+        twist = dualquat.log(dualquat.mul(dualquat.conj(a), b))
+        self.start = start
+        self.v, w = twist[:3], twist[3:]
+        self.theta = float(np.linalg.norm(w))
+        self.w_hat = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+        self.w_hat2 = self.w_hat @ self.w_hat
+
+    def _coefficients(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        theta = self.theta
+        if theta < 1e-6:  # series: sin(sθ)/θ → s, (1−cos)/θ² → s²/2, (sθ − sin sθ)/θ³ → s³/6
+            return s, s * s / 2.0, s**3 / 6.0
+        st = s * theta
+        return np.sin(st) / theta, (1.0 - np.cos(st)) / theta**2, (st - np.sin(st)) / theta**3
+
+    def positions(self, s: np.ndarray) -> np.ndarray:
+        """Tip positions (k, 3) at the path parameters s (k,)."""
+        _, c1, c2 = self._coefficients(s)
+        v = self.v
+        local = s[:, None] * v + c1[:, None] * (self.w_hat @ v) + c2[:, None] * (self.w_hat2 @ v)
+        return local @ self.start[:3, :3].T + self.start[:3, 3]
+
+    def poses(self, s: np.ndarray) -> np.ndarray:
+        """Poses (k, 4, 4) at the path parameters s (k,)."""
+        c0, c1, c2 = self._coefficients(s)
+        rot = np.eye(3) + c0[:, None, None] * self.w_hat + c1[:, None, None] * self.w_hat2
+        v = self.v
+        local = s[:, None] * v + c1[:, None] * (self.w_hat @ v) + c2[:, None] * (self.w_hat2 @ v)
+        out = np.zeros((len(s), 4, 4))
+        out[:, :3, :3] = self.start[:3, :3] @ rot
+        out[:, :3, 3] = local @ self.start[:3, :3].T + self.start[:3, 3]
+        out[:, 3, 3] = 1.0
+        return out
 
 
 def screw_length(start: np.ndarray, goal: np.ndarray, samples: int = 65) -> tuple[float, float]:

@@ -38,7 +38,8 @@ import numpy as np
 from planner import dualquat
 from planner.errors import InvalidConfigurationError, InvalidOptionError
 from planner.ik import solve_ik, tip_error, tip_kinematics
-from planner.path import beyond_curve, curve_distance, path_deviation, screw_length, screw_path, screw_positions
+from planner.limits import JointLimits
+from planner.path import ScrewTargets, beyond_curve, curve_distance, path_deviation, screw_length, screw_positions
 from planner.result import Plan
 from planner.step import SingularJacobianError, StepResult, limited_step, report_step
 
@@ -358,22 +359,12 @@ class _DefaultLoop(_Loop):
 
     def __init__(self, robot: Kinematics, q0: np.ndarray, goal: np.ndarray, opts: PlanOptions) -> None:
         super().__init__(robot, q0, goal, opts)
-        self.lower = np.asarray(robot.lower, dtype=float)
-        self.upper = np.asarray(robot.upper, dtype=float)
-        finite = np.isfinite(self.lower) & np.isfinite(self.upper)
-        lo, hi = np.where(finite, self.lower, -1.0), np.where(finite, self.upper, 1.0)
-        self.middle = np.where(finite, 0.5 * (lo + hi), 0.0)
-        inv_half2 = np.where(finite, 1.0 / np.maximum(0.5 * (hi - lo), 1e-9) ** 2, 0.0)
-        # Null-space velocity toward the middle of the ranges on redundant arms:
-        # q̇₀ = −k (q − q_mid) / half_range², k = null_space_gain · max_joint_step (None: no pull).
-        gain = opts.null_space_gain * opts.max_joint_step if robot.nq > 6 else 0.0
-        self.null_coefficient = -gain * inv_half2 if gain else None
+        types = getattr(robot, "joint_types", ("revolute",) * robot.nq)
+        self.limits = JointLimits.of(robot.lower, robot.upper, types, opts.null_space_gain, opts.max_joint_step)
+        self.lower, self.upper = self.limits.lower, self.limits.upper
+        self.unit = "rad" if all(t != "prismatic" for t in types) else "rad or m"  # of joint-space distances
         self.kinematics = tip_kinematics(robot)  # q ↦ (pose, tip-point Jacobian [ṗ; ω])
         self.iterations_used = 0
-        # Revolute joints whose range spans more than a turn: q and q ± 2π give the same pose.
-        types = getattr(robot, "joint_types", ("revolute",) * robot.nq)
-        turnable = np.array([t != "prismatic" for t in types]) & (self.upper - self.lower > 2.0 * np.pi + 1e-9)
-        self.period = np.where(turnable, 2.0 * np.pi, 0.0)
 
     def run(self, started: float) -> tuple[str, str]:
         opts = self.opts
@@ -382,8 +373,7 @@ class _DefaultLoop(_Loop):
         segments = max(1, math.ceil(max(length / opts.max_position_step, angle / opts.max_rotation_step)))
         self.extra.update(segments=segments, screw_length_m=length, screw_angle_rad=angle, left_path_at=None)
 
-        targets = screw_path(start_pose, self.goal, segments + 1)  # ScLERP points, eq. (1)
-        targets[0] = start_pose
+        targets = ScrewTargets(start_pose, self.goal, segments)  # ScLERP points, eq. (1)
         self.curve = screw_positions(start_pose, self.goal, 257)  # the path's tip positions
         forward = self._track(self.q0, targets, 1.0, started, opts.path_tolerance, self.curve)
         self.progress = forward.s[-1]
@@ -405,20 +395,22 @@ class _DefaultLoop(_Loop):
             return self._stopped(forward)
         # Backward along the same screw (ScLERP(goal, start, u) is ScLERP(start, goal, 1 - u)).
         stop_u = 1.0 - max(0.0, forward.s[on_forward - 1] - opts.rejoin_overlap)
-        backward = self._track(q_goal, targets[::-1], stop_u, started, opts.path_tolerance, self.curve[::-1])
+        back_targets = ScrewTargets(start_pose, self.goal, segments, reverse=True)
+        backward = self._track(q_goal, back_targets, stop_u, started, opts.path_tolerance, self.curve[::-1])
         backward.s = [1.0 - u for u in backward.s]
         on_backward = self._on_path(backward)
-        i, j, turns = _closest_pair(forward, backward, on_forward, on_backward, self._turns)
+        i, j, turns = _closest_pair(forward, backward, on_forward, on_backward, self.limits.turns)
         if np.any(turns):  # the same backward pass, whole turns away on some joints, is nearer
             backward.configs = [q + turns for q in backward.configs]
         self._take(forward, upto=i)
         left_at = len(self.path) - 1
         held = self._reconfigure(backward.configs[j], forward.s[i], backward.s[j], started)
         line_at = len(self.path) - 1
-        self._joint_line(backward.configs[j])
+        line_fits = self._joint_line(backward.configs[j], started)
         rejoined_at = len(self.path) - 1
-        self.path.extend(backward.configs[j - 1 :: -1] if j > 0 else [])
-        self.poses.extend(backward.poses[j - 1 :: -1] if j > 0 else [])
+        if line_fits:
+            self.path.extend(backward.configs[j - 1 :: -1] if j > 0 else [])
+            self.poses.extend(backward.poses[j - 1 :: -1] if j > 0 else [])
         self.extra.update(
             left_path_at=left_at,
             joint_line_at=line_at,
@@ -429,7 +421,7 @@ class _DefaultLoop(_Loop):
             join_gap_rad=float(np.max(np.abs(backward.configs[j] - forward.configs[i]))),
             reconfiguration_steps=held,
         )
-        if self.iterations > opts.max_iterations:  # the joint line is not tracking work: count it here
+        if not line_fits or self.iterations > opts.max_iterations:  # (the joint line counts too)
             del self.path[1:], self.poses[:]
             self._take(forward)
             self.extra.update(left_path_at=None, joint_line_at=None, rejoined_path_at=None)
@@ -445,7 +437,7 @@ class _DefaultLoop(_Loop):
             f"s = {forward.s[-1]:.2f} ({self._blocked_names(forward) or why}), so it was also tracked "
             f"backward from an inverse-kinematics goal configuration; the two passes were joined at "
             f"s = {forward.s[i]:.2f} by {held} reconfiguration steps that hold the tip on the path and a "
-            f"joint-space line of {self.extra['reconfiguration_left_rad']:.3g} rad"
+            f"joint-space line of {self.extra['reconfiguration_left_rad']:.3g} {self.unit}"
         )
 
     @property
@@ -456,30 +448,29 @@ class _DefaultLoop(_Loop):
     def _track(
         self,
         q: np.ndarray,
-        targets: np.ndarray,
+        targets: ScrewTargets,
         stop_s: float,
         started: float,
         off_path: float = math.inf,
         curve: np.ndarray | None = None,
     ) -> _Track:
-        """Track the screw path points ``targets`` (segments + 1, 4, 4) from configuration q.
+        """Track the screw path points ``targets`` (segments + 1 poses (4, 4)) from configuration q.
 
         The target advances from point k to k + 1 while the tip is within one pose step of
         it. Stops on reaching the last point within tolerance, on reaching ``s ≥ stop_s``
         (when ``stop_s < 1``), when the remaining distance has not dropped by ``min_progress``
         for ``patience`` iterations ("blocked"), on the iteration/time bounds, or once the tip
         is farther than ``off_path`` (m) from the path's position curve (``self.curve``, checked
-        every OFF_PATH_CHECK iterations and when blocked; the pass then ends at its first
+        every OFF_PATH_CHECK iterations, when blocked and when reached; the pass then ends at its first
         configuration that far off, reason "off_path"). ``curve``: the path's tip positions
         (samples, 3) in the pass's direction (default ``self.curve``; reversed for a backward
         pass).
         """
         opts = self.opts
         curve = self.curve if curve is None else curve
-        lower, upper = self.lower, self.upper
         step_limit = np.array([opts.max_position_step] * 3 + [opts.max_rotation_step] * 3)
         segments = len(targets) - 1
-        to_pose = targets[-1]
+        to_pose = targets[segments]
         track = _Track(configs=[q], poses=[], s=[0.0])
         k, target = 0, targets[0]
         best, best_at = math.inf, 0
@@ -521,19 +512,19 @@ class _DefaultLoop(_Loop):
                 break
             if ratio > 1.0:
                 err = err / ratio
-            null = None if self.null_coefficient is None else self.null_coefficient * (q - self.middle)
-            step = limited_step(J, err, lower - q, upper - q, opts.max_joint_step, null_velocity=null)
+            step = limited_step(J, err, self.lower - q, self.upper - q, opts.max_joint_step, null_velocity=self.limits.pull(q))
             if not math.isfinite(float(step.dq.sum())):
                 track.reason = "nan"
                 break
-            q = np.minimum(np.maximum(q + step.dq, lower), upper)
+            q = self.limits.clip(q + step.dq)
             track.configs.append(q)
             track.s.append(k / segments)
             track.steps.append(step)
             steps += 1
         self.iterations_used += steps  # (an off-path tail cut from the pass was work too)
-        if track.reason == "blocked" and off_path < math.inf and checked < len(track.poses):
-            self._first_off_path(track, checked, off_path, curve)  # did it stray since the last check?
+        if track.reason in ("blocked", "reached") and off_path < math.inf and checked < len(track.poses):
+            if self._first_off_path(track, checked, off_path, curve):  # did it stray since the last check?
+                track.reached = False
         self.extra["tracking_iterations"] = self.iterations_used  # both passes' steps so far
         return track
 
@@ -591,7 +582,7 @@ class _DefaultLoop(_Loop):
             moved = float(np.abs(step.dq).max())
             if not math.isfinite(moved) or moved < 1e-9:  # a non-finite or vanishing step: stop
                 break
-            q = np.minimum(np.maximum(q + step.dq, self.lower), self.upper)
+            q = self.limits.clip(q + step.dq)
             self.path.append(q)
             taken += 1
         if len(self.poses) < len(self.path):  # the loop ended before evaluating the last one
@@ -605,15 +596,26 @@ class _DefaultLoop(_Loop):
         self.extra["reconfiguration_left_rad"] = float(np.max(np.abs(q_to - q)))
         return taken
 
-    def _joint_line(self, q_to: np.ndarray) -> None:
-        """Straight line in joint space from the last configuration to q_to, steps ≤ max_joint_step."""
+    def _joint_line(self, q_to: np.ndarray, started: float) -> bool:
+        """Straight line in joint space from the last configuration to q_to, steps ≤ max_joint_step.
+
+        False, with nothing appended, when the line needs more steps than the iteration bound
+        has left, or the time bound is reached on the way (its steps are then taken back).
+        """
         q_from = self.path[-1]
         delta = q_to - q_from
         steps = max(1, math.ceil(float(np.max(np.abs(delta))) / self.opts.max_joint_step))
+        if self.iterations + steps > self.opts.max_iterations:
+            return False
+        first = len(self.path)
         for t in range(1, steps + 1):
             q = q_to if t == steps else q_from + delta * (t / steps)
             self.path.append(q)
             self.poses.append(self.robot.fk(q))
+            if t % 64 == 0 and self.out_of_time(started):
+                del self.path[first:], self.poses[first:]
+                return False
+        return True
 
     def _goal_configuration(self, near: list[np.ndarray], blocked: tuple[int, ...] = ()) -> np.ndarray | None:
         """A configuration inside the limits at the goal pose, or None (bounded, seeded IK).
@@ -628,20 +630,18 @@ class _DefaultLoop(_Loop):
         lo = np.where(np.isfinite(self.lower), self.lower, -np.pi)
         hi = np.where(np.isfinite(self.upper), self.upper, np.pi)
         picks = sorted({len(near) - 1, (3 * len(near)) // 4, len(near) // 2, 0}, reverse=True)
-        seeds = [near[k] for k in picks] + [self.q0, self.middle]
+        seeds = [near[k] for k in picks] + [self.q0, self.limits.middle]
         for i in blocked:  # a joint pinned at the end of a range over a turn: also try it unwound
-            if self.period[i] > 0.0:
-                unwound = near[-1].copy()
-                unwound[i] -= math.copysign(self.period[i], near[-1][i] - self.middle[i])
-                if self.lower[i] <= unwound[i] <= self.upper[i]:
-                    seeds.insert(1, unwound)
+            unwound = self.limits.unwound(near[-1], i)
+            if unwound is not None:
+                seeds.insert(1, unwound)
         seeds += [rng.uniform(lo, hi) for _ in range(self.opts.ik_restarts)]
         tol = 0.25 * min(self.opts.position_tolerance, self.opts.rotation_tolerance)
         result = solve_ik(self.robot, self.goal, seeds, position_tolerance=tol, rotation_tolerance=tol)
         self.extra["ik_iterations"] = result.iterations
         if not result.found:
             return None
-        turns = self._turns(result.q[None], near[-1] - result.q)
+        turns = self.limits.turns(result.q[None], near[-1] - result.q)
         turns[list(blocked)] = 0.0  # (a blocked joint a turn back is what an unwound seed is for)
         return result.q + turns
 
@@ -677,28 +677,20 @@ class _DefaultLoop(_Loop):
         off = np.flatnonzero(distance > max(self.opts.path_tolerance, distance[0]))
         return int(off[0]) if len(off) else len(track.configs)
 
-    def _turns(self, configs: np.ndarray, difference: np.ndarray) -> np.ndarray:
-        """Whole turns per joint (rad) that bring ``difference`` (..., n) nearest zero.
-
-        The turns are added to all of ``configs`` (k, n) and keep each of them inside the limits.
-        """
-        if not np.any(self.period):
-            return np.zeros_like(difference)
-        period = np.where(self.period > 0.0, self.period, 1.0)
-        fewest = np.ceil((self.lower - configs.min(axis=0)) / period - 1e-12)
-        most = np.floor((self.upper - configs.max(axis=0)) / period + 1e-12)
-        return np.where(self.period > 0.0, np.clip(np.round(difference / period), fewest, most) * period, 0.0)
-
     # -------------------------------------------------------------------------------- endings
     def _blocked_names(self, track: _Track) -> str:
         return ", ".join(self.robot.joint_names[i] for i in track.saturated)
 
     def _stopped(self, track: _Track) -> tuple[str, str]:
-        e_p, e_r = goal_errors(track.poses[-1], self.goal)
+        last = track.poses[-1] if len(track.poses) == len(track.configs) else self.robot.fk(track.configs[-1])
+        e_p, e_r = goal_errors(last, self.goal)
         where = (
             f"after {self.iterations} iterations, {track.s[-1]:.0%} along the screw path, "
             f"{e_p[0]:.4g} m and {e_r[0]:.4g} from the goal"
         )
+        if e_p[0] <= self.opts.position_tolerance and e_r[0] <= self.opts.rotation_tolerance:
+            # Large tolerances: the goal is reached although the pass stopped before the path's end.
+            return "converged", f"reached the goal within the tolerances {where} (the pass stopped: {track.reason})"
         if track.reason == "time":
             return "max_iterations", f"time bound of {self.opts.max_time} s reached {where}"
         if track.reason == "budget":
