@@ -380,7 +380,7 @@ class _DefaultLoop(_Loop):
         if forward.reached:
             self._take(forward)
             return "converged", f"reached the goal along the screw path in {self.iterations} iterations"
-        if forward.reason in ("time", "budget", "nan") or not opts.leave_path:
+        if forward.reason in ("time", "budget", "nan") or not opts.leave_path or self._ends_at_goal(forward):
             self._take(forward)
             return self._stopped(forward)
 
@@ -681,9 +681,15 @@ class _DefaultLoop(_Loop):
     def _blocked_names(self, track: _Track) -> str:
         return ", ".join(self.robot.joint_names[i] for i in track.saturated)
 
+    def _last_pose(self, track: _Track) -> np.ndarray:
+        return track.poses[-1] if len(track.poses) == len(track.configs) else self.robot.fk(track.configs[-1])
+
+    def _ends_at_goal(self, track: _Track) -> bool:
+        """Whether the pass's last configuration is within both tolerances of the goal (large tolerances)."""
+        return self.within_tolerance(self._last_pose(track), self.goal)
+
     def _stopped(self, track: _Track) -> tuple[str, str]:
-        last = track.poses[-1] if len(track.poses) == len(track.configs) else self.robot.fk(track.configs[-1])
-        e_p, e_r = goal_errors(last, self.goal)
+        e_p, e_r = goal_errors(self._last_pose(track), self.goal)
         where = (
             f"after {self.iterations} iterations, {track.s[-1]:.0%} along the screw path, "
             f"{e_p[0]:.4g} m and {e_r[0]:.4g} from the goal"
