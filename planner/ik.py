@@ -79,6 +79,7 @@ def solve_ik(
     max_joint_step: float = 0.3,
     stall_iterations: int = 10,
     damping: float = 0.3,
+    accept: Callable[[np.ndarray], bool] | None = None,
 ) -> IkResult:
     """Find q inside the limits with FK(q) = goal, trying each seed in turn.
 
@@ -109,6 +110,8 @@ def solve_ik(
             (after 2 when it stalls within 0.05 rad of where an earlier seed got stuck; a seed
             equal to an earlier one is skipped).
         damping: initial damping λ of each seed (m, rad).
+        accept: a test a solution must also pass (the planner's: collision-free with the
+            margin); a solution it refuses ends that seed like a failed descent.
 
     Returns:
         The first configuration within tolerance, or the best one seen.
@@ -144,7 +147,9 @@ def solve_ik(
             if cost < best_cost:
                 best, best_cost = (q, e_p, e_r), cost
             if e_p <= position_tolerance and e_r <= rotation_tolerance:
-                return IkResult(q, True, e_p, e_r, total)
+                if accept is None or accept(q):
+                    return IkResult(q, True, e_p, e_r, total)
+                break  # at the goal but refused: next seed
             if cost < 0.99 * seed_best:
                 seed_best, seed_best_at = cost, iteration
             elif iteration - seed_best_at >= stall_iterations:

@@ -36,6 +36,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from planner import dualquat
+from planner.avoidance import CollisionAvoidance, plan_avoidance
+from planner.collision import MotionCheck
 from planner.errors import InvalidConfigurationError, InvalidOptionError
 from planner.ik import solve_ik, tip_error, tip_kinematics
 from planner.limits import JointLimits
@@ -53,6 +55,8 @@ MODES = ("default", "report")
 OFF_PATH_CHECK = 16
 #: σ_min below which :func:`planner.step.limited_step` damps (its default ``singular_threshold``).
 DAMPING_THRESHOLD = 0.04
+#: How many times a step the collision guard refuses is halved before the pass stops.
+GUARD_HALVINGS = 3
 
 
 class Kinematics(Protocol):
@@ -98,6 +102,10 @@ class PlanOptions:
     rejoin_overlap: float = 0.25
     min_progress: float = 1e-3
     printed_j1: bool = False
+    self_collision: bool = True
+    collision_margin: float = 0.01
+    influence_distance: float = 0.05
+    avoidance_gain: float = 0.5
 
     @classmethod
     def make(cls, mode: str = "default", **given: Any) -> PlanOptions:
@@ -138,6 +146,11 @@ class PlanOptions:
             "path_tolerance",
         ):
             positive(name, closed=name in ("max_time", "path_tolerance"))
+        positive("influence_distance")
+        positive("avoidance_gain", 1.0, closed=True)
+        margin = self.collision_margin
+        if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not 0.0 <= margin < math.inf:
+            raise InvalidOptionError(f"collision_margin = {margin!r} is out of range; expected a distance ≥ 0 (m)")
         positive("tau", 1.0, closed=True)
         positive("min_progress", 1.0)
         positive("beta", 1.0, closed=True)
@@ -149,12 +162,12 @@ class PlanOptions:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
                 raise InvalidOptionError(f"{name} = {value!r} is out of range; expected a number in [0, 1]")
-        for name in ("leave_path", "printed_j1"):
+        for name in ("leave_path", "printed_j1", "self_collision"):
             if not isinstance(getattr(self, name), bool):
                 raise InvalidOptionError(f"{name} = {getattr(self, name)!r} must be True or False")
 
 
-def plan(robot: Kinematics, q0: Any, goal: Any, mode: str = "default", **options: Any) -> Plan:
+def plan(robot: Kinematics, q0: Any, goal: Any, mode: str = "default", scene: Any = None, **options: Any) -> Plan:
     """Plan a joint path that moves the tip from FK(q0) to ``goal`` along the screw path.
 
     Args:
@@ -163,6 +176,7 @@ def plan(robot: Kinematics, q0: Any, goal: Any, mode: str = "default", **options
             the joint limits.
         goal: goal pose of the tip in the robot's base frame (``oMgoal``), (4, 4).
         mode: ``"default"`` (bounded, limit-aware) or ``"report"`` (the report's rule).
+        scene: world obstacles (:class:`planner.Scene`, poses in the base frame), or None.
         **options: any field of :class:`PlanOptions`:
             ``position_tolerance`` (m; default 1e-3, report 0.01), ``rotation_tolerance``
             (eq. 9 metric; default 1e-3, report 0.01), ``max_iterations`` (default 5000,
@@ -178,14 +192,20 @@ def plan(robot: Kinematics, q0: Any, goal: Any, mode: str = "default", **options
             configuration and join the two passes, True), ``rejoin_overlap`` (how far, in s,
             the backward pass runs past the block, 0.25), ``null_space_gain`` (0.2),
             ``min_progress`` (relative decrease of the remaining distance that counts as
-            progress, 1e-3), ``ik_restarts`` (random IK seeds when the path is blocked, 8).
+            progress, 1e-3), ``ik_restarts`` (random IK seeds when the path is blocked, 8);
+            collisions (default mode avoids them, report mode checks its path afterwards):
+            ``self_collision`` (check the robot against itself, minus the SRDF's pairs, True),
+            ``collision_margin`` (m, 0.01: the distance every checked pair keeps, at and
+            between the path's configurations), ``influence_distance`` (m beyond the margin
+            where avoidance starts, 0.05), ``avoidance_gain`` (γ ∈ (0, 1]: the share of the
+            gap a step may close, 0.5; see :mod:`planner.avoidance`).
 
     Returns:
         A :class:`planner.result.Plan`; ``plan.status`` says how the loop ended.
 
     Raises:
-        InvalidConfigurationError: q0 has the wrong shape, is not finite, or (default mode)
-            is outside the joint limits.
+        InvalidConfigurationError: q0 has the wrong shape, is not finite, (default mode)
+            is outside the joint limits, or is closer than ``collision_margin`` to a collision.
         InvalidPoseError: goal is not a rigid transform.
         InvalidOptionError: an option is unknown or out of range.
     """
@@ -200,11 +220,17 @@ def plan(robot: Kinematics, q0: Any, goal: Any, mode: str = "default", **options
         ]
         if outside:
             raise InvalidConfigurationError(f"q0 is outside the joint limits: {'; '.join(outside)}")
-        loop = _DefaultLoop(robot, q0, goal, opts)
+    avoidance = plan_avoidance(
+        robot, q0, scene, opts.self_collision, opts.collision_margin, opts.influence_distance, opts.avoidance_gain
+    )
+    if opts.mode == "default":
+        loop: _Loop = _DefaultLoop(robot, q0, goal, opts, avoidance)
     else:
-        loop = _ReportLoop(robot, q0, goal, opts)
+        loop = _ReportLoop(robot, q0, goal, opts, avoidance)
     started = time.perf_counter()
     status, message = loop.run(started)
+    if avoidance is not None and opts.mode == "report":
+        status, message = loop.check_motions(status, message)
     elapsed = time.perf_counter() - started
     return loop.result(status, message, elapsed)
 
@@ -229,9 +255,17 @@ def goal_errors(poses: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.nda
 class _Loop:
     """State shared by both step rules: the recorded path and its poses."""
 
-    def __init__(self, robot: Kinematics, q0: np.ndarray, goal: np.ndarray, opts: PlanOptions) -> None:
+    def __init__(
+        self,
+        robot: Kinematics,
+        q0: np.ndarray,
+        goal: np.ndarray,
+        opts: PlanOptions,
+        avoidance: CollisionAvoidance | None = None,
+    ) -> None:
         self.robot = robot
         self.opts = opts
+        self.avoidance = avoidance
         self.goal = goal
         self.goal_dq = dualquat.from_matrix(goal, check=False)
         self.q0 = q0
@@ -249,6 +283,19 @@ class _Loop:
     def out_of_time(self, started: float) -> bool:
         return time.perf_counter() - started > self.opts.max_time
 
+    def check_motions(self, status: str, message: str) -> tuple[str, str]:
+        """The report's rule knows no bodies: certify its path afterwards, motion by motion (status, message)."""
+        assert self.avoidance is not None
+        for i in range(len(self.path) - 1):
+            check = self.avoidance.guard(self.path[i], self.path[i + 1])
+            if not check.clear:
+                return "collision", (
+                    f"{message}; but the motion from configuration {i} to {i + 1} brings {check.pair[0]} and "
+                    f"{check.pair[1]} within collision_margin = {self.opts.collision_margin:g} m "
+                    f"({check.min_distance:.4g} m; the report's rule does not avoid collisions)"
+                )
+        return status, message
+
     def result(self, status: str, message: str, elapsed: float) -> Plan:
         while len(self.poses) < len(self.path):  # poses of configurations the loop did not evaluate
             self.poses.append(self.robot.fk(self.path[len(self.poses)]))
@@ -259,6 +306,15 @@ class _Loop:
         # Best configuration: smallest error, position (m) and rotation (≈ rad/2) together.
         best = int(np.argmin(e_p + e_r))
         deviation = float(np.max(path_deviation(poses[:, :3, 3], poses[0], self.goal)))
+        clearance, pair = math.nan, ()
+        if self.avoidance is not None:
+            clearance, pair = self.avoidance.path_clearance(path)
+            self.extra["collision"] = {
+                "pairs": self.avoidance.checker.n_pairs,
+                "queries": self.avoidance.queries,
+                "guards": self.avoidance.guards,
+                "seconds": self.avoidance.seconds,
+            }
         goal = self.goal.copy()
         for array in (path, poses, e_p, e_r, goal):
             array.setflags(write=False)
@@ -278,6 +334,9 @@ class _Loop:
             progress=self.progress,
             blocked_joints=self.blocked,
             best_index=best,
+            collision_checked=self.avoidance is not None,
+            min_clearance=clearance,
+            closest_pair=pair,
             extra=self.extra,
         )
 
@@ -331,6 +390,8 @@ class _Track:
     reason: str = ""  # why the pass stopped: "reached", "stop_s", "blocked", "off_path", "budget", "time", "nan"
     steps: list[StepResult] = field(default_factory=list)  # steps[i] took configs[i] to configs[i + 1]
     off_path_limit: float = 0.0  # how far off the path the pass started (allowed for it)
+    collision: MotionCheck | None = None  # the guard's refusal that ended the pass (reason "collision")
+    avoiding: tuple[tuple[str, str], ...] = ()  # pairs whose distance rows the last kept step held
 
     @property
     def saturated(self) -> tuple[int, ...]:
@@ -357,8 +418,15 @@ class _DefaultLoop(_Loop):
        the reconfiguration cannot hold it (it corrects the tip's position every step).
     """
 
-    def __init__(self, robot: Kinematics, q0: np.ndarray, goal: np.ndarray, opts: PlanOptions) -> None:
-        super().__init__(robot, q0, goal, opts)
+    def __init__(
+        self,
+        robot: Kinematics,
+        q0: np.ndarray,
+        goal: np.ndarray,
+        opts: PlanOptions,
+        avoidance: CollisionAvoidance | None = None,
+    ) -> None:
+        super().__init__(robot, q0, goal, opts, avoidance)
         types = getattr(robot, "joint_types", ("revolute",) * robot.nq)
         self.limits = JointLimits.of(robot.lower, robot.upper, types, opts.null_space_gain, opts.max_joint_step)
         self.lower, self.upper = self.limits.lower, self.limits.upper
@@ -381,6 +449,11 @@ class _DefaultLoop(_Loop):
             self._take(forward)
             return "converged", f"reached the goal along the screw path in {self.iterations} iterations"
         if forward.reason in ("time", "budget", "nan") or not opts.leave_path or self._ends_at_goal(forward):
+            self._take(forward)
+            return self._stopped(forward)
+        if forward.collision is not None or forward.avoiding:
+            # A collision blocks the screw path itself (or avoiding one pushed the tip off it):
+            # stop there rather than leave the path.
             self._take(forward)
             return self._stopped(forward)
 
@@ -426,6 +499,15 @@ class _DefaultLoop(_Loop):
             self._take(forward)
             self.extra.update(left_path_at=None, joint_line_at=None, rejoined_path_at=None)
             e_p, e_r = goal_errors(forward.poses[-1], self.goal)
+            check = self.extra.get("join_collision")
+            if check is not None:
+                why = self._blocked_names(forward) or "no progress"
+                return "collision", (
+                    f"the screw path was blocked at s = {forward.s[-1]:.2f} ({why}) and the joint-space line that "
+                    f"would join it to a backward pass from the goal "
+                    f"brings {check.pair[0]} and {check.pair[1]} within collision_margin = "
+                    f"{opts.collision_margin:g} m ({e_p[0]:.4g} m and {e_r[0]:.4g} from the goal)"
+                )
             return "max_iterations", (
                 f"the screw path was blocked at s = {forward.s[-1]:.2f} and joining it to a backward pass "
                 f"from the goal needs more than max_iterations = {opts.max_iterations} iterations "
@@ -512,11 +594,11 @@ class _DefaultLoop(_Loop):
                 break
             if ratio > 1.0:
                 err = err / ratio
-            step = limited_step(J, err, self.lower - q, self.upper - q, opts.max_joint_step, null_velocity=self.limits.pull(q))
-            if not math.isfinite(float(step.dq.sum())):
-                track.reason = "nan"
+            q_next, step, stop = self._step(q, T, J, J, err, self.limits.pull(q), track)
+            if stop:
+                track.reason = stop
                 break
-            q = self.limits.clip(q + step.dq)
+            q = q_next
             track.configs.append(q)
             track.s.append(k / segments)
             track.steps.append(step)
@@ -527,6 +609,47 @@ class _DefaultLoop(_Loop):
                 track.reached = False
         self.extra["tracking_iterations"] = self.iterations_used  # both passes' steps so far
         return track
+
+    def _step(
+        self,
+        q: np.ndarray,
+        T: np.ndarray,
+        J: np.ndarray,
+        task_jacobian: np.ndarray,
+        task: np.ndarray,
+        null: np.ndarray | None,
+        track: _Track | None = None,
+    ) -> tuple[np.ndarray, StepResult, str]:
+        """One constrained step from q (pose T, tip-point Jacobian J): ``(q_next, step, "")`` or a reason to stop.
+
+        The task ``task_jacobian Δq ≈ task`` comes after the joint limits (clamps) and the
+        distance rows of :mod:`planner.avoidance`; the step is then certified collision-free
+        between q and q_next (halved up to GUARD_HALVINGS times when refused). Reasons:
+        ``"nan"`` (non-finite step) and ``"collision"`` (``track.collision`` says which pair).
+        """
+        rows = self.avoidance.rows(q, T, J) if self.avoidance is not None else None
+        G, h = rows if rows is not None else (None, None)
+        step = limited_step(
+            task_jacobian, task, self.lower - q, self.upper - q, self.opts.max_joint_step, null_velocity=null, G=G, h=h
+        )
+        if not math.isfinite(float(step.dq.sum())):
+            return q, step, "nan"
+        q_next = self.limits.clip(q + step.dq)
+        if self.avoidance is None:
+            return q_next, step, ""
+        if track is not None:
+            track.avoiding = tuple(self.avoidance.pair_names_of(step.constrained))
+        for _ in range(GUARD_HALVINGS):
+            check = self.avoidance.guard(q, q_next)
+            if check.clear:
+                return q_next, step, ""
+            q_next = 0.5 * (q + q_next)
+        check = self.avoidance.guard(q, q_next)
+        if check.clear:
+            return q_next, step, ""
+        if track is not None:
+            track.collision = check
+        return q, step, "collision"
 
     def _take(self, track: _Track, upto: int | None = None) -> None:
         """Append the forward pass (configurations after q0) up to index ``upto`` to the plan."""
@@ -578,11 +701,11 @@ class _DefaultLoop(_Loop):
             if size > opts.max_position_step:
                 error *= opts.max_position_step / size
             pull = gap * (opts.max_joint_step / distance)
-            step = limited_step(Jp, error, self.lower - q, self.upper - q, opts.max_joint_step, null_velocity=pull)
-            moved = float(np.abs(step.dq).max())
-            if not math.isfinite(moved) or moved < 1e-9:  # a non-finite or vanishing step: stop
+            q_next, step, stop = self._step(q, T, J, Jp, error, pull)
+            moved = float(np.abs(q_next - q).max())
+            if stop or moved < 1e-9:  # a non-finite, refused or vanishing step: stop
                 break
-            q = self.limits.clip(q + step.dq)
+            q = q_next
             self.path.append(q)
             taken += 1
         if len(self.poses) < len(self.path):  # the loop ended before evaluating the last one
@@ -600,13 +723,19 @@ class _DefaultLoop(_Loop):
         """Straight line in joint space from the last configuration to q_to, steps ≤ max_joint_step.
 
         False, with nothing appended, when the line needs more steps than the iteration bound
-        has left, or the time bound is reached on the way (its steps are then taken back).
+        has left, when it is not certified collision-free (``extra["join_collision"]``), or
+        when the time bound is reached on the way (its steps are then taken back).
         """
         q_from = self.path[-1]
         delta = q_to - q_from
         steps = max(1, math.ceil(float(np.max(np.abs(delta))) / self.opts.max_joint_step))
         if self.iterations + steps > self.opts.max_iterations:
             return False
+        if self.avoidance is not None:
+            check = self.avoidance.guard(q_from, q_to)
+            if not check.clear:
+                self.extra["join_collision"] = check
+                return False
         first = len(self.path)
         for t in range(1, steps + 1):
             q = q_to if t == steps else q_from + delta * (t / steps)
@@ -637,7 +766,8 @@ class _DefaultLoop(_Loop):
                 seeds.insert(1, unwound)
         seeds += [rng.uniform(lo, hi) for _ in range(self.opts.ik_restarts)]
         tol = 0.25 * min(self.opts.position_tolerance, self.opts.rotation_tolerance)
-        result = solve_ik(self.robot, self.goal, seeds, position_tolerance=tol, rotation_tolerance=tol)
+        accept = None if self.avoidance is None else self.avoidance.clear
+        result = solve_ik(self.robot, self.goal, seeds, position_tolerance=tol, rotation_tolerance=tol, accept=accept)
         self.extra["ik_iterations"] = result.iterations
         if not result.found:
             return None
@@ -703,6 +833,17 @@ class _DefaultLoop(_Loop):
             return "max_iterations", f"iteration bound of {self.opts.max_iterations} reached {where}"
         if track.reason == "nan":
             return "numerical_failure", f"non-finite joint step {where}"
+        margin = f"collision_margin = {self.opts.collision_margin:g} m"
+        if track.collision is not None:
+            pair = track.collision.pair
+            return "collision", (
+                f"the next step would bring {pair[0]} and {pair[1]} within {margin} "
+                f"({track.collision.min_distance:.4g} m) {where}"
+            )
+        if track.avoiding:
+            pairs = "; ".join(f"{a} and {b}" for a, b in track.avoiding)
+            kind = "strayed from the screw path" if track.reason == "off_path" else "made no progress"
+            return "collision", f"the tip {kind} while keeping {pairs} apart by {margin} {where}"
         if self.extra.get("ik_failed"):
             where += "; IK found no configuration inside the limits at the goal"
         if track.reason == "off_path":

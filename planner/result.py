@@ -17,6 +17,7 @@ STATUSES: dict[str, str] = {
     "singular": "the Jacobian became singular (J Jᵀ not invertible) and no step could be taken",
     "stalled": "the error stopped decreasing: the goal is out of reach from here",
     "numerical_failure": "a NaN or infinite value appeared in the step",
+    "collision": "every way on found would bring two bodies closer than collision_margin (the pair is named)",
 }
 
 
@@ -42,6 +43,12 @@ class Plan:
             mode; nan in report mode, which does not follow a precomputed path).
         blocked_joints: names of joints at a limit when the plan stopped on one.
         best_index: index into ``path`` of the configuration closest to the goal.
+        collision_checked: whether collisions were checked (self-collision and/or a scene);
+            False for a robot without collision geometry, or with both checks off.
+        min_clearance: the smallest distance (m) between any two checked bodies over the
+            path's configurations (exact, by coal; nan when not checked). Between consecutive
+            configurations the planner certified at least ``collision_margin``.
+        closest_pair: the two bodies (link or obstacle names) at ``min_clearance``.
         extra: other diagnostics, by name.
     """
 
@@ -60,6 +67,9 @@ class Plan:
     progress: float = float("nan")
     blocked_joints: tuple[str, ...] = ()
     best_index: int = -1
+    collision_checked: bool = False
+    min_clearance: float = float("nan")
+    closest_pair: tuple[str, str] = ()
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property

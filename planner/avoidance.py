@@ -1,0 +1,197 @@
+r"""Collision avoidance as a part of the default step: distance rows ahead of the task, and a guard on every motion.
+
+Two things, for one :class:`planner.collision.CollisionChecker` (self-collision and a scene):
+
+* **Rows.** Each pair of bodies closer than ``margin + influence`` gets a linear constraint on the
+  joint step, the discrete form of a velocity damper (Faverjon & Tournassoud 1987; Kanehiro et
+  al. 2008) or of a control barrier function with h = d − d_s:
+
+  .. math:: \Delta d \approx n^T \big(J_b(x_b) - J_a(x_a)\big)\,\Delta q \;\ge\; -\gamma\,(d - d_s),
+
+  with d the pair's distance, x_a, x_b its nearest points, n the unit normal from a to b, J(x) the
+  Jacobian of a point carried by its body, d_s = margin + a small buffer and γ ∈ (0, 1] the gain: a
+  step may close at most the fraction γ of what is left to d_s, so the linear model never crosses
+  it, and a pair already inside d_s is pushed apart. :func:`planner.step.limited_step` holds these
+  rows *before* the task: on a redundant arm the null space keeps the links away while the tip stays
+  on the screw path; when the joints left are too few, the tip gives way (the pass then strays from
+  the path and is blocked there).
+* **Guard.** Every motion the planner takes — each step, the join's joint-space line — is certified
+  by conservative advancement (:meth:`CollisionChecker.motion_clearance`): no pair comes closer than
+  the margin anywhere between the two configurations, not only at them. A step the guard refuses is
+  halved (a few times) before the pass is blocked by the collision.
+
+Points are in the base frame; the tip-point Jacobian has rows [ṗ; ω] (:meth:`planner.Robot.fk_tip_jacobian`).
+On a serial chain a point x of a body carried by planned joint k moves with column j ≤ k of
+:math:`\dot p_{tip,j} + \omega_j \times (x - p_{tip})` (Murray–Li–Sastry eq. 2.55) and not with the others.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from planner.collision import CollisionChecker, MotionCheck
+from planner.errors import InvalidConfigurationError, InvalidOptionError
+
+__all__ = ["CollisionAvoidance", "SAFETY_BUFFER", "plan_avoidance"]
+
+#: d_s − margin, m: the rows aim this far outside the margin, for the linear model's error.
+SAFETY_BUFFER = 2e-3
+
+
+class CollisionAvoidance:
+    """Distance rows and the motion guard for one plan (stateful: the checker's distance cache, counters).
+
+    Args:
+        checker: the collision checker of the robot and scene.
+        margin: the distance to keep between every checked pair, m (≥ 0).
+        influence: how far beyond the margin a pair starts to get a row, m (> 0).
+        gain: γ ∈ (0, 1], the fraction of the remaining gap to d_s a step may close.
+        start_clearance: the exact clearance at q0 and its pair (:meth:`CollisionChecker.clearance`).
+    """
+
+    def __init__(
+        self,
+        checker: CollisionChecker,
+        margin: float,
+        influence: float,
+        gain: float,
+        start_clearance: tuple[float, tuple[str, str]],
+    ) -> None:
+        self.checker = checker
+        self.start_clearance = start_clearance  # exact (distance, pair) at q0
+        self.margin = margin
+        self.safe = margin + SAFETY_BUFFER
+        self.reach = margin + influence  # pairs closer than this get a row
+        self.gain = gain
+        self.queries = 0  # distance computations (rows and guard)
+        self.guards = 0  # motions certified or refused
+        self.seconds = 0.0  # time spent here
+        self._row_pairs = np.zeros(0, dtype=int)  # the pair of each row of the last rows()
+
+    # ---------------------------------------------------------------------------- rows
+    def rows(self, q: np.ndarray, T: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """The rows ``G Δq ≤ h`` at configuration q (n,), tip pose T (4, 4), tip-point Jacobian J (6, n).
+
+        Returns ``(G (m, n), h (m,))`` for the m pairs within ``margin + influence``, or None.
+        """
+        started = time.perf_counter()
+        near = self.checker.near_pairs(q, self.reach)
+        self._row_pairs = near[:0]
+        if not near.size:
+            self.seconds += time.perf_counter() - started
+            return None
+        d = self.checker.distances(q, near)
+        self.queries += len(near)
+        inside = np.flatnonzero(d.distance < self.reach)
+        if not inside.size:
+            self.seconds += time.perf_counter() - started
+            return None
+        n = J.shape[1]
+        p_tip = T[:3, 3]
+        normal = d.normal[inside]
+        # n·(J_a − J_b) column by column: n·ṗ_tip,j + ω_j·((x − p_tip) × n) for the joints that carry x.
+        lin = normal @ J[:3]  # (m, n): n·ṗ_tip,j
+        ang_a = np.cross(d.point_a[inside] - p_tip, normal) @ J[3:]
+        ang_b = np.cross(d.point_b[inside] - p_tip, normal) @ J[3:]
+        columns = np.arange(1, n + 1)
+        carried_a = columns[None, :] <= d.joint_a[inside][:, None]
+        carried_b = columns[None, :] <= d.joint_b[inside][:, None]
+        G = np.where(carried_a, lin + ang_a, 0.0) - np.where(carried_b, lin + ang_b, 0.0)
+        h = self.gain * (d.distance[inside] - self.safe)
+        self._row_pairs = d.pairs[inside]
+        self.seconds += time.perf_counter() - started
+        return G, h
+
+    def pair_names_of(self, rows: tuple[int, ...]) -> list[tuple[str, str]]:
+        """The body pairs of rows (indices into the last :meth:`rows`' G)."""
+        return [self.checker.pair_names[int(self._row_pairs[i])] for i in rows]
+
+    def clear(self, q: np.ndarray) -> bool:
+        """Whether configuration q keeps the margin (exact distances of the pairs that may be near)."""
+        started = time.perf_counter()
+        near = self.checker.near_pairs(q, self.margin)
+        ok = True
+        if near.size:
+            d = self.checker.distances(q, near)
+            self.queries += len(near)
+            ok = bool(np.all(d.distance >= self.margin))
+        self.seconds += time.perf_counter() - started
+        return ok
+
+    # ---------------------------------------------------------------------------- guard
+    def guard(self, q_from: np.ndarray, q_to: np.ndarray) -> MotionCheck:
+        """Certify the straight joint-space motion q_from → q_to keeps the margin (conservative advancement)."""
+        started = time.perf_counter()
+        check = self.checker.motion_clearance(q_from, q_to, self.margin)
+        self.queries += check.queries
+        self.guards += 1
+        self.seconds += time.perf_counter() - started
+        return check
+
+    def clear_at(self, q: np.ndarray) -> tuple[float, tuple[str, str]]:
+        """The exact clearance at q (all pairs): ``(distance m, pair names)``."""
+        started = time.perf_counter()
+        distance, pair = self.checker.clearance(q)
+        self.queries += self.checker.n_pairs
+        self.seconds += time.perf_counter() - started
+        return distance, pair
+
+    def path_clearance(self, path: np.ndarray) -> tuple[float, tuple[str, str]]:
+        """The smallest exact pair distance over the configurations of ``path`` (k, n; path[0] = q0), and that pair.
+
+        Only pairs whose certified lower bound at a configuration is below the smallest distance
+        found so far are computed there (the checker's distance cache), so a path far from
+        everything costs few queries.
+        """
+        started = time.perf_counter()
+        best, pair = self.start_clearance
+        for q in path[1:]:
+            near = self.checker.near_pairs(q, best)
+            if near.size:
+                d = self.checker.distances(q, near)
+                self.queries += len(near)
+                k = int(np.argmin(d.distance))
+                if d.distance[k] < best:
+                    best, pair = float(d.distance[k]), self.checker.pair_names[int(d.pairs[k])]
+        self.seconds += time.perf_counter() - started
+        return best, pair
+
+
+def plan_avoidance(
+    robot: object, q0: np.ndarray, scene: object, self_collision: bool, margin: float, influence: float, gain: float
+) -> CollisionAvoidance | None:
+    """The avoidance part of one plan, or None when nothing is checked.
+
+    Nothing is checked when the robot has no collision geometry (a URDF without
+    ``<collision>``, or kinematics without a collision model such as ``PoeRobot``) and no scene
+    is given, or when ``self_collision`` is off and there is no scene.
+
+    Raises:
+        InvalidOptionError: a scene is given for a robot without a collision model.
+        InvalidConfigurationError: q0 is in collision, or closer than ``margin`` (pair named).
+    """
+    if scene is None and not self_collision:
+        return None
+    model = getattr(robot, "collision_model", None)
+    if model is None or not model.has_geometry:
+        if scene is not None and model is None:
+            raise InvalidOptionError(
+                f"a scene was given but {type(robot).__name__} has no collision model; plan with a planner.Robot"
+            )
+        if scene is None:
+            return None
+    checker = model.cached_checker(scene, self_collision)
+    if checker.n_pairs == 0:
+        return None
+    distance, pair = checker.clearance(q0)
+    if distance < margin:
+        where = f"{distance:.4g} m apart, closer than collision_margin = {margin:g} m"
+        where = "in collision" if distance < 0 else where
+        raise InvalidConfigurationError(
+            f"q0 is {where}: {pair[0]} and {pair[1]} (plan from a configuration clear of everything, or lower "
+            f"collision_margin)"
+        )
+    return CollisionAvoidance(checker, margin, influence, gain, (distance, pair))
