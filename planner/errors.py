@@ -32,3 +32,11 @@ class PlanFileError(PlannerError):
 
 class MissingExtraError(PlannerError, ImportError):
     """An optional dependency (an extra such as ``[viz]`` or ``[plot]``) is not installed."""
+
+
+class SceneError(PlannerError, ValueError):
+    """A scene or scene file is invalid: unknown shape, bad size or pose, duplicate name, bad JSON."""
+
+
+class CollisionError(PlannerError):
+    """The collision model cannot be built or queried: unreadable geometry, a name clash, a bad SRDF."""

@@ -32,7 +32,16 @@ from planner.errors import InvalidConfigurationError, RobotError
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["Robot", "JointSpace", "example_names", "example_urdf_path", "frame_id", "tip_jacobian", "DEFAULT_TIPS"]
+__all__ = [
+    "Robot",
+    "JointSpace",
+    "example_names",
+    "example_urdf_path",
+    "example_srdf_path",
+    "frame_id",
+    "tip_jacobian",
+    "DEFAULT_TIPS",
+]
 
 #: Tip frames used by :meth:`Robot.from_example` when no ``tip`` is given.
 DEFAULT_TIPS: dict[str, str] = {
@@ -63,6 +72,21 @@ def _example_package():
             "pip install example-robot-data example-robot-data-loaders"
         ) from err
     return example_robot_data
+
+
+def example_srdf_path(name: str) -> Path | None:
+    """The SRDF example-robot-data ships for robot ``name`` (``robots/<name>_description/srdf/``), or None."""
+    erd = _example_package()
+    loader = erd.ROBOTS.get(name)
+    filename = getattr(loader, "srdf_filename", "") if loader is not None else ""
+    if not filename:
+        return None
+    subpath = f"{loader.path}/{loader.srdf_subpath}/{filename}"
+    try:
+        path = Path(erd.getModelPath(subpath)) / subpath
+    except OSError:
+        return None
+    return path.resolve() if path.is_file() else None
 
 
 def example_names() -> list[str]:
@@ -219,6 +243,7 @@ class Robot(JointSpace):
         package_dirs: Sequence[str | os.PathLike] | None = None,
         locked: Mapping[str, float] | None = None,
         name: str | None = None,
+        srdf: str | os.PathLike | None = None,
     ) -> None:
         """Build the chain; see :meth:`from_urdf` for the arguments."""
         self.urdf_path = Path(urdf_path).resolve()
@@ -318,6 +343,19 @@ class Robot(JointSpace):
         self._baseMo = None if oMbase.isIdentity(1e-14) else oMbase.inverse()
         self._baseAdo = None if self._baseMo is None else self._baseMo.action
 
+        # ---- collision model (issue 9): the SRDF is checked now, the geometry read on first use.
+        #: Pose (4, 4) of the base link in Pinocchio's world frame (the URDF root).
+        self.base_pose = oMbase.homogeneous
+        self.base_pose.setflags(write=False)
+        #: The SRDF whose disabled collision pairs the collision model removes, or None.
+        self.srdf_path: Path | None = None
+        if srdf is not None:
+            from planner.collision import read_srdf
+
+            self.srdf_path = Path(srdf).resolve()
+            read_srdf(self.srdf_path, link_names)
+        self._collision = None
+
     # ------------------------------------------------------------------ constructors
     @classmethod
     def from_urdf(
@@ -328,6 +366,7 @@ class Robot(JointSpace):
         joints: Sequence[str] | None = None,
         package_dirs: Sequence[str | os.PathLike] | None = None,
         locked: Mapping[str, float] | None = None,
+        srdf: str | os.PathLike | None = None,
     ) -> Robot:
         """Build the chain from ``base`` to ``tip`` of a URDF file.
 
@@ -340,8 +379,11 @@ class Robot(JointSpace):
             package_dirs: folders that ``package://`` mesh paths resolve against
                 (for replay); default the URDF's folder.
             locked: values (rad or m) for locked joints, by name; default neutral (0).
+            srdf: an SRDF file whose ``<disable_collisions>`` pairs the collision model skips
+                (checked now: it must exist, parse and name links of the URDF); default none:
+                the disabled pairs are computed (``planner.collision.disabled_pairs``).
         """
-        return cls(path, tip=tip, base=base, joints=joints, package_dirs=package_dirs, locked=locked)
+        return cls(path, tip=tip, base=base, joints=joints, package_dirs=package_dirs, locked=locked, srdf=srdf)
 
     @classmethod
     def from_example(
@@ -351,6 +393,7 @@ class Robot(JointSpace):
         base: str | None = None,
         joints: Sequence[str] | None = None,
         locked: Mapping[str, float] | None = None,
+        srdf: str | os.PathLike | None = None,
     ) -> Robot:
         """Build a chain of a robot from the installed example-robot-data package (offline).
 
@@ -360,13 +403,19 @@ class Robot(JointSpace):
             base: as in :meth:`from_urdf`.
             joints: as in :meth:`from_urdf`.
             locked: as in :meth:`from_urdf`.
+            srdf: as in :meth:`from_urdf`; default the SRDF example-robot-data ships for this
+                robot (``robots/<name>_description/srdf/``, see :func:`example_srdf_path`), if any.
         """
         urdf, package_dir = example_urdf_path(name)
         if tip is None:
             if name not in DEFAULT_TIPS:
                 raise RobotError(f"example robot {name!r} has no default tip frame; name one with tip=")
             tip = DEFAULT_TIPS[name]
-        return cls(urdf, tip=tip, base=base, joints=joints, package_dirs=[package_dir], locked=locked, name=name)
+        if srdf is None:
+            srdf = example_srdf_path(name)
+        return cls(
+            urdf, tip=tip, base=base, joints=joints, package_dirs=[package_dir], locked=locked, name=name, srdf=srdf
+        )
 
     # ------------------------------------------------------------------ properties
     @property
@@ -432,6 +481,34 @@ class Robot(JointSpace):
 
     def _in_base(self, oMtip: pin.SE3) -> pin.SE3:
         return oMtip if self._baseMo is None else self._baseMo * oMtip
+
+    # ------------------------------------------------------------------ collisions (planner.collision)
+    @property
+    def collision_model(self):
+        """The :class:`planner.collision.CollisionModel` of this chain, built on first use and kept."""
+        if self._collision is None:
+            from planner.collision import build_collision_model
+
+            self._collision = build_collision_model(self)
+        return self._collision
+
+    def collisions(self, q, scene=None, margin: float = 0.0) -> list[tuple[str, str]]:
+        """Body pairs (link or obstacle names) closer than ``margin`` [m] at ``q`` (n,); empty when free.
+
+        Self-collision (minus the SRDF's pairs) and ``scene`` obstacles (a
+        :class:`planner.Scene`, poses in the base frame); the checker is cached per scene.
+        """
+        return self.collision_model.cached_checker(scene).collisions(q, margin)
+
+    def clearance(self, q, scene=None) -> tuple[float, tuple[str, str]]:
+        """``(distance_m, (body_a, body_b))`` of the closest pair at ``q``; ``(inf, ("", ""))`` without pairs."""
+        return self.collision_model.cached_checker(scene).clearance(q)
+
+    def __getstate__(self) -> dict:
+        """Pickle without the collision model (the copy rebuilds it on first use)."""
+        state = self.__dict__.copy()
+        state["_collision"] = None
+        return state
 
     def __repr__(self) -> str:
         """Short description: name, chain and joint count."""

@@ -9,6 +9,8 @@ J₂, eq. (9), twists from finite differences of poses, the adjoint of a pose.
 from __future__ import annotations
 
 import functools
+import re
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -230,3 +232,27 @@ def ref() -> SimpleNamespace:
         adjoint=_adjoint,
         screw_pose=_screw_pose,
     )
+
+
+# ---------------------------------------------------------------------------------------
+# Collision geometry (issue 9)
+# ---------------------------------------------------------------------------------------
+PRISMATIC_ARM_URDF = Path(__file__).resolve().parents[1] / "urdf" / "prismatic_arm.urdf"
+
+
+def _with_collisions(urdf_text: str) -> str:
+    """The URDF with a <collision> copy (origin and geometry) of every <visual> element."""
+
+    def collision(match: re.Match) -> str:
+        body = re.sub(r"\s*<material[^>]*/>", "", match.group(1))
+        return f"{match.group(0)}\n    <collision>{body}</collision>"
+
+    return re.sub(r"<visual>(.*?)</visual>", collision, urdf_text, flags=re.S)
+
+
+@pytest.fixture(scope="session")
+def prismatic_collision_urdf(tmp_path_factory) -> Path:
+    """``urdf/prismatic_arm.urdf`` (RPRPRR, primitives only) with collision = visual geometry, as a file."""
+    path = tmp_path_factory.mktemp("urdf") / "prismatic_arm_collision.urdf"
+    path.write_text(_with_collisions(PRISMATIC_ARM_URDF.read_text()))
+    return path

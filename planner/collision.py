@@ -1,0 +1,999 @@
+"""Collision model of a :class:`~planner.robot.Robot`: geometry, disabled pairs, checks, distances, motion bounds.
+
+The geometry is the URDF's ``<collision>`` elements, read by Pinocchio into a coal
+``GeometryModel`` and reduced exactly as ``Robot`` reduces its kinematic model
+(``pin.buildReducedModel`` with the locked joints at their values): bodies of locked joints
+(Baxter's right arm, head, torso, pedestal) become fixed obstacles, and bodies below a planned
+joint move with it. Pairs that can never change are not checked: geometries fixed to the same
+joint (two fixed bodies, or two bodies rigidly attached), and the pairs the robot's SRDF
+disables (``pin.removeCollisionPairs``). A robot without an SRDF (or whose SRDF disables
+nothing) gets its disabled pairs computed as MoveIt's setup assistant does
+(:func:`disabled_pairs`); :func:`write_srdf` saves them.
+
+:class:`CollisionChecker` binds the model to a :class:`~planner.scene.Scene` and answers, for
+planned-joint configurations ``q`` (n,) like ``robot.fk`` takes, in the robot's *base* frame
+(metres): which pairs collide, the clearance, per-pair distances with nearest points and
+normals, how far each body can move along a joint-space segment, and whether a whole segment
+keeps a margin (conservative advancement, guaranteed between samples).
+
+Bodies are named by their URDF *link* (a link with several collision elements appears in
+several pairs under the same name) and obstacles by their scene name. Distances are coal's:
+signed for pairs of convex shapes (boxes, spheres, cylinders, capsules: a negative value is
+the penetration depth, from GJK/EPA); a mesh is a triangle surface, so for a pair with a mesh
+the distance is to its triangles (negative, but not the depth, when a shape crosses them) and
+two meshes in contact report 0.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import time
+import weakref
+import xml.etree.ElementTree as ET
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, NamedTuple
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+import pinocchio as pin
+
+from planner.errors import CollisionError, InvalidOptionError, RobotError, SceneError
+from planner.scene import Box, Cylinder, Mesh, Obstacle, Scene, Sphere
+
+if TYPE_CHECKING:
+    from planner.robot import Robot
+
+logger = logging.getLogger(__name__)
+
+__all__ = [
+    "CollisionModel",
+    "CollisionChecker",
+    "Distances",
+    "MotionCheck",
+    "DisabledPair",
+    "build_collision_model",
+    "disabled_pairs",
+    "read_srdf",
+    "srdf_text",
+    "write_srdf",
+    "point_jacobian",
+    "DEFAULT_SAMPLES",
+]
+
+#: Random configurations :func:`disabled_pairs` samples for the "Never" test (MoveIt's setup
+#: assistant uses 10000; 1000 keeps a robot without SRDF usable in about a second).
+DEFAULT_SAMPLES = 1000
+#: Samples of the "Always" test and the fraction of them in collision it needs (MoveIt's values).
+ALWAYS_SAMPLES = 100
+ALWAYS_FRACTION = 0.95
+#: SRDF ``reason`` values, in the order the tests run.
+REASONS = ("Adjacent", "Default", "Always", "Never")
+#: Slack [m] taken off every computed distance before it certifies anything (GJK's tolerance).
+DISTANCE_SLACK = 1e-6
+
+
+class DisabledPair(NamedTuple):
+    """A link pair whose collisions are not checked, with the SRDF reason (``"Adjacent"``, ...)."""
+
+    link_a: str
+    link_b: str
+    reason: str
+
+
+@dataclass(frozen=True)
+class Distances:
+    """Distances of some active pairs at one configuration; arrays are over those pairs (P).
+
+    Attributes:
+        pairs: (P,) indices into the checker's ``pair_names``.
+        distance: (P,) coal's distance [m] (negative: penetration, see the module docstring).
+        point_a, point_b: (P, 3) nearest points on body a and body b, base frame [m].
+        normal: (P, 3) unit vector from a to b (``point_b ≈ point_a + distance * normal``),
+            also in penetration; where coal gives none (two meshes in contact) the direction
+            between the bodies' bounding-box centres.
+        joint_a, joint_b: (P,) the planned joint (1..n, ``robot.joint_names[k - 1]``) whose
+            motion carries each body, 0 for a fixed body or an obstacle.
+    """
+
+    pairs: np.ndarray
+    distance: np.ndarray
+    point_a: np.ndarray
+    point_b: np.ndarray
+    normal: np.ndarray
+    joint_a: np.ndarray
+    joint_b: np.ndarray
+
+
+@dataclass(frozen=True)
+class MotionCheck:
+    """Whether the straight joint-space segment q_a → q_b keeps every active pair at ≥ margin.
+
+    Attributes:
+        clear: True when certified: no pair comes closer than the margin anywhere on the segment.
+        min_distance: when clear, a certified lower bound [m] on every pair's distance over the
+            segment (≥ margin; often well below the true clearance, which ``clearance`` gives);
+            when not clear, the distance found below the margin, or the best lower bound where
+            the margin could not be certified within the resolution or the query budget.
+        pair: names of the pair that sets ``min_distance`` (``("", "")`` without pairs).
+        pair_index: its index in the checker's ``pair_names`` (-1 without pairs).
+        at: when not clear, the fraction of the segment (0..1) where the margin fails; else None.
+        queries: coal distance computations done by this call.
+        reason: ``"clear"``, ``"violated"`` (a distance below the margin was found),
+            ``"unresolved"`` (not certified within the resolution) or ``"budget"`` (query limit).
+    """
+
+    clear: bool
+    min_distance: float
+    pair: tuple[str, str]
+    pair_index: int
+    at: float | None
+    queries: int
+    reason: str
+
+
+# ---------------------------------------------------------------------------------------------
+# SRDF
+# ---------------------------------------------------------------------------------------------
+def read_srdf(path: str | os.PathLike, links: Iterable[str]) -> list[DisabledPair]:
+    """Read the ``<disable_collisions>`` entries of an SRDF file, checking the link names.
+
+    Args:
+        path: the SRDF file.
+        links: the robot's link names.
+
+    Returns:
+        The disabled pairs (reason ``""`` when the file gives none).
+
+    Raises:
+        RobotError: the file is missing, is not XML with a ``<robot>`` root, an entry lacks
+            ``link1``/``link2``, or names a link the robot does not have.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise RobotError(f"SRDF file {str(path)!r} does not exist")
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError) as err:
+        raise RobotError(f"cannot read SRDF {str(path)!r}: {err}") from err
+    if root.tag != "robot":
+        raise RobotError(f"SRDF {str(path)!r} has root element <{root.tag}>; expected <robot>")
+    known = set(links)
+    pairs = []
+    for i, entry in enumerate(root.iter("disable_collisions")):
+        a, b = entry.get("link1"), entry.get("link2")
+        if not a or not b:
+            raise RobotError(f"SRDF {str(path)!r}: <disable_collisions> #{i} needs link1 and link2 attributes")
+        for name in (a, b):
+            if name not in known:
+                raise RobotError(
+                    f"SRDF {str(path)!r}: <disable_collisions> #{i} names link {name!r}, which the URDF does not have"
+                )
+        pairs.append(DisabledPair(a, b, entry.get("reason") or ""))
+    return pairs
+
+
+def srdf_text(robot_name: str, pairs: Iterable[Sequence[str]], comment: str = "") -> str:
+    """SRDF XML text with one ``<disable_collisions link1 link2 reason>`` per pair."""
+    lines = ['<?xml version="1.0" ?>']
+    if comment:
+        lines.append("<!-- " + comment.replace("--", "- -") + " -->")
+    lines.append(f"<robot name={quoteattr(robot_name)}>")
+    for pair in pairs:
+        a, b = pair[0], pair[1]
+        reason = pair[2] if len(pair) > 2 else ""
+        attrs = f"link1={quoteattr(a)} link2={quoteattr(b)}" + (f" reason={quoteattr(reason)}" if reason else "")
+        lines.append(f"    <disable_collisions {attrs} />")
+    lines.append("</robot>")
+    return "\n".join(lines) + "\n"
+
+
+def write_srdf(path: str | os.PathLike, robot_name: str, pairs: Iterable[Sequence[str]], comment: str = "") -> Path:
+    """Write an SRDF holding the disabled pairs (``(link_a, link_b[, reason])``), atomically.
+
+    ``pin.removeCollisionPairs`` and MoveIt read it.
+
+    Returns:
+        The path written.
+    """
+    from planner.io import atomic_write
+
+    text = srdf_text(robot_name, pairs, comment)
+    atomic_write(path, lambda f: f.write(text.encode("utf-8")), what="SRDF file")
+    return Path(path)
+
+
+# ---------------------------------------------------------------------------------------------
+# geometry
+# ---------------------------------------------------------------------------------------------
+def _urdf_geometry(robot: Robot) -> pin.GeometryModel:
+    """The URDF's collision geometry on the full model."""
+    try:
+        return pin.buildGeomFromUrdf(
+            robot.full_model, str(robot.urdf_path), pin.GeometryType.COLLISION, package_dirs=list(robot.package_dirs)
+        )
+    except (RuntimeError, ValueError, OSError) as err:
+        first = str(err).strip().splitlines()[-1] if str(err).strip() else type(err).__name__
+        raise CollisionError(
+            f"cannot read the collision geometry of {str(robot.urdf_path)!r} (package dirs {robot.package_dirs}): "
+            f"{first}"
+        ) from err
+
+
+def _link_of(model: pin.Model, geom: pin.GeometryObject) -> str:
+    return model.frames[geom.parentFrame].name
+
+
+def _bounding_sphere(geometry: Any) -> tuple[np.ndarray, float]:
+    """Centre (3,) and radius [m] of a sphere holding the shape, in the shape's own frame."""
+    import coal
+
+    if isinstance(geometry, coal.Sphere):
+        return np.zeros(3), float(geometry.radius)
+    if isinstance(geometry, coal.Box):
+        return np.zeros(3), float(np.linalg.norm(geometry.halfSide))
+    if isinstance(geometry, (coal.Cylinder, coal.Cone)):
+        return np.zeros(3), math.hypot(geometry.radius, geometry.halfLength)
+    if isinstance(geometry, coal.Capsule):
+        return np.zeros(3), float(geometry.radius + geometry.halfLength)
+    vertices = None
+    if hasattr(geometry, "vertices") and getattr(geometry, "num_vertices", 0):
+        vertices = np.asarray(geometry.vertices(), dtype=float).reshape(-1, 3)
+    geometry.computeLocalAABB()
+    centre = np.array(geometry.aabb_center, dtype=float)
+    if vertices is not None and len(vertices):
+        return centre, float(np.max(np.linalg.norm(vertices - centre, axis=1)))
+    return centre, float(geometry.aabb_radius)
+
+
+class _ChainBounds:
+    """Per-geometry radii r_gj for the displacement bound of Schwarzer, Saha & Latombe (2005).
+
+    A point x of a geometry carried by planned joint k moves, along a joint-space path, at
+    ‖ẋ‖ ≤ Σ_{j≤k} r_j |q̇_j| with r_j an upper bound on x's distance from joint j's axis
+    (revolute) and r_j = 1 (prismatic). With p_j joint j's origin (on its axis),
+    |x − p_j| ≤ Σ_{i=j+1..k} |p_i − p_{i−1}| + |x − p_k|, where |p_i − p_{i−1}| ≤ ‖t_i‖ (+ |q_i|
+    if joint i is prismatic), t_i the joint placement's translation, and |x − p_k| ≤ ‖c‖ + ρ for
+    the geometry's bounding sphere (c, ρ) in joint k's frame. For j = k (revolute) the distance
+    from the axis itself is used: ‖c − (c·a)a‖ + ρ. Integrating over the straight segment gives
+    ‖x(q_b) − x(q_a)‖ ≤ Σ_j r_j |q_b,j − q_a,j| for every point of the path.
+    """
+
+    def __init__(self, model: pin.Model, geometries: Sequence[pin.GeometryObject]) -> None:
+        n = model.njoints - 1
+        for i in range(1, model.njoints):
+            if model.parents[i] != i - 1 or model.nvs[i] != 1:
+                raise CollisionError(
+                    f"collision bounds need a serial chain of 1-dof joints; joint {model.names[i]!r} has parent "
+                    f"{model.names[model.parents[i]]!r} and {model.nvs[i]} dof"
+                )
+        data = model.createData()
+        q0 = pin.neutral(model)
+        pin.computeJointJacobians(model, data, q0)
+        self.prismatic = np.zeros(n, dtype=bool)
+        axes = np.zeros((n, 3))
+        for i in range(1, model.njoints):
+            S = pin.getJointJacobian(model, data, i, pin.LOCAL)[:, model.idx_vs[i]]  # [v; ω] in joint i's frame
+            self.prismatic[i - 1] = np.linalg.norm(S[3:]) < 1e-12
+            axes[i - 1] = S[:3] if self.prismatic[i - 1] else S[3:]
+        self.link_length = np.array([np.linalg.norm(model.jointPlacements[i].translation) for i in range(1, n + 1)])
+        lower = np.array([model.lowerPositionLimit[model.idx_qs[i]] for i in range(1, n + 1)])
+        upper = np.array([model.upperPositionLimit[model.idx_qs[i]] for i in range(1, n + 1)])
+        self.limit_extent = np.where(self.prismatic, np.maximum(np.abs(lower), np.abs(upper)), 0.0)
+        G = len(geometries)
+        self.joint = np.array([g.parentJoint for g in geometries], dtype=int)
+        self.reach = np.zeros(G)  # ‖c‖ + ρ in the joint frame
+        self.own_radius = np.zeros(G)  # distance from the own (revolute) axis
+        for gi, g in enumerate(geometries):
+            k = self.joint[gi]
+            if k == 0:
+                continue
+            centre, radius = _bounding_sphere(g.geometry)
+            c = g.placement.act(centre)
+            a = axes[k - 1]
+            self.reach[gi] = np.linalg.norm(c) + radius
+            self.own_radius[gi] = np.linalg.norm(c - np.dot(c, a) * a) + radius
+        self.n = n
+        self._radii = self.radii(self.limit_extent)
+
+    def radii(self, extent: np.ndarray) -> np.ndarray:
+        """(G, n) radii for prismatic joints whose |q| stays within ``extent`` (n,) [m]."""
+        seg = self.link_length + np.where(self.prismatic, extent, 0.0)  # bound on |p_i − p_{i−1}|
+        cum = np.concatenate(([0.0], np.cumsum(seg)))  # cum[i] = Σ_{m≤i} seg_m (joint i = 1..n)
+        R = np.zeros((len(self.joint), self.n))
+        for gi, k in enumerate(self.joint):
+            if k == 0:
+                continue
+            j = np.arange(1, k + 1)
+            r = cum[k] - cum[j] + self.reach[gi]  # Σ_{i=j+1..k} seg_i + ‖c‖ + ρ
+            r[k - 1] = self.own_radius[gi]
+            r[self.prismatic[:k]] = 1.0
+            R[gi, :k] = r
+        return R
+
+    def matrix(self, q_a: np.ndarray, q_b: np.ndarray) -> np.ndarray:
+        """Radii (G, n) valid on the segment q_a → q_b."""
+        if self.prismatic.any():
+            reach = np.maximum(np.abs(q_a), np.abs(q_b))
+            if np.any(reach[self.prismatic] > self.limit_extent[self.prismatic]):
+                return self.radii(np.maximum(self.limit_extent, reach))
+        return self._radii
+
+
+# ---------------------------------------------------------------------------------------------
+# disabled pairs, as MoveIt's setup assistant computes them
+# ---------------------------------------------------------------------------------------------
+def _random_full_configurations(model: pin.Model, rng: np.random.Generator, count: int) -> np.ndarray:
+    """(count, nq) uniform configurations of a model of 1-dof joints (continuous ones in [−π, π])."""
+    out = np.empty((count, model.nq))
+    for j in range(1, model.njoints):
+        i, nq = model.idx_qs[j], model.nqs[j]
+        if nq == 1:
+            lo, hi = model.lowerPositionLimit[i], model.upperPositionLimit[i]
+            lo, hi = (lo if math.isfinite(lo) else -math.pi), (hi if math.isfinite(hi) else math.pi)
+            out[:, i] = rng.uniform(lo, hi, count)
+        elif nq == 2 and model.nvs[j] == 1:
+            angle = rng.uniform(-math.pi, math.pi, count)
+            out[:, i], out[:, i + 1] = np.cos(angle), np.sin(angle)
+        else:
+            raise CollisionError(f"joint {model.names[j]!r} has {nq} coordinates; only 1-dof joints can be sampled")
+    return out
+
+
+def _adjacent_links(robot: Robot, geometry_links: set[str], model: pin.Model, gm: pin.GeometryModel) -> set:
+    """Adjacent link pairs: parent and child in the URDF tree, or rigidly attached.
+
+    Links without collision geometry are skipped (their parent and children become adjacent,
+    as in MoveIt); links on the same joint of the full model are rigidly attached.
+    """
+    from planner.robot import _load_urdf
+
+    parent = {j.child: j.parent for j in _load_urdf(robot.urdf_path).robot.joints}
+    adjacent = set()
+    for link in geometry_links:
+        up = parent.get(link)
+        while up is not None and up not in geometry_links:
+            up = parent.get(up)
+        if up is not None:
+            adjacent.add(frozenset((link, up)))
+    by_joint: dict[int, set[str]] = {}
+    for g in gm.geometryObjects:
+        by_joint.setdefault(g.parentJoint, set()).add(_link_of(model, g))
+    for links in by_joint.values():
+        ordered = sorted(links)
+        adjacent.update(frozenset((a, b)) for i, a in enumerate(ordered) for b in ordered[i + 1 :])
+    return adjacent
+
+
+def disabled_pairs(robot: Robot, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> list[DisabledPair]:
+    """Compute the link pairs not worth checking, the way MoveIt's setup assistant does.
+
+    Over the *whole* robot (every joint of the URDF, not only the planned chain, so the result
+    describes the robot and serves any chain of it), in this order:
+
+    * ``Adjacent``: parent and child links in the URDF tree, skipping links without collision
+      geometry (their parent and children become adjacent), and links rigidly attached to
+      each other (connected by fixed joints only);
+    * ``Default``: in collision at the neutral configuration (zeros, clipped into the limits);
+    * ``Always``: in collision in at least 95 % of the first 100 random configurations;
+    * ``Never``: in collision in none of ``samples`` random configurations.
+
+    Configurations are uniform within the URDF limits (continuous joints in [−π, π]), from a
+    seeded generator, so the result is reproducible. The time is bounded by ``samples`` times
+    the pairs still undecided; measured about 0.5 s for kinova, 1.5 s for panda.
+
+    Args:
+        robot: the robot (its URDF and full model are used).
+        samples: random configurations for the "Never" test, 1 to 1,000,000.
+        seed: seed of the generator.
+
+    Returns:
+        The disabled pairs, each ``(link_a, link_b, reason)``, adjacent first.
+
+    Raises:
+        InvalidOptionError: ``samples`` is not a whole number in range.
+        CollisionError: the geometry cannot be read.
+    """
+    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or not 1 <= samples <= 1_000_000:
+        raise InvalidOptionError(f"samples {samples!r} must be a whole number from 1 to 1000000")
+    start = time.perf_counter()
+    model = robot.full_model
+    gm = _urdf_geometry(robot)
+    if gm.ngeoms == 0:
+        return []
+    gm.addAllCollisionPairs()
+    links = [_link_of(model, g) for g in gm.geometryObjects]
+    adjacent = _adjacent_links(robot, set(links), model, gm)
+    # Candidate link pairs (in a stable order) and the geometry pairs behind each.
+    order: dict[frozenset, int] = {}
+    names: list[tuple[str, str]] = []
+    geometry_pairs: list[list[int]] = []
+    for index, cp in enumerate(gm.collisionPairs):
+        a, b = links[cp.first], links[cp.second]
+        if a == b:
+            continue
+        key = frozenset((a, b))
+        if key not in order:
+            order[key] = len(names)
+            names.append((a, b) if a < b else (b, a))
+            geometry_pairs.append([])
+        geometry_pairs[order[key]].append(index)
+    reason: dict[int, str] = {}
+    for key in adjacent:
+        if len(key) == 2:
+            a, b = sorted(key)
+            if key not in order:
+                order[key] = len(names)
+                names.append((a, b))
+                geometry_pairs.append([])
+            reason[order[key]] = "Adjacent"
+
+    data = model.createData()
+    gd = pin.GeometryData(gm)
+
+    def colliding(q: np.ndarray, candidates: Iterable[int]) -> list[int]:
+        pin.computeCollisions(model, data, gm, gd, q, False)
+        results = gd.collisionResults
+        return [p for p in candidates if any(results[i].isCollision() for i in geometry_pairs[p])]
+
+    def deactivate(p: int) -> None:
+        for i in geometry_pairs[p]:
+            gd.deactivateCollisionPair(i)
+
+    for p in reason:
+        deactivate(p)
+    neutral = np.clip(pin.neutral(model), model.lowerPositionLimit, model.upperPositionLimit)
+    undecided = [p for p in range(len(names)) if p not in reason]
+    for p in colliding(neutral, undecided):
+        reason[p] = "Default"
+        deactivate(p)
+    undecided = [p for p in undecided if p not in reason]
+
+    rng = np.random.default_rng(seed)
+    always_samples = min(ALWAYS_SAMPLES, samples)
+    allowed_misses = int(math.floor((1.0 - ALWAYS_FRACTION) * always_samples + 1e-9))
+    hits = dict.fromkeys(undecided, 0)
+    active = set(undecided)
+    for s, q in enumerate(_random_full_configurations(model, rng, samples)):
+        if not active:
+            break
+        for p in colliding(q, active):
+            hits[p] += 1
+        if s < always_samples:
+            done = [p for p in active if hits[p] > 0 and (s + 1 - hits[p]) > allowed_misses]
+        else:
+            done = [p for p in active if hits[p] > 0]
+        if s + 1 == always_samples:
+            for p in list(active):
+                if hits[p] >= always_samples - allowed_misses:
+                    reason[p] = "Always"
+                    done.append(p)
+        for p in set(done):
+            active.discard(p)
+            deactivate(p)
+    for p in active:
+        if hits[p] == 0:
+            reason[p] = "Never"
+    result = [DisabledPair(*names[p], reason[p]) for p in sorted(reason, key=lambda p: (REASONS.index(reason[p]), p))]
+    logger.info(
+        "disabled pairs of %s: %s in %.2f s (%d samples)",
+        robot.name,
+        ", ".join(f"{sum(1 for r in result if r.reason == k)} {k}" for k in REASONS),
+        time.perf_counter() - start,
+        samples,
+    )
+    return result
+
+
+# ---------------------------------------------------------------------------------------------
+# the model
+# ---------------------------------------------------------------------------------------------
+class CollisionModel:
+    """The collision geometry of a robot's planned chain, with the pairs worth checking.
+
+    Build it with :func:`build_collision_model` (``robot.collision_model`` does, lazily).
+
+    Attributes:
+        robot: the robot it belongs to.
+        geometry_model: the reduced ``pin.GeometryModel``; its ``collisionPairs`` are the
+            self-collision pairs checked (after the SRDF).
+        srdf_path: the SRDF used, or None when the disabled pairs were computed.
+        source: ``"srdf"``, ``"computed"`` or ``"none"`` (no collision geometry).
+        disabled: the computed disabled pairs (empty when an SRDF was used).
+        candidate_pairs: pairs of geometries on different joints, before the SRDF.
+        build_time: seconds taken to build it.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        geometry_model: pin.GeometryModel,
+        srdf_path: Path | None,
+        source: str,
+        disabled: Sequence[DisabledPair],
+        candidate_pairs: int,
+        build_time: float,
+    ) -> None:
+        """Wrap a built geometry model; use :func:`build_collision_model`."""
+        self.robot = robot
+        self.geometry_model = geometry_model
+        self.srdf_path = srdf_path
+        self.source = source
+        self.disabled = tuple(disabled)
+        self.candidate_pairs = candidate_pairs
+        self.build_time = build_time
+        self.link_names = tuple(_link_of(robot.model, g) for g in geometry_model.geometryObjects)
+        self.bounds = _ChainBounds(robot.model, list(geometry_model.geometryObjects))
+        self._checkers: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+        self._self_checkers: dict[bool, CollisionChecker] = {}
+
+    @property
+    def has_geometry(self) -> bool:
+        """True when the URDF has collision geometry."""
+        return self.geometry_model.ngeoms > 0
+
+    @property
+    def n_geometries(self) -> int:
+        """Number of collision geometries of the whole robot (fixed ones included)."""
+        return self.geometry_model.ngeoms
+
+    @property
+    def n_pairs(self) -> int:
+        """Number of self-collision pairs checked."""
+        return len(self.geometry_model.collisionPairs)
+
+    def shape_counts(self) -> dict[str, int]:
+        """How many geometries of each coal type (``Box``, ``Cylinder``, ``BVHModelOBBRSS``, ...)."""
+        counts: dict[str, int] = {}
+        for g in self.geometry_model.geometryObjects:
+            kind = type(g.geometry).__name__
+            counts[kind] = counts.get(kind, 0) + 1
+        return counts
+
+    def checker(self, scene: Scene | None = None, self_collision: bool = True) -> CollisionChecker:
+        """A new :class:`CollisionChecker` for ``scene``.
+
+        The scene's obstacles are copied: later changes to the scene do not reach this checker.
+        """
+        return CollisionChecker(self, scene=scene, self_collision=self_collision)
+
+    def cached_checker(self, scene: Scene | None = None, self_collision: bool = True) -> CollisionChecker:
+        """The checker of ``scene``, built once and reused until the scene changes."""
+        if scene is None:
+            checker = self._self_checkers.get(self_collision)
+            if checker is None:
+                checker = self._self_checkers[self_collision] = self.checker(None, self_collision)
+            return checker
+        entry = self._checkers.get(scene)
+        if entry is not None and entry[0] is scene.obstacles and entry[1] == self_collision:
+            return entry[2]
+        checker = self.checker(scene, self_collision)
+        self._checkers[scene] = (scene.obstacles, self_collision, checker)
+        return checker
+
+    def __repr__(self) -> str:
+        """Counts and source."""
+        return (
+            f"CollisionModel({self.robot.name!r}, {self.n_geometries} geometries, {self.n_pairs} pairs, "
+            f"source={self.source!r})"
+        )
+
+
+def build_collision_model(robot: Robot, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> CollisionModel:
+    """Read the robot's collision geometry, reduce it like the robot's model, remove the disabled pairs.
+
+    Args:
+        robot: the robot; its ``srdf_path`` (if any) names the disabled pairs.
+        samples: for :func:`disabled_pairs`, used when there is no SRDF or it disables nothing.
+        seed: for :func:`disabled_pairs`.
+
+    Raises:
+        CollisionError: unreadable geometry, or a reduced model that differs from the robot's.
+    """
+    start = time.perf_counter()
+    full = robot.full_model
+    gm_full = _urdf_geometry(robot)
+    lock_ids = [j for j in range(1, full.njoints) if full.names[j] not in robot.joint_names]
+    if lock_ids:
+        reduced, gm = pin.buildReducedModel(full, gm_full, lock_ids, robot.full_q_reference)
+    else:
+        reduced, gm = full, gm_full
+    if list(reduced.names) != list(robot.model.names) or reduced.nq != robot.model.nq:
+        raise CollisionError(
+            f"the reduced collision model's joints {list(reduced.names)[1:]} differ from the robot's "
+            f"{list(robot.model.names)[1:]}"
+        )
+    gm.addAllCollisionPairs()  # pairs of geometries on different joints only
+    candidates = len(gm.collisionPairs)
+    srdf = getattr(robot, "srdf_path", None)
+    srdf_pairs = read_srdf(srdf, (f.name for f in full.frames)) if srdf is not None else []
+    disabled: list[DisabledPair] = []
+    if gm.ngeoms == 0:
+        source = "none"
+    elif srdf_pairs:
+        source = "srdf"
+        pin.removeCollisionPairs(robot.model, gm, str(srdf))
+    else:
+        if srdf is not None:
+            logger.info("SRDF %s disables no pair: computing the disabled pairs", srdf)
+        source, srdf = "computed", None
+        disabled = disabled_pairs(robot, samples=samples, seed=seed)
+        pin.removeCollisionPairsFromXML(robot.model, gm, srdf_text(robot.name, disabled))
+    model = CollisionModel(robot, gm, srdf, source, disabled, candidates, time.perf_counter() - start)
+    logger.info("collision model of %s: %s in %.3f s", robot.name, model, model.build_time)
+    return model
+
+
+# ---------------------------------------------------------------------------------------------
+# the checker
+# ---------------------------------------------------------------------------------------------
+def _obstacle_geometry(obstacle: Obstacle):
+    import coal
+
+    if isinstance(obstacle, Box):
+        return coal.Box(*obstacle.size)
+    if isinstance(obstacle, Sphere):
+        return coal.Sphere(obstacle.radius)
+    if isinstance(obstacle, Cylinder):
+        return coal.Cylinder(obstacle.radius, obstacle.length)
+    if isinstance(obstacle, Mesh):
+        return obstacle.geometry()
+    raise SceneError(f"obstacle {obstacle.name!r}: unknown shape {type(obstacle).__name__}")
+
+
+def _margin(margin: float) -> float:
+    try:
+        m = float(margin)
+    except (TypeError, ValueError) as err:
+        raise InvalidOptionError(f"margin {margin!r} is not a number; expected a distance >= 0 (m)") from err
+    if not (math.isfinite(m) and m >= 0.0):
+        raise InvalidOptionError(f"margin {margin!r} must be a finite distance >= 0 (m)")
+    return m
+
+
+class CollisionChecker:
+    """Collision queries of one robot in one scene; stateful (it caches distances between calls).
+
+    It owns a copy of the robot's geometry model with the scene's obstacles added as fixed
+    geometries (placed at ``oMbase · pose``: Pinocchio's world is the URDF root, scene poses are
+    in ``robot.base``'s frame), its own Pinocchio and geometry data, and the active pairs:
+    the robot's self-collision pairs (when ``self_collision``) and every moving robot geometry
+    against every obstacle. Obstacles are never checked against each other nor against fixed
+    robot bodies. Not thread-safe: use one checker per thread.
+
+    Attributes:
+        pair_names: (body_a, body_b) of each active pair: link names, obstacles by scene name;
+            body a is always a robot link.
+        geometry_names: name of each geometry (robot geometries, then ``scene/<name>``).
+        geometry_joints: (G,) the planned joint (1..n) carrying each geometry, 0 when fixed.
+    """
+
+    def __init__(self, model: CollisionModel, scene: Scene | None = None, self_collision: bool = True) -> None:
+        """Bind ``model`` to ``scene``; see :meth:`CollisionModel.checker`."""
+        robot = model.robot
+        self.robot = robot
+        self.collision_model = model
+        self.scene_names = scene.names if scene is not None else ()
+        self.self_collision = bool(self_collision)
+        self._model = robot.model
+        self._data = robot.model.createData()
+        gm = model.geometry_model.copy()
+        gm.removeAllCollisionPairs()
+        robot_count = gm.ngeoms
+        names = list(model.link_names)
+        clash = sorted(set(self.scene_names) & {f.name for f in robot.model.frames})
+        if clash:
+            raise SceneError(f"obstacle name {clash[0]!r} is also a robot link or frame name; rename the obstacle")
+        oMbase = pin.SE3(robot.base_pose)
+        for obstacle in scene or ():
+            placement = oMbase * pin.SE3(np.asarray(obstacle.pose))
+            geom = pin.GeometryObject(f"scene/{obstacle.name}", 0, 0, placement, _obstacle_geometry(obstacle))
+            gm.addGeometryObject(geom)
+            names.append(obstacle.name)
+        pairs = []
+        if self_collision:
+            pairs = [(cp.first, cp.second) for cp in model.geometry_model.collisionPairs]
+        moving = [i for i in range(robot_count) if gm.geometryObjects[i].parentJoint != 0]
+        pairs += [(i, o) for i in moving for o in range(robot_count, gm.ngeoms)]
+        for a, b in pairs:
+            gm.addCollisionPair(pin.CollisionPair(a, b))
+        self._gm = gm
+        self._gd = pin.GeometryData(gm)
+        self._names = names
+        self.geometry_names = tuple(g.name for g in gm.geometryObjects)
+        self.geometry_joints = np.array([g.parentJoint for g in gm.geometryObjects], dtype=int)
+        self.geometry_joints.setflags(write=False)
+        self._pairs = np.array([(cp.first, cp.second) for cp in gm.collisionPairs], dtype=int).reshape(-1, 2)
+        self.pair_names: list[tuple[str, str]] = [(names[a], names[b]) for a, b in self._pairs]
+        self._centres = np.array([_bounding_sphere(g.geometry)[0] for g in gm.geometryObjects]).reshape(-1, 3)
+        bounds = model.bounds
+        self._bounds = bounds
+        self._radii_key: Any = None
+        self._weights = self._pair_weights(bounds._radii)
+        P, n = len(self._pairs), robot.n
+        self._anchor_q = np.zeros((P, n))
+        self._anchor_d = np.full(P, -np.inf)  # unknown: certifies nothing
+        self._security_margin = 0.0
+        self._placed: bytes | None = None
+        baseMo = oMbase.inverse()
+        self._base_rot = baseMo.rotation.copy()
+        self._base_pos = baseMo.translation.copy()
+
+    # ---------------------------------------------------------------- basics
+    @property
+    def n_pairs(self) -> int:
+        """Number of active pairs."""
+        return len(self._pairs)
+
+    @property
+    def geometry_model(self) -> pin.GeometryModel:
+        """The checker's own ``pin.GeometryModel`` (robot geometries, then obstacles)."""
+        return self._gm
+
+    @property
+    def geometry_data(self) -> pin.GeometryData:
+        """The checker's ``pin.GeometryData`` (placements of the last configuration queried)."""
+        return self._gd
+
+    def __repr__(self) -> str:
+        """Counts."""
+        return (
+            f"CollisionChecker({self.robot.name!r}, {len(self.scene_names)} obstacles, {self.n_pairs} pairs, "
+            f"self_collision={self.self_collision})"
+        )
+
+    def _pair_weights(self, radii: np.ndarray) -> np.ndarray:
+        G = self._gm.ngeoms
+        full = np.zeros((G, radii.shape[1]))
+        full[: radii.shape[0]] = radii
+        return full[self._pairs[:, 0]] + full[self._pairs[:, 1]]
+
+    def _place(self, q: np.ndarray) -> None:
+        key = q.tobytes()
+        if key != self._placed:
+            pin.forwardKinematics(self._model, self._data, self.robot.to_pinocchio(q))
+            pin.updateGeometryPlacements(self._model, self._data, self._gm, self._gd)
+            self._placed = key
+
+    def _distance(self, index: int) -> float:
+        return pin.computeDistance(self._gm, self._gd, int(index)).min_distance
+
+    # ---------------------------------------------------------------- single configurations
+    def collisions(self, q: Any, margin: float = 0.0) -> list[tuple[str, str]]:
+        """Pairs closer than ``margin`` [m] at ``q`` (in contact or penetrating when 0); empty when free.
+
+        Each name pair appears once, in pair order. Uses coal's collision test with a
+        security margin (a pair collides when its distance is below the margin).
+        """
+        q = self.robot._q(q)
+        margin = _margin(margin)
+        if not self.n_pairs:
+            return []
+        if margin != self._security_margin:
+            for request in self._gd.collisionRequests:
+                request.security_margin = margin
+            self._security_margin = margin
+        pin.computeCollisions(self._model, self._data, self._gm, self._gd, self.robot.to_pinocchio(q), False)
+        self._placed = q.tobytes()
+        out: list[tuple[str, str]] = []
+        for i, result in enumerate(self._gd.collisionResults):
+            if result.isCollision() and self.pair_names[i] not in out:
+                out.append(self.pair_names[i])
+        return out
+
+    def clearance(self, q: Any) -> tuple[float, tuple[str, str]]:
+        """The smallest distance [m] over the active pairs at ``q`` and that pair's names.
+
+        Negative is a penetration (see the module docstring); ``(inf, ("", ""))`` without pairs.
+        """
+        q = self.robot._q(q)
+        if not self.n_pairs:
+            return math.inf, ("", "")
+        index = pin.computeDistances(self._model, self._data, self._gm, self._gd, self.robot.to_pinocchio(q))
+        self._placed = q.tobytes()
+        return float(self._gd.distanceResults[index].min_distance), self.pair_names[index]
+
+    def distances(self, q: Any, pairs: Sequence[int] | np.ndarray | None = None) -> Distances:
+        """Distances, nearest points and normals of the active pairs ``pairs`` (indices; default all) at ``q``.
+
+        Points and normals are in the base frame. The results also refresh the distance cache
+        :meth:`motion_clearance` uses.
+        """
+        q = self.robot._q(q)
+        P = self.n_pairs
+        if pairs is None:
+            idx = np.arange(P)
+        else:
+            idx = np.asarray(pairs, dtype=int).reshape(-1)
+            if idx.size and (idx.min() < 0 or idx.max() >= P):
+                raise InvalidOptionError(f"pair indices {idx.tolist()} must be in 0..{P - 1}")
+        self._place(q)
+        m = idx.size
+        dist = np.empty(m)
+        pa, pb, nrm = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
+        gm, gd = self._gm, self._gd
+        for row, i in enumerate(idx):
+            res = pin.computeDistance(gm, gd, int(i))
+            dist[row] = res.min_distance
+            pa[row] = res.getNearestPoint1()
+            pb[row] = res.getNearestPoint2()
+            nrm[row] = res.normal
+        # Where coal gives no normal (meshes in contact), use the points, else the bodies' centres.
+        weak = np.abs(np.linalg.norm(nrm, axis=1) - 1.0) > 1e-6
+        for row in np.flatnonzero(weak):
+            gap = pb[row] - pa[row]
+            if abs(dist[row]) > 1e-9 and np.linalg.norm(gap) > 1e-9:
+                nrm[row] = gap / dist[row]
+            else:
+                a, b = self._pairs[idx[row]]
+                gap = gd.oMg[b].act(self._centres[b]) - gd.oMg[a].act(self._centres[a])
+                norm = np.linalg.norm(gap)
+                nrm[row] = gap / norm if norm > 1e-12 else (0.0, 0.0, 1.0)
+            nrm[row] /= np.linalg.norm(nrm[row])
+        R, t = self._base_rot, self._base_pos
+        pa, pb, nrm = pa @ R.T + t, pb @ R.T + t, nrm @ R.T
+        self._anchor_q[idx] = q
+        self._anchor_d[idx] = dist - DISTANCE_SLACK
+        joints = self.geometry_joints[self._pairs[idx]] if m else np.zeros((0, 2), dtype=int)
+        arrays = [idx, dist, pa, pb, nrm, joints[:, 0].copy(), joints[:, 1].copy()]
+        for a in arrays:
+            a.setflags(write=False)
+        return Distances(*arrays)
+
+    # ---------------------------------------------------------------- segments
+    def displacement_bounds(self, q_a: Any, q_b: Any) -> np.ndarray:
+        """(G,) upper bounds [m] on how far any point of each geometry moves along q_a → q_b.
+
+        Σ_j r_j |q_b,j − q_a,j| (Schwarzer, Saha & Latombe 2005; see ``_ChainBounds``); 0 for
+        fixed bodies and obstacles. Geometries in ``geometry_names`` order.
+        """
+        qa, qb = self.robot._q(q_a), self.robot._q(q_b)
+        radii = self._bounds.matrix(qa, qb)
+        out = np.zeros(self._gm.ngeoms)
+        out[: radii.shape[0]] = radii @ np.abs(qb - qa)
+        return out
+
+    def _weights_for(self, qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
+        radii = self._bounds.matrix(qa, qb)
+        if radii is self._bounds._radii:
+            return self._weights
+        return self._pair_weights(radii)
+
+    def motion_clearance(
+        self,
+        q_a: Any,
+        q_b: Any,
+        margin: float = 0.0,
+        resolution: float = 1e-4,
+        max_queries: int = 20_000,
+    ) -> MotionCheck:
+        """Certify that the straight joint-space segment q_a → q_b keeps every active pair ≥ ``margin``.
+
+        Conservative advancement (Schwarzer, Saha & Latombe 2005): a pair's distance changes
+        by at most B_p = Σ_j (r_aj + r_bj) |Δq_j| over the segment (the two bodies' displacement
+        bounds), so from distances d₀ at t₀ and d₁ at t₁ it stays ≥ (d₀ + d₁ − B_p (t₁ − t₀))/2
+        in between. A pair is first tried against its cached distance (from an earlier call, at
+        another configuration: the bound holds between any two configurations); only pairs not
+        certified that way are computed at the ends, then bisected where the bound is not
+        enough, until the interval's B_p (t₁ − t₀) falls below ``resolution`` (then: not
+        clear, ``reason="unresolved"``) or ``max_queries`` distance computations are spent.
+
+        Args:
+            q_a: the segment's start (n,).
+            q_b: the segment's end (n,).
+            margin: the distance [m] to keep, ≥ 0.
+            resolution: [m] the smallest motion bound an interval is split to.
+            max_queries: bound on distance computations.
+
+        Returns:
+            A :class:`MotionCheck`.
+        """
+        qa, qb = self.robot._q(q_a), self.robot._q(q_b)
+        margin = _margin(margin)
+        if not (math.isfinite(resolution) and resolution > 0):
+            raise InvalidOptionError(f"resolution {resolution!r} must be a positive distance (m)")
+        P = self.n_pairs
+        if P == 0:
+            return MotionCheck(True, math.inf, ("", ""), -1, None, 0, "clear")
+        W = self._weights_for(qa, qb)
+        A, D = self._anchor_q, self._anchor_d
+        span = np.maximum(np.abs(qa - A), np.abs(qb - A))
+        lower = D - np.einsum("pn,pn->p", W, span)  # certified over the whole segment, from the cache
+        todo = np.flatnonzero(lower < margin)
+        if todo.size == 0:
+            k = int(np.argmin(lower))
+            return MotionCheck(True, float(lower[k]), self.pair_names[k], k, None, 0, "clear")
+        return self._advance(qa, qb, margin, resolution, max_queries, W, lower, todo)
+
+    def _advance(
+        self,
+        qa: np.ndarray,
+        qb: np.ndarray,
+        margin: float,
+        resolution: float,
+        max_queries: int,
+        W: np.ndarray,
+        lower: np.ndarray,
+        todo: np.ndarray,
+    ) -> MotionCheck:
+        """Conservative advancement for the pairs ``todo`` the cache did not certify."""
+        dq = qb - qa
+        B = W[todo] @ np.abs(dq)  # motion bound of each pair over the whole segment
+        A, D = self._anchor_q, self._anchor_d
+        # Lower bound at q_a from the cache (exact when cached at q_a), then the true distance at q_b.
+        d0 = D[todo] - np.einsum("pn,pn->p", W[todo], np.abs(qa - A[todo]))
+        queries = 0
+
+        def fail(kind: str, p: int, distance: float, at: float) -> MotionCheck:
+            return MotionCheck(False, float(distance), self.pair_names[p], int(p), float(at), queries, kind)
+
+        at_qa = np.all(A[todo] == qa, axis=1)
+        self._place(qb)
+        d1 = np.array([self._distance(p) for p in todo]) - DISTANCE_SLACK
+        queries += todo.size
+        A[todo], D[todo] = qb, d1
+        need = np.flatnonzero((d0 + d1 - B < 2 * margin) & ~at_qa)
+        if need.size:
+            self._place(qa)
+            exact = np.array([self._distance(todo[i]) for i in need]) - DISTANCE_SLACK
+            queries += need.size
+            d0[need] = exact
+            bad = need[exact < margin]
+            if bad.size:
+                i = bad[np.argmin(exact[exact < margin])]
+                return fail("violated", todo[i], d0[i], 0.0)
+        if np.any(d1 < margin):
+            i = int(np.argmin(d1))
+            return fail("violated", todo[i], d1[i], 1.0)
+        best = lower.copy()
+        best[todo] = np.inf
+        # Intervals still to certify: (pair row, t0, t1, d0, d1).
+        intervals = [(i, 0.0, 1.0, d0[i], d1[i]) for i in range(todo.size)]
+        while intervals:
+            split: dict[float, list[tuple[int, float, float, float, float]]] = {}
+            for i, t0, t1, e0, e1 in intervals:
+                bound = B[i] * (t1 - t0)
+                certified = min(e0, e1, 0.5 * (e0 + e1 - bound))
+                if certified >= margin:
+                    best[todo[i]] = min(best[todo[i]], certified)
+                    continue
+                if bound <= resolution:
+                    return fail("unresolved", todo[i], certified, 0.5 * (t0 + t1))
+                split.setdefault(0.5 * (t0 + t1), []).append((i, t0, t1, e0, e1))
+            if queries + sum(len(v) for v in split.values()) > max_queries and split:
+                t, items = min(split.items())
+                i, t0, t1, e0, e1 = items[0]
+                return fail("budget", todo[i], min(e0, e1, 0.5 * (e0 + e1 - B[i] * (t1 - t0))), t)
+            intervals = []
+            for t in sorted(split):
+                self._place(qa + t * dq)
+                for i, t0, t1, e0, e1 in split[t]:
+                    dm = self._distance(todo[i]) - DISTANCE_SLACK
+                    queries += 1
+                    if dm < margin:
+                        return fail("violated", todo[i], dm, t)
+                    intervals += [(i, t0, t, e0, dm), (i, t, t1, dm, e1)]
+        k = int(np.argmin(best))
+        return MotionCheck(True, float(best[k]), self.pair_names[k], k, None, queries, "clear")
+
+
+def point_jacobian(J: np.ndarray, x: np.ndarray, k: int) -> np.ndarray:
+    """Jacobian (3, n) of a point ``x`` (3,) rigidly carried by planned joint ``k`` (1..n; 0: fixed).
+
+    On a serial chain, ẋ = Σ_{j≤k} (v_j + ω_j × x) q̇_j from the spatial Jacobian's columns
+    [v_j; ω_j] (Murray–Li–Sastry eq. 2.55), e.g. ``robot.jacobian(q)``; ``x`` in the same (base)
+    frame, e.g. a ``Distances.point_a``.
+
+    Args:
+        J: (6, n) spatial Jacobian, rows [v; ω].
+        x: (3,) the point [m].
+        k: the joint that moves the point's body.
+    """
+    J = np.asarray(J, dtype=float)
+    out = np.zeros((3, J.shape[1]))
+    if k > 0:
+        out[:, :k] = J[:3, :k] + np.cross(J[3:, :k].T, np.asarray(x, dtype=float)).T
+    return out
