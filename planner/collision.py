@@ -794,6 +794,8 @@ class CollisionChecker:
             return math.inf, ("", "")
         index = pin.computeDistances(self._model, self._data, self._gm, self._gd, self.robot.to_pinocchio(q))
         self._placed = q.tobytes()
+        self._anchor_q[:] = q  # every pair's distance is now known here: refresh the cache
+        self._anchor_d[:] = [r.min_distance - DISTANCE_SLACK for r in self._gd.distanceResults]
         return float(self._gd.distanceResults[index].min_distance), self.pair_names[index]
 
     def distances(self, q: Any, pairs: Sequence[int] | np.ndarray | None = None) -> Distances:
@@ -842,6 +844,20 @@ class CollisionChecker:
         for a in arrays:
             a.setflags(write=False)
         return Distances(*arrays)
+
+    def near_pairs(self, q: Any, distance: float) -> np.ndarray:
+        """Indices of the active pairs that may be closer than ``distance`` [m] at ``q``.
+
+        From the distance cache (the last exact distance of each pair, less how far its two
+        bodies can have moved since: ``displacement_bounds``): a pair left out is certified at
+        least ``distance`` apart; a pair never computed is always included. Costs no distance
+        computation.
+        """
+        q = self.robot._q(q)
+        if not self.n_pairs:
+            return np.zeros(0, dtype=int)
+        lower = self._anchor_d - np.einsum("pn,pn->p", self._weights, np.abs(q - self._anchor_q))
+        return np.flatnonzero(lower < distance)
 
     # ---------------------------------------------------------------- segments
     def displacement_bounds(self, q_a: Any, q_b: Any) -> np.ndarray:
