@@ -72,10 +72,15 @@ class CollisionAvoidance:
         self._row_pairs = np.zeros(0, dtype=int)  # the pair of each row of the last rows()
 
     # ---------------------------------------------------------------------------- rows
-    def rows(self, q: np.ndarray, T: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    def rows(
+        self, q: np.ndarray, T: np.ndarray, J: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """The rows ``G Δq ≤ h`` at configuration q (n,), tip pose T (4, 4), tip-point Jacobian J (6, n).
 
-        Returns ``(G (m, n), h (m,))`` for the m pairs within ``margin + influence``, or None.
+        Returns ``(G (m, n), h (m,), push (n,))`` for the m pairs within ``margin + influence``,
+        or None. ``push`` is a joint motion that opens every such pair (Δd_i = γ (reach − d_i)
+        for each alone: Δq = Σ −G_iᵀ Δd_i / ‖G_i‖²), for the step's null space: on a redundant
+        arm it moves the links away before a row has to stop them (Maciejewski & Klein 1985).
         """
         started = time.perf_counter()
         near = self.checker.near_pairs(q, self.reach)
@@ -102,8 +107,11 @@ class CollisionAvoidance:
         G = np.where(carried_a, lin + ang_a, 0.0) - np.where(carried_b, lin + ang_b, 0.0)
         h = self.gain * (d.distance[inside] - self.safe)
         self._row_pairs = d.pairs[inside]
+        norms2 = np.maximum(np.einsum("ij,ij->i", G, G), 1e-12)
+        opening = self.gain * (self.reach - d.distance[inside])  # m, per pair
+        push = -(G.T @ (opening / norms2))
         self.seconds += time.perf_counter() - started
-        return G, h
+        return G, h, push
 
     def pair_names_of(self, rows: tuple[int, ...]) -> list[tuple[str, str]]:
         """The body pairs of rows (indices into the last :meth:`rows`' G)."""

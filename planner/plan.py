@@ -628,7 +628,10 @@ class _DefaultLoop(_Loop):
         ``"nan"`` (non-finite step) and ``"collision"`` (``track.collision`` says which pair).
         """
         rows = self.avoidance.rows(q, T, J) if self.avoidance is not None else None
-        G, h = rows if rows is not None else (None, None)
+        G, h = None, None
+        if rows is not None:
+            G, h, push = rows
+            null = push if null is None else null + push
         step = limited_step(
             task_jacobian, task, self.lower - q, self.upper - q, self.opts.max_joint_step, null_velocity=null, G=G, h=h
         )

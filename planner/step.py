@@ -356,9 +356,12 @@ def _constrained_step(
     with E the held rows over the free joints, f their bounds less the clamped joints'
     share, and y the damped least-squares solution of :math:`J N y ≈ ξ − J(\Delta q_{fixed} +
     u_p)` about the null-space preference :math:`N^T(\dot q_0 − u_p)` (damping by the rule of
-    :func:`limited_step` on the singular values of J N). The rows come first and the task
-    second: with too few joints left the task is met in the least-squares sense (the tip
-    strays) while the rows hold. At most m + n rounds. Finally the step is scaled to
+    :func:`limited_step` on the singular values of J N). A row held earlier is let go when the
+    solution without it keeps it anyway (a later, more constraining row on nearly the same
+    direction — two links near one obstacle — makes it needless; holding both would spend two
+    joints on one constraint). The rows come first and the task second: with too few joints
+    left the task is met in the least-squares sense (the tip strays) while the rows hold. At
+    most 2 (m + n) rounds. Finally the step is scaled to
     ``max_joint_step`` like every step (a row with ``h ≥ 0`` still holds after scaling).
     """
     rows, n = J.shape
@@ -368,7 +371,14 @@ def _constrained_step(
     fixed = np.zeros(n)
     held: list[int] = []
     x, sigma2 = _solve_held(J, twist, z, free, fixed, G, h, held, singular_threshold, max_damping)
-    for _ in range(len(G) + n):
+    for _ in range(2 * (len(G) + n)):
+        if len(held) > 1:  # a row held earlier that the later ones make needless is let go
+            for i in held[:-1]:
+                rest = [k for k in held if k != i]
+                x_rest, sigma2_rest = _solve_held(J, twist, z, free, fixed, G, h, rest, singular_threshold, max_damping)
+                if G[i] @ x_rest <= h[i] + _ROW_TOLERANCE * (1.0 + abs(float(h[i]))):
+                    held, x, sigma2 = rest, x_rest, sigma2_rest
+                    break
         excess = (G @ x - h) / norms
         excess[held] = -np.inf
         worst_row = int(np.argmax(excess))
