@@ -7,6 +7,7 @@ never imported here.
 """
 
 from planner.errors import (
+    CollisionError,
     InvalidConfigurationError,
     InvalidOptionError,
     InvalidPoseError,
@@ -14,15 +15,18 @@ from planner.errors import (
     PlanFileError,
     PlannerError,
     RobotError,
+    SceneError,
 )
 from planner.io import load_plan, save_plan
 from planner.plan import PlanOptions, plan
 from planner.poe import PoeRobot, report_baxter
 from planner.result import STATUSES, Plan
 from planner.robot import Robot
+from planner.scene import Scene
 
 __all__ = [
     "STATUSES",
+    "CollisionError",
     "InvalidConfigurationError",
     "InvalidOptionError",
     "InvalidPoseError",
@@ -34,6 +38,8 @@ __all__ = [
     "PoeRobot",
     "Robot",
     "RobotError",
+    "Scene",
+    "SceneError",
     "load_plan",
     "plan",
     "report_baxter",

@@ -260,6 +260,10 @@ class _ChainBounds:
     the geometry's bounding sphere (c, ρ) in joint k's frame. For j = k (revolute) the distance
     from the axis itself is used: ‖c − (c·a)a‖ + ρ. Integrating over the straight segment gives
     ‖x(q_b) − x(q_a)‖ ≤ Σ_j r_j |q_b,j − q_a,j| for every point of the path.
+
+    These static radii hold in every configuration. :meth:`tight` gives smaller ones valid near
+    a configuration q_a (within a span m of it): a point's distance from axis j depends only
+    on the joints after j, so it is at most its distance at q_a plus Σ_{i=j+1..k} r_i m_i.
     """
 
     def __init__(self, model: pin.Model, geometries: Sequence[pin.GeometryObject]) -> None:
@@ -287,6 +291,8 @@ class _ChainBounds:
         self.joint = np.array([g.parentJoint for g in geometries], dtype=int)
         self.reach = np.zeros(G)  # ‖c‖ + ρ in the joint frame
         self.own_radius = np.zeros(G)  # distance from the own (revolute) axis
+        self.centre = np.zeros((G, 3))  # bounding-sphere centre c in the joint frame
+        self.sphere_radius = np.zeros(G)  # ρ
         for gi, g in enumerate(geometries):
             k = self.joint[gi]
             if k == 0:
@@ -294,8 +300,10 @@ class _ChainBounds:
             centre, radius = _bounding_sphere(g.geometry)
             c = g.placement.act(centre)
             a = axes[k - 1]
+            self.centre[gi], self.sphere_radius[gi] = c, radius
             self.reach[gi] = np.linalg.norm(c) + radius
             self.own_radius[gi] = np.linalg.norm(c - np.dot(c, a) * a) + radius
+        self.axes = axes
         self.n = n
         self._radii = self.radii(self.limit_extent)
 
@@ -314,13 +322,43 @@ class _ChainBounds:
             R[gi, :k] = r
         return R
 
-    def matrix(self, q_a: np.ndarray, q_b: np.ndarray) -> np.ndarray:
-        """Radii (G, n) valid on the segment q_a → q_b."""
+    def matrix(self, *configurations: np.ndarray) -> np.ndarray:
+        """Static radii (G, n) valid between any of ``configurations`` ((n,) or (m, n) arrays)."""
         if self.prismatic.any():
-            reach = np.maximum(np.abs(q_a), np.abs(q_b))
-            if np.any(reach[self.prismatic] > self.limit_extent[self.prismatic]):
-                return self.radii(np.maximum(self.limit_extent, reach))
+            reach = np.max([np.abs(np.atleast_2d(c)[:, self.prismatic]).max(axis=0) for c in configurations], axis=0)
+            if np.any(reach > self.limit_extent[self.prismatic]):
+                extent = self.limit_extent.copy()
+                extent[self.prismatic] = np.maximum(extent[self.prismatic], reach)
+                return self.radii(extent)
         return self._radii
+
+    def axis_distances(self, data: pin.Data) -> np.ndarray:
+        """(G, n) bound on each geometry's distance from each revolute joint's axis at the pose in ``data``.
+
+        Needs ``pin.forwardKinematics`` done in ``data``; +inf for prismatic joints.
+        """
+        n = self.n
+        rot = np.empty((n + 1, 3, 3))
+        pos = np.empty((n + 1, 3))
+        for j in range(n + 1):
+            M = data.oMi[j]
+            rot[j], pos[j] = M.rotation, M.translation
+        centres = np.einsum("gij,gj->gi", rot[self.joint], self.centre) + pos[self.joint]
+        axes = np.einsum("jik,jk->ji", rot[1:], self.axes)
+        dist = np.linalg.norm(np.cross(centres[:, None, :] - pos[None, 1:, :], axes[None, :, :]), axis=2)
+        dist += self.sphere_radius[:, None]
+        dist[:, self.prismatic] = np.inf
+        return dist
+
+    @staticmethod
+    def tight(static: np.ndarray, axis_distance: np.ndarray, span: np.ndarray) -> np.ndarray:
+        """Radii (m, n) valid within ``span`` (m, n) of the pose ``axis_distance`` (m, n) was measured at.
+
+        r_j = min(static_j, d_j + Σ_{i>j} static_i span_i); ``static`` (m, n) the rows' static radii.
+        """
+        contribution = static * span
+        after = contribution.sum(axis=1, keepdims=True) - np.cumsum(contribution, axis=1)
+        return np.minimum(static, axis_distance + after)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -711,7 +749,8 @@ class CollisionChecker:
         self._centres = np.array([_bounding_sphere(g.geometry)[0] for g in gm.geometryObjects]).reshape(-1, 3)
         bounds = model.bounds
         self._bounds = bounds
-        self._radii_key: Any = None
+        shared = self.geometry_joints[self._pairs].min(axis=1) if len(self._pairs) else np.zeros(0, dtype=int)
+        self._relative_mask = (np.arange(1, robot.n + 1)[None, :] > shared[:, None]).astype(float)
         self._weights = self._pair_weights(bounds._radii)
         P, n = len(self._pairs), robot.n
         self._anchor_q = np.zeros((P, n))
@@ -746,10 +785,16 @@ class CollisionChecker:
         )
 
     def _pair_weights(self, radii: np.ndarray) -> np.ndarray:
+        """(P, n) weights w_pj: the pair's distance changes by at most Σ_j w_pj |Δq_j|.
+
+        The joints that carry *both* bodies (j ≤ min(k_a, k_b) on the serial chain) move them
+        rigidly together and leave their distance unchanged, so only the joints between them
+        count: w_pj = r_aj + r_bj for j > min(k_a, k_b), else 0.
+        """
         G = self._gm.ngeoms
         full = np.zeros((G, radii.shape[1]))
         full[: radii.shape[0]] = radii
-        return full[self._pairs[:, 0]] + full[self._pairs[:, 1]]
+        return (full[self._pairs[:, 0]] + full[self._pairs[:, 1]]) * self._relative_mask
 
     def _place(self, q: np.ndarray) -> None:
         key = q.tobytes()
@@ -828,7 +873,7 @@ class CollisionChecker:
             if abs(dist[row]) > 1e-9 and np.linalg.norm(gap) > 1e-9:
                 nrm[row] = gap / dist[row]
             else:
-                a, b = self._pairs[idx[row]]
+                a, b = (int(g) for g in self._pairs[idx[row]])
                 gap = gd.oMg[b].act(self._centres[b]) - gd.oMg[a].act(self._centres[a])
                 norm = np.linalg.norm(gap)
                 nrm[row] = gap / norm if norm > 1e-12 else (0.0, 0.0, 1.0)
@@ -856,11 +901,21 @@ class CollisionChecker:
         out[: radii.shape[0]] = radii @ np.abs(qb - qa)
         return out
 
-    def _weights_for(self, qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
-        radii = self._bounds.matrix(qa, qb)
+    def _weights_for(self, *configurations: np.ndarray) -> np.ndarray:
+        radii = self._bounds.matrix(*configurations)
         if radii is self._bounds._radii:
             return self._weights
         return self._pair_weights(radii)
+
+    def _tight_weights(self, todo: np.ndarray, span: np.ndarray, radii: np.ndarray) -> np.ndarray:
+        """Pair weights (T, n) for pairs ``todo``, valid within ``span`` (T, n) of the pose last placed."""
+        dist = np.zeros((self._gm.ngeoms, self.robot.n))
+        dist[: radii.shape[0]] = self._bounds.axis_distances(self._data)
+        static = np.zeros_like(dist)
+        static[: radii.shape[0]] = radii
+        a, b = self._pairs[todo, 0], self._pairs[todo, 1]
+        tight = _ChainBounds.tight
+        return (tight(static[a], dist[a], span) + tight(static[b], dist[b], span)) * self._relative_mask[todo]
 
     def motion_clearance(
         self,
@@ -876,8 +931,9 @@ class CollisionChecker:
         by at most B_p = Σ_j (r_aj + r_bj) |Δq_j| over the segment (the two bodies' displacement
         bounds), so from distances d₀ at t₀ and d₁ at t₁ it stays ≥ (d₀ + d₁ − B_p (t₁ − t₀))/2
         in between. A pair is first tried against its cached distance (from an earlier call, at
-        another configuration: the bound holds between any two configurations); only pairs not
-        certified that way are computed at the ends, then bisected where the bound is not
+        another configuration: the bound holds between any two configurations), with the
+        static radii, then with radii measured at q_a (see ``_ChainBounds.tight``); only pairs
+        not certified that way are computed at the ends, then bisected where the bound is not
         enough, until the interval's B_p (t₁ − t₀) falls below ``resolution`` (then: not
         clear, ``reason="unresolved"``) or ``max_queries`` distance computations are spent.
 
@@ -898,15 +954,15 @@ class CollisionChecker:
         P = self.n_pairs
         if P == 0:
             return MotionCheck(True, math.inf, ("", ""), -1, None, 0, "clear")
-        W = self._weights_for(qa, qb)
         A, D = self._anchor_q, self._anchor_d
+        W = self._weights_for(qa, qb, A)
         span = np.maximum(np.abs(qa - A), np.abs(qb - A))
         lower = D - np.einsum("pn,pn->p", W, span)  # certified over the whole segment, from the cache
         todo = np.flatnonzero(lower < margin)
         if todo.size == 0:
             k = int(np.argmin(lower))
             return MotionCheck(True, float(lower[k]), self.pair_names[k], k, None, 0, "clear")
-        return self._advance(qa, qb, margin, resolution, max_queries, W, lower, todo)
+        return self._advance(qa, qb, margin, resolution, max_queries, lower, todo)
 
     def _advance(
         self,
@@ -915,27 +971,37 @@ class CollisionChecker:
         margin: float,
         resolution: float,
         max_queries: int,
-        W: np.ndarray,
         lower: np.ndarray,
         todo: np.ndarray,
     ) -> MotionCheck:
         """Conservative advancement for the pairs ``todo`` the cache did not certify."""
         dq = qb - qa
-        B = W[todo] @ np.abs(dq)  # motion bound of each pair over the whole segment
         A, D = self._anchor_q, self._anchor_d
+        # Tighter weights from the arm's pose at q_a, valid around it as far as the anchor and q_b.
+        self._place(qa)
+        radii = self._bounds.matrix(qa, qb, A[todo])
+        Wt = self._tight_weights(todo, np.maximum(np.abs(A[todo] - qa), np.abs(dq)), radii)
+        lower = lower.copy()
+        lower[todo] = D[todo] - np.einsum("pn,pn->p", Wt, np.maximum(np.abs(qa - A[todo]), np.abs(qb - A[todo])))
+        keep = lower[todo] < margin
+        todo, Wt = todo[keep], Wt[keep]
+        if todo.size == 0:
+            k = int(np.argmin(lower))
+            return MotionCheck(True, float(lower[k]), self.pair_names[k], k, None, 0, "clear")
+        B = Wt @ np.abs(dq)  # motion bound of each pair over the whole segment
         # Lower bound at q_a from the cache (exact when cached at q_a), then the true distance at q_b.
-        d0 = D[todo] - np.einsum("pn,pn->p", W[todo], np.abs(qa - A[todo]))
+        d0 = D[todo] - np.einsum("pn,pn->p", Wt, np.abs(qa - A[todo]))
         queries = 0
 
         def fail(kind: str, p: int, distance: float, at: float) -> MotionCheck:
             return MotionCheck(False, float(distance), self.pair_names[p], int(p), float(at), queries, kind)
 
-        at_qa = np.all(A[todo] == qa, axis=1)
+        at_qa = np.all(A[todo] == qa, axis=1) & np.isfinite(D[todo])
         self._place(qb)
         d1 = np.array([self._distance(p) for p in todo]) - DISTANCE_SLACK
         queries += todo.size
         A[todo], D[todo] = qb, d1
-        need = np.flatnonzero((d0 + d1 - B < 2 * margin) & ~at_qa)
+        need = np.flatnonzero(((d0 < margin) | (d0 + d1 - B < 2 * margin)) & ~at_qa)
         if need.size:
             self._place(qa)
             exact = np.array([self._distance(todo[i]) for i in need]) - DISTANCE_SLACK
