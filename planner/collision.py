@@ -223,6 +223,23 @@ def _urdf_geometry(robot: Robot) -> pin.GeometryModel:
         ) from err
 
 
+def _convex_hulls(gm: pin.GeometryModel) -> int:
+    """Replace every triangle mesh of ``gm`` by its convex hull (qhull via coal); return how many."""
+    import coal
+
+    count = 0
+    for g in gm.geometryObjects:
+        if isinstance(g.geometry, coal.BVHModelBase):
+            mesh = g.geometry
+            try:
+                mesh.buildConvexHull(True, "Qt")
+            except (RuntimeError, ValueError) as err:
+                raise CollisionError(f"cannot build the convex hull of collision mesh {g.name!r}: {err}") from err
+            g.geometry = mesh.convex
+            count += 1
+    return count
+
+
 def _link_of(model: pin.Model, geom: pin.GeometryObject) -> str:
     return model.frames[geom.parentFrame].name
 
@@ -242,6 +259,8 @@ def _bounding_sphere(geometry: Any) -> tuple[np.ndarray, float]:
     vertices = None
     if hasattr(geometry, "vertices") and getattr(geometry, "num_vertices", 0):
         vertices = np.asarray(geometry.vertices(), dtype=float).reshape(-1, 3)
+    elif hasattr(geometry, "points") and getattr(geometry, "num_points", 0):
+        vertices = np.asarray(geometry.points(), dtype=float).reshape(-1, 3)
     geometry.computeLocalAABB()
     centre = np.array(geometry.aabb_center, dtype=float)
     if vertices is not None and len(vertices):
@@ -406,7 +425,9 @@ def _adjacent_links(robot: Robot, geometry_links: set[str], model: pin.Model, gm
     return adjacent
 
 
-def disabled_pairs(robot: Robot, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> list[DisabledPair]:
+def disabled_pairs(
+    robot: Robot, samples: int = DEFAULT_SAMPLES, seed: int = 0, convex: bool = False
+) -> list[DisabledPair]:
     """Compute the link pairs not worth checking, the way MoveIt's setup assistant does.
 
     Over the *whole* robot (every joint of the URDF, not only the planned chain, so the result
@@ -421,12 +442,15 @@ def disabled_pairs(robot: Robot, samples: int = DEFAULT_SAMPLES, seed: int = 0) 
 
     Configurations are uniform within the URDF limits (continuous joints in [−π, π]), from a
     seeded generator, so the result is reproducible. The time is bounded by ``samples`` times
-    the pairs still undecided; measured about 0.5 s for kinova, 1.5 s for panda.
+    the pairs still undecided (pairs are dropped from the sampling once decided); measured
+    0.3–1.5 s per robot for 1000 samples (see ``scripts/collision_benchmark.py``).
 
     Args:
         robot: the robot (its URDF and full model are used).
         samples: random configurations for the "Never" test, 1 to 1,000,000.
         seed: seed of the generator.
+        convex: test the convex hulls of the meshes instead of the meshes (as the collision
+            model checks them by default); MoveIt tests the meshes.
 
     Returns:
         The disabled pairs, each ``(link_a, link_b, reason)``, adjacent first.
@@ -442,6 +466,8 @@ def disabled_pairs(robot: Robot, samples: int = DEFAULT_SAMPLES, seed: int = 0) 
     gm = _urdf_geometry(robot)
     if gm.ngeoms == 0:
         return []
+    if convex:
+        _convex_hulls(gm)
     gm.addAllCollisionPairs()
     links = [_link_of(model, g) for g in gm.geometryObjects]
     adjacent = _adjacent_links(robot, set(links), model, gm)
@@ -540,6 +566,7 @@ class CollisionModel:
             self-collision pairs checked (after the SRDF).
         srdf_path: the SRDF used, or None when the disabled pairs were computed.
         source: ``"srdf"``, ``"computed"`` or ``"none"`` (no collision geometry).
+        convex: True when the URDF's meshes were replaced by their convex hulls.
         disabled: the computed disabled pairs (empty when an SRDF was used).
         candidate_pairs: pairs of geometries on different joints, before the SRDF.
         build_time: seconds taken to build it.
@@ -554,9 +581,11 @@ class CollisionModel:
         disabled: Sequence[DisabledPair],
         candidate_pairs: int,
         build_time: float,
+        convex: bool = False,
     ) -> None:
         """Wrap a built geometry model; use :func:`build_collision_model`."""
         self.robot = robot
+        self.convex = convex
         self.geometry_model = geometry_model
         self.srdf_path = srdf_path
         self.source = source
@@ -616,15 +645,25 @@ class CollisionModel:
         """Counts and source."""
         return (
             f"CollisionModel({self.robot.name!r}, {self.n_geometries} geometries, {self.n_pairs} pairs, "
-            f"source={self.source!r})"
+            f"source={self.source!r}, convex={self.convex})"
         )
 
 
-def build_collision_model(robot: Robot, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> CollisionModel:
+def build_collision_model(
+    robot: Robot, convex: bool = True, samples: int = DEFAULT_SAMPLES, seed: int = 0
+) -> CollisionModel:
     """Read the robot's collision geometry, reduce it like the robot's model, remove the disabled pairs.
+
+    By default (``convex=True``) each collision mesh is replaced by its convex hull: the hull
+    contains the mesh, so every distance is a lower bound on the mesh's (collisions are never
+    missed; a concave part may report contact early), distances are signed (GJK/EPA) and
+    ~100× cheaper than between triangle meshes (measured on panda and UR5: 0.1–0.3 ms against
+    20–27 ms for all pairs). ``convex=False`` keeps the triangle meshes. Obstacle meshes of a
+    scene are never replaced.
 
     Args:
         robot: the robot; its ``srdf_path`` (if any) names the disabled pairs.
+        convex: replace the robot's collision meshes by their convex hulls.
         samples: for :func:`disabled_pairs`, used when there is no SRDF or it disables nothing.
         seed: for :func:`disabled_pairs`.
 
@@ -644,6 +683,8 @@ def build_collision_model(robot: Robot, samples: int = DEFAULT_SAMPLES, seed: in
             f"the reduced collision model's joints {list(reduced.names)[1:]} differ from the robot's "
             f"{list(robot.model.names)[1:]}"
         )
+    if convex:
+        _convex_hulls(gm)
     gm.addAllCollisionPairs()  # pairs of geometries on different joints only
     candidates = len(gm.collisionPairs)
     srdf = getattr(robot, "srdf_path", None)
@@ -658,9 +699,9 @@ def build_collision_model(robot: Robot, samples: int = DEFAULT_SAMPLES, seed: in
         if srdf is not None:
             logger.info("SRDF %s disables no pair: computing the disabled pairs", srdf)
         source, srdf = "computed", None
-        disabled = disabled_pairs(robot, samples=samples, seed=seed)
+        disabled = disabled_pairs(robot, samples=samples, seed=seed, convex=convex)
         pin.removeCollisionPairsFromXML(robot.model, gm, srdf_text(robot.name, disabled))
-    model = CollisionModel(robot, gm, srdf, source, disabled, candidates, time.perf_counter() - start)
+    model = CollisionModel(robot, gm, srdf, source, disabled, candidates, time.perf_counter() - start, convex)
     logger.info("collision model of %s: %s in %.3f s", robot.name, model, model.build_time)
     return model
 

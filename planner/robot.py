@@ -485,12 +485,22 @@ class Robot(JointSpace):
     # ------------------------------------------------------------------ collisions (planner.collision)
     @property
     def collision_model(self):
-        """The :class:`planner.collision.CollisionModel` of this chain, built on first use and kept."""
+        """The :class:`planner.collision.CollisionModel` of this chain, built on first use and kept.
+
+        Built by ``planner.collision.build_collision_model(robot)`` (meshes as convex hulls);
+        assign another one (e.g. ``build_collision_model(robot, convex=False)``) to replace it.
+        """
         if self._collision is None:
             from planner.collision import build_collision_model
 
             self._collision = build_collision_model(self)
         return self._collision
+
+    @collision_model.setter
+    def collision_model(self, model) -> None:
+        if model is not None and getattr(model, "robot", None) is not self:
+            raise RobotError("this collision model was built for another robot")
+        self._collision = model
 
     def collisions(self, q, scene=None, margin: float = 0.0) -> list[tuple[str, str]]:
         """Body pairs (link or obstacle names) closer than ``margin`` [m] at ``q`` (n,); empty when free.

@@ -22,6 +22,7 @@ import yourdfpy
 from planner import Robot
 from planner.collision import (
     DisabledPair,
+    build_collision_model,
     disabled_pairs,
     point_jacobian,
     read_srdf,
@@ -53,7 +54,17 @@ def _mesh_file(robot: Robot, filename: str) -> Path:
 
 
 def urdf_shapes(robot: Robot) -> list[tuple[str, int, object, np.ndarray, np.ndarray]]:
-    """(link, index, coal shape, link-frame origin (4, 4), sample points (m, 3) in the link frame)."""
+    """(link, index, coal shape, link-frame origin (4, 4), sample points (3, m) in the link frame)."""
+    key = str(robot.urdf_path)
+    if key not in _SHAPES:
+        _SHAPES[key] = _read_shapes(robot)
+    return _SHAPES[key]
+
+
+_SHAPES: dict[str, list] = {}
+
+
+def _read_shapes(robot: Robot) -> list[tuple[str, int, object, np.ndarray, np.ndarray]]:
     out = []
     for link in _urdf(robot).robot.links:
         for i, c in enumerate(link.collisions):
@@ -117,18 +128,24 @@ def moving_links(robot: Robot) -> set[str]:
     return out
 
 
-def reference_distance(robot: Robot, q: np.ndarray, shape, oMshape: np.ndarray) -> tuple[float, str]:
-    """Smallest coal distance from the robot's moving links' URDF shapes to one obstacle."""
+def reference_distances(robot: Robot, q: np.ndarray, shape, oMshape: np.ndarray) -> dict[str, float]:
+    """Coal distance from each moving link's URDF shapes to one obstacle, by link."""
     poses = link_poses(robot, q)
-    best = (np.inf, "")
     movers = moving_links(robot)
+    out: dict[str, float] = {}
     for link, _, s, origin, _ in urdf_shapes(robot):
-        if link not in movers:
-            continue
-        res = coal.DistanceResult()
-        d = coal.distance(s, coal_pose(poses[link] @ origin), shape, coal_pose(oMshape), coal.DistanceRequest(), res)
-        best = min(best, (d, link))
-    return best
+        if link in movers:
+            res = coal.DistanceResult()
+            d = coal.distance(s, coal_pose(poses[link] @ origin), shape, coal_pose(oMshape), coal.DistanceRequest(), res)
+            out[link] = min(out.get(link, np.inf), d)
+    return out
+
+
+def reference_distance(robot: Robot, q: np.ndarray, shape, oMshape: np.ndarray) -> tuple[float, set[str]]:
+    """Smallest of :func:`reference_distances` and the links within 1e-6 of it."""
+    by_link = reference_distances(robot, q, shape, oMshape)
+    best = min(by_link.values())
+    return best, {link for link, d in by_link.items() if d <= best + 1e-6}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -253,11 +270,11 @@ def test_box_5cm_clear_of_the_gripper(baxter):
     scene = Scene().add_box("wall", [0.2, 0.2, 0.1], pose)
     checker = baxter.collision_model.checker(scene, self_collision=False)
     distance, pair = checker.clearance(Q_TYPICAL)
-    ref, link = reference_distance(baxter, Q_TYPICAL, box, baxter.base_pose @ pose)
+    ref, links = reference_distance(baxter, Q_TYPICAL, box, baxter.base_pose @ pose)
     assert ref == pytest.approx(0.05, abs=1e-6)
-    assert distance == pytest.approx(ref, abs=1e-6) and pair == (link, "wall")
+    assert distance == pytest.approx(ref, abs=1e-6) and pair[1] == "wall" and pair[0] in links
     assert checker.collisions(Q_TYPICAL, margin=0.049) == []
-    assert (link, "wall") in checker.collisions(Q_TYPICAL, margin=0.051)
+    assert {(link, "wall") for link in links} <= set(checker.collisions(Q_TYPICAL, margin=0.051))
     # The nearest points are 5 cm apart along the normal, in the base frame.
     dist = checker.distances(Q_TYPICAL)
     k = int(np.argmin(dist.distance))
@@ -274,7 +291,10 @@ def _find(baxter: Robot, want, seed: int = 3, tries: int = 4000) -> np.ndarray:
     raise AssertionError("no configuration found")
 
 
-def test_touching_its_own_torso(baxter):
+def test_touching_its_own_torso():
+    """With the exact meshes (convex=False), the checker's torso contacts are coal's on the URDF mesh."""
+    baxter = Robot.from_example("baxter")
+    baxter.collision_model = build_collision_model(baxter, convex=False)
     q = _find(baxter, lambda q: any("torso" in p for p in baxter.collisions(q)))
     pair = next(p for p in baxter.collisions(q) if "torso" in p)
     other = pair[1] if pair[0] == "torso" else pair[0]
@@ -346,9 +366,9 @@ def test_obstacle_poses_are_in_the_base_frame():
     checker = robot.collision_model.checker(scene, self_collision=False)
     poses = link_poses(robot, q)
     world = poses["left_arm_mount"] @ np.append(centre, 1.0)  # yourdfpy: base link's pose in the root frame
-    ref, link = reference_distance(robot, q, coal.Sphere(0.04), _translation(world[:3]))
+    ref, links = reference_distance(robot, q, coal.Sphere(0.04), _translation(world[:3]))
     distance, pair = checker.clearance(q)
-    assert distance == pytest.approx(ref, abs=1e-6) and pair == (link, "ball")
+    assert distance == pytest.approx(ref, abs=1e-6) and pair[1] == "ball" and pair[0] in links
     dist = checker.distances(q)
     k = int(np.argmin(dist.distance))
     assert np.linalg.norm(dist.point_b[k] - centre) == pytest.approx(0.04, abs=1e-6)  # base-frame points
@@ -370,6 +390,24 @@ def test_mesh_obstacle(tmp_path, baxter):
     box_ref, _ = reference_distance(baxter, Q_TYPICAL, coal.Box(0.1, 0.1, 0.1), baxter.base_pose @ pose)
     d_mesh, pair = baxter.collision_model.checker(mesh_scene, False).clearance(Q_TYPICAL)
     assert pair[1] == "block" and d_mesh == pytest.approx(box_ref, abs=1e-6)
+
+
+@pytest.mark.parametrize("name", ["panda", "ur5"])
+def test_convex_hulls_are_conservative(name):
+    """Hull distances never exceed the mesh distances (the hull holds the mesh), and are much cheaper."""
+    robot = Robot.from_example(name)
+    hull = robot.collision_model.checker()
+    mesh = build_collision_model(robot, convex=False).checker()
+    assert robot.collision_model.convex and hull.pair_names == mesh.pair_names
+    rng = np.random.default_rng(9)
+    for _ in range(5):
+        q = robot.random_configuration(rng, 0.05)
+        d_hull, d_mesh = hull.distances(q).distance, mesh.distances(q).distance
+        assert np.all(d_hull <= np.maximum(d_mesh, 0.0) + 1e-6)
+        if mesh.collisions(q):
+            assert hull.collisions(q)
+    with pytest.raises(RobotError, match="another robot"):
+        Robot.from_example(name).collision_model = robot.collision_model
 
 
 def test_scene_changes_rebuild_the_cached_checker(baxter):
