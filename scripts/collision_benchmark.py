@@ -77,8 +77,17 @@ def build_table(names: Sequence[str], repeats: int) -> list[tuple]:
             model = build_collision_model(robot)
             times.append(time.perf_counter() - t)
         srdf = robot.srdf_path.name if robot.srdf_path else "-"
-        rows.append((name, model.n_geometries, model.candidate_pairs, model.n_pairs, model.source, srdf,
-                     1e3 * statistics.median(times)))
+        rows.append(
+            (
+                name,
+                model.n_geometries,
+                model.candidate_pairs,
+                model.n_pairs,
+                model.source,
+                srdf,
+                1e3 * statistics.median(times),
+            )
+        )
     return rows
 
 
@@ -173,9 +182,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{name:8} {g:5d} {c:6d} {p:6d} {source:>9} {srdf:>26} {ms:8.1f}")
 
     print(f"\n## Queries in planning states (µs, median; ratio = / fk_jacobian; motion margin {MARGIN} m)\n")
-    header = (f"{'arm':16} {'pairs':>5} {'FK+J':>6} {'collide':>8} {'x':>5} {'clear':>8} {'x':>5} {'dist all':>9} "
-              f"{'x':>5} {'near':>4} {'dist near':>9} {'x':>5} {'motion':>7} {'x':>5} {'mean':>7} {'queries':>7} "
-              f"{'cache%':>6} {'notclr%':>7}")
+    header = (
+        f"{'arm':16} {'pairs':>5} {'FK+J':>6} {'collide':>8} {'x':>5} {'clear':>8} {'x':>5} {'dist all':>9} "
+        f"{'x':>5} {'near':>4} {'dist near':>9} {'x':>5} {'motion':>7} {'x':>5} {'mean':>7} {'queries':>7} "
+        f"{'cache%':>6} {'notclr%':>7}"
+    )
     print(header)
     print("-" * len(header))
     for name in QUERY_ROBOTS:
@@ -185,19 +196,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         for scene, label in variants:
             r = query_rows(robot, paths, scene, label)
             f = r["fk_jacobian"]
-            print(f"{label:16} {r['pairs']:5d} {f:6.1f} {r['collisions']:8.1f} {r['collisions'] / f:5.1f} "
-                  f"{r['clearance']:8.1f} {r['clearance'] / f:5.1f} {r['distances_all']:9.1f} "
-                  f"{r['distances_all'] / f:5.1f} {r['near_pairs']:4.0f} {r['distances_near']:9.1f} "
-                  f"{r['distances_near'] / f:5.1f} {r['motion_median']:7.1f} {r['motion_median'] / f:5.1f} "
-                  f"{r['motion_mean']:7.1f} {r['motion_queries']:7.1f} {100 * r['motion_cache_only']:6.1f} "
-                  f"{100 * r['motion_not_clear']:7.1f}")
+            print(
+                f"{label:16} {r['pairs']:5d} {f:6.1f} {r['collisions']:8.1f} {r['collisions'] / f:5.1f} "
+                f"{r['clearance']:8.1f} {r['clearance'] / f:5.1f} {r['distances_all']:9.1f} "
+                f"{r['distances_all'] / f:5.1f} {r['near_pairs']:4.0f} {r['distances_near']:9.1f} "
+                f"{r['distances_near'] / f:5.1f} {r['motion_median']:7.1f} {r['motion_median'] / f:5.1f} "
+                f"{r['motion_mean']:7.1f} {r['motion_queries']:7.1f} {100 * r['motion_cache_only']:6.1f} "
+                f"{100 * r['motion_not_clear']:7.1f}"
+            )
     print("  (near: median number of pairs within 5 cm; motion: median and mean µs per motion_clearance call;")
     print("   queries: mean distance computations per call; cache%: calls answered without any; notclr%: calls")
     print("   not certified clear at the margin)")
 
     print(f"\n## Self-collision of uniform configurations (limits shrunk 5 %, {args.samples} samples)\n")
-    print(f"{'arm':8} {'colliding':>9}  {'smallest self-distance of the free ones, mm: p1 p5 p10 p25 p50':>64}  "
-          f"{'<1cm':>5} {'<2cm':>5} {'<5cm':>5}")
+    print(
+        f"{'arm':8} {'colliding':>9}  {'smallest self-distance of the free ones, mm: p1 p5 p10 p25 p50':>64}  "
+        f"{'<1cm':>5} {'<2cm':>5} {'<5cm':>5}"
+    )
     tops = []
     for name in QUERY_ROBOTS:
         s = self_collision_stats(Robot.from_example(name), args.samples, args.seed)

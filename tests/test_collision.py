@@ -136,7 +136,8 @@ def reference_distances(robot: Robot, q: np.ndarray, shape, oMshape: np.ndarray)
     for link, _, s, origin, _ in urdf_shapes(robot):
         if link in movers:
             res = coal.DistanceResult()
-            d = coal.distance(s, coal_pose(poses[link] @ origin), shape, coal_pose(oMshape), coal.DistanceRequest(), res)
+            placed = coal_pose(poses[link] @ origin)
+            d = coal.distance(s, placed, shape, coal_pose(oMshape), coal.DistanceRequest(), res)
             out[link] = min(out.get(link, np.inf), d)
     return out
 
@@ -249,9 +250,16 @@ def test_gripper_inside_a_box_collides(baxter):
     poses = link_poses(baxter, Q_TYPICAL)
     for link, _ in crate_pairs:
         hits = [
-            coal.collide(s, coal_pose(poses[link] @ o), coal.Box(0.12, 0.12, 0.12), coal_pose(box_world),
-                         coal.CollisionRequest(), coal.CollisionResult())
-            for name, _, s, o, _ in urdf_shapes(baxter) if name == link
+            coal.collide(
+                s,
+                coal_pose(poses[link] @ o),
+                coal.Box(0.12, 0.12, 0.12),
+                coal_pose(box_world),
+                coal.CollisionRequest(),
+                coal.CollisionResult(),
+            )
+            for name, _, s, o, _ in urdf_shapes(baxter)
+            if name == link
         ]
         assert any(hits), link
     assert ("l_gripper_l_finger_tip", "crate") in pairs
@@ -302,18 +310,32 @@ def test_touching_its_own_torso():
     shapes = {(name, i): (s, o) for name, i, s, o, _ in urdf_shapes(baxter)}
     torso, torso_origin = shapes[("torso", 0)]
     hit = any(
-        coal.collide(s, coal_pose(poses[other] @ o), torso, coal_pose(poses["torso"] @ torso_origin),
-                     coal.CollisionRequest(), coal.CollisionResult())
-        for (name, _), (s, o) in shapes.items() if name == other
+        coal.collide(
+            s,
+            coal_pose(poses[other] @ o),
+            torso,
+            coal_pose(poses["torso"] @ torso_origin),
+            coal.CollisionRequest(),
+            coal.CollisionResult(),
+        )
+        for (name, _), (s, o) in shapes.items()
+        if name == other
     )
     assert hit, pair
     # A configuration where the checker sees no collision: coal agrees for that link pair.
     free = _find(baxter, lambda q: baxter.collisions(q) == [], seed=4)
     poses = link_poses(baxter, free)
     assert not any(
-        coal.collide(s, coal_pose(poses[other] @ o), torso, coal_pose(poses["torso"] @ torso_origin),
-                     coal.CollisionRequest(), coal.CollisionResult())
-        for (name, _), (s, o) in shapes.items() if name == other
+        coal.collide(
+            s,
+            coal_pose(poses[other] @ o),
+            torso,
+            coal_pose(poses["torso"] @ torso_origin),
+            coal.CollisionRequest(),
+            coal.CollisionResult(),
+        )
+        for (name, _), (s, o) in shapes.items()
+        if name == other
     )
     assert baxter.clearance(free)[0] > 0
 
@@ -468,27 +490,28 @@ def test_displacement_bounds_bound_dense_point_motion(name, prismatic):
     assert ratios and np.median(ratios) < 6.0  # a bound, not a useless one
 
 
-def test_point_jacobian_by_finite_differences(prismatic, baxter):
+@pytest.mark.parametrize("name", ["prismatic", "baxter"])
+def test_point_jacobian_by_finite_differences(name, prismatic, baxter):
+    robot = prismatic if name == "prismatic" else baxter
     rng = np.random.default_rng(2)
-    for robot in (prismatic, baxter):
-        checker = robot.collision_model.checker()
-        gm, gd = checker.geometry_model, pin.GeometryData(checker.geometry_model)
-        data = robot.model.createData()
+    checker = robot.collision_model.checker()
+    gm, gd = checker.geometry_model, pin.GeometryData(checker.geometry_model)
+    data = robot.model.createData()
+    baseMo = pin.SE3(np.linalg.inv(robot.base_pose))
 
-        def point(q, g, local):
-            pin.updateGeometryPlacements(robot.model, data, gm, gd, robot.to_pinocchio(q))
-            return (pin.SE3(np.linalg.inv(robot.base_pose)) * gd.oMg[int(g)]).act(local)
+    def point(q, g, local):
+        pin.updateGeometryPlacements(robot.model, data, gm, gd, robot.to_pinocchio(q))
+        return (baseMo * gd.oMg[int(g)]).act(local)
 
-        for _ in range(3):
-            q = robot.random_configuration(rng, 0.05)
-            J = robot.jacobian(q)
-            for g in np.flatnonzero(checker.geometry_joints > 0)[::3]:
-                local = rng.uniform(-0.05, 0.05, 3)
-                x = point(q, g, local)
-                fd = np.column_stack([
-                    (point(q + h, g, local) - point(q - h, g, local)) / 2e-6 for h in 1e-6 * np.eye(robot.n)
-                ])
-                np.testing.assert_allclose(point_jacobian(J, x, checker.geometry_joints[g]), fd, atol=1e-6)
+    for _ in range(3):
+        q = robot.random_configuration(rng, 0.05)
+        J = robot.jacobian(q)
+        for g in np.flatnonzero(checker.geometry_joints > 0)[::3]:
+            local = rng.uniform(-0.05, 0.05, 3)
+            x = point(q, g, local)
+            steps = 1e-6 * np.eye(robot.n)
+            fd = np.column_stack([(point(q + h, g, local) - point(q - h, g, local)) / 2e-6 for h in steps])
+            np.testing.assert_allclose(point_jacobian(J, x, checker.geometry_joints[g]), fd, atol=1e-6)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -596,10 +619,18 @@ def test_disabled_pairs_include_the_adjacent_links(panda_pairs):
     for a, b, reason in pairs:
         if reason == "Default":
             assert any(
-                coal.collide(sa, coal_pose(poses[a] @ oa), sb, coal_pose(poses[b] @ ob), coal.CollisionRequest(),
-                             coal.CollisionResult())
-                for la, _, sa, oa, _ in shapes if la == a
-                for lb, _, sb, ob, _ in shapes if lb == b
+                coal.collide(
+                    sa,
+                    coal_pose(poses[a] @ oa),
+                    sb,
+                    coal_pose(poses[b] @ ob),
+                    coal.CollisionRequest(),
+                    coal.CollisionResult(),
+                )
+                for la, _, sa, oa, _ in shapes
+                if la == a
+                for lb, _, sb, ob, _ in shapes
+                if lb == b
             ), (a, b)
 
 
@@ -615,8 +646,9 @@ def test_write_srdf_round_trip(tmp_path, panda_pairs):
     path = write_srdf(tmp_path / "panda_computed.srdf", "panda", pairs)
     assert read_srdf(path, [f.name for f in robot.full_model.frames]) == pairs
     # Pinocchio reads it back: a fresh full geometry model loses exactly the listed pairs.
-    gm = pin.buildGeomFromUrdf(robot.full_model, str(robot.urdf_path), pin.GeometryType.COLLISION,
-                               package_dirs=robot.package_dirs)
+    gm = pin.buildGeomFromUrdf(
+        robot.full_model, str(robot.urdf_path), pin.GeometryType.COLLISION, package_dirs=robot.package_dirs
+    )
     gm.addAllCollisionPairs()
     link = [robot.full_model.frames[g.parentFrame].name for g in gm.geometryObjects]
     before = {(cp.first, cp.second) for cp in gm.collisionPairs}
