@@ -223,6 +223,23 @@ def _urdf_geometry(robot: Robot) -> pin.GeometryModel:
         ) from err
 
 
+def _convex_hulls(gm: pin.GeometryModel) -> int:
+    """Replace every triangle mesh of ``gm`` by its convex hull (qhull via coal); return how many."""
+    import coal
+
+    count = 0
+    for g in gm.geometryObjects:
+        if isinstance(g.geometry, coal.BVHModelBase):
+            mesh = g.geometry
+            try:
+                mesh.buildConvexHull(True, "Qt")
+            except (RuntimeError, ValueError) as err:
+                raise CollisionError(f"cannot build the convex hull of collision mesh {g.name!r}: {err}") from err
+            g.geometry = mesh.convex
+            count += 1
+    return count
+
+
 def _link_of(model: pin.Model, geom: pin.GeometryObject) -> str:
     return model.frames[geom.parentFrame].name
 
@@ -242,6 +259,8 @@ def _bounding_sphere(geometry: Any) -> tuple[np.ndarray, float]:
     vertices = None
     if hasattr(geometry, "vertices") and getattr(geometry, "num_vertices", 0):
         vertices = np.asarray(geometry.vertices(), dtype=float).reshape(-1, 3)
+    elif hasattr(geometry, "points") and getattr(geometry, "num_points", 0):
+        vertices = np.asarray(geometry.points(), dtype=float).reshape(-1, 3)
     geometry.computeLocalAABB()
     centre = np.array(geometry.aabb_center, dtype=float)
     if vertices is not None and len(vertices):
@@ -260,6 +279,10 @@ class _ChainBounds:
     the geometry's bounding sphere (c, ρ) in joint k's frame. For j = k (revolute) the distance
     from the axis itself is used: ‖c − (c·a)a‖ + ρ. Integrating over the straight segment gives
     ‖x(q_b) − x(q_a)‖ ≤ Σ_j r_j |q_b,j − q_a,j| for every point of the path.
+
+    These static radii hold in every configuration. :meth:`tight` gives smaller ones valid near
+    a configuration q_a (within a span m of it): a point's distance from axis j depends only
+    on the joints after j, so it is at most its distance at q_a plus Σ_{i=j+1..k} r_i m_i.
     """
 
     def __init__(self, model: pin.Model, geometries: Sequence[pin.GeometryObject]) -> None:
@@ -287,6 +310,8 @@ class _ChainBounds:
         self.joint = np.array([g.parentJoint for g in geometries], dtype=int)
         self.reach = np.zeros(G)  # ‖c‖ + ρ in the joint frame
         self.own_radius = np.zeros(G)  # distance from the own (revolute) axis
+        self.centre = np.zeros((G, 3))  # bounding-sphere centre c in the joint frame
+        self.sphere_radius = np.zeros(G)  # ρ
         for gi, g in enumerate(geometries):
             k = self.joint[gi]
             if k == 0:
@@ -294,8 +319,10 @@ class _ChainBounds:
             centre, radius = _bounding_sphere(g.geometry)
             c = g.placement.act(centre)
             a = axes[k - 1]
+            self.centre[gi], self.sphere_radius[gi] = c, radius
             self.reach[gi] = np.linalg.norm(c) + radius
             self.own_radius[gi] = np.linalg.norm(c - np.dot(c, a) * a) + radius
+        self.axes = axes
         self.n = n
         self._radii = self.radii(self.limit_extent)
 
@@ -314,13 +341,43 @@ class _ChainBounds:
             R[gi, :k] = r
         return R
 
-    def matrix(self, q_a: np.ndarray, q_b: np.ndarray) -> np.ndarray:
-        """Radii (G, n) valid on the segment q_a → q_b."""
+    def matrix(self, *configurations: np.ndarray) -> np.ndarray:
+        """Static radii (G, n) valid between any of ``configurations`` ((n,) or (m, n) arrays)."""
         if self.prismatic.any():
-            reach = np.maximum(np.abs(q_a), np.abs(q_b))
-            if np.any(reach[self.prismatic] > self.limit_extent[self.prismatic]):
-                return self.radii(np.maximum(self.limit_extent, reach))
+            reach = np.max([np.abs(np.atleast_2d(c)[:, self.prismatic]).max(axis=0) for c in configurations], axis=0)
+            if np.any(reach > self.limit_extent[self.prismatic]):
+                extent = self.limit_extent.copy()
+                extent[self.prismatic] = np.maximum(extent[self.prismatic], reach)
+                return self.radii(extent)
         return self._radii
+
+    def axis_distances(self, data: pin.Data) -> np.ndarray:
+        """(G, n) bound on each geometry's distance from each revolute joint's axis at the pose in ``data``.
+
+        Needs ``pin.forwardKinematics`` done in ``data``; +inf for prismatic joints.
+        """
+        n = self.n
+        rot = np.empty((n + 1, 3, 3))
+        pos = np.empty((n + 1, 3))
+        for j in range(n + 1):
+            M = data.oMi[j]
+            rot[j], pos[j] = M.rotation, M.translation
+        centres = np.einsum("gij,gj->gi", rot[self.joint], self.centre) + pos[self.joint]
+        axes = np.einsum("jik,jk->ji", rot[1:], self.axes)
+        dist = np.linalg.norm(np.cross(centres[:, None, :] - pos[None, 1:, :], axes[None, :, :]), axis=2)
+        dist += self.sphere_radius[:, None]
+        dist[:, self.prismatic] = np.inf
+        return dist
+
+    @staticmethod
+    def tight(static: np.ndarray, axis_distance: np.ndarray, span: np.ndarray) -> np.ndarray:
+        """Radii (m, n) valid within ``span`` (m, n) of the pose ``axis_distance`` (m, n) was measured at.
+
+        r_j = min(static_j, d_j + Σ_{i>j} static_i span_i); ``static`` (m, n) the rows' static radii.
+        """
+        contribution = static * span
+        after = contribution.sum(axis=1, keepdims=True) - np.cumsum(contribution, axis=1)
+        return np.minimum(static, axis_distance + after)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -368,7 +425,9 @@ def _adjacent_links(robot: Robot, geometry_links: set[str], model: pin.Model, gm
     return adjacent
 
 
-def disabled_pairs(robot: Robot, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> list[DisabledPair]:
+def disabled_pairs(
+    robot: Robot, samples: int = DEFAULT_SAMPLES, seed: int = 0, convex: bool = False
+) -> list[DisabledPair]:
     """Compute the link pairs not worth checking, the way MoveIt's setup assistant does.
 
     Over the *whole* robot (every joint of the URDF, not only the planned chain, so the result
@@ -383,12 +442,15 @@ def disabled_pairs(robot: Robot, samples: int = DEFAULT_SAMPLES, seed: int = 0) 
 
     Configurations are uniform within the URDF limits (continuous joints in [−π, π]), from a
     seeded generator, so the result is reproducible. The time is bounded by ``samples`` times
-    the pairs still undecided; measured about 0.5 s for kinova, 1.5 s for panda.
+    the pairs still undecided (pairs are dropped from the sampling once decided); measured
+    0.3–1.5 s per robot for 1000 samples (see ``scripts/collision_benchmark.py``).
 
     Args:
         robot: the robot (its URDF and full model are used).
         samples: random configurations for the "Never" test, 1 to 1,000,000.
         seed: seed of the generator.
+        convex: test the convex hulls of the meshes instead of the meshes (as the collision
+            model checks them by default); MoveIt tests the meshes.
 
     Returns:
         The disabled pairs, each ``(link_a, link_b, reason)``, adjacent first.
@@ -404,6 +466,8 @@ def disabled_pairs(robot: Robot, samples: int = DEFAULT_SAMPLES, seed: int = 0) 
     gm = _urdf_geometry(robot)
     if gm.ngeoms == 0:
         return []
+    if convex:
+        _convex_hulls(gm)
     gm.addAllCollisionPairs()
     links = [_link_of(model, g) for g in gm.geometryObjects]
     adjacent = _adjacent_links(robot, set(links), model, gm)
@@ -502,6 +566,7 @@ class CollisionModel:
             self-collision pairs checked (after the SRDF).
         srdf_path: the SRDF used, or None when the disabled pairs were computed.
         source: ``"srdf"``, ``"computed"`` or ``"none"`` (no collision geometry).
+        convex: True when the URDF's meshes were replaced by their convex hulls.
         disabled: the computed disabled pairs (empty when an SRDF was used).
         candidate_pairs: pairs of geometries on different joints, before the SRDF.
         build_time: seconds taken to build it.
@@ -516,9 +581,11 @@ class CollisionModel:
         disabled: Sequence[DisabledPair],
         candidate_pairs: int,
         build_time: float,
+        convex: bool = False,
     ) -> None:
         """Wrap a built geometry model; use :func:`build_collision_model`."""
         self.robot = robot
+        self.convex = convex
         self.geometry_model = geometry_model
         self.srdf_path = srdf_path
         self.source = source
@@ -578,15 +645,25 @@ class CollisionModel:
         """Counts and source."""
         return (
             f"CollisionModel({self.robot.name!r}, {self.n_geometries} geometries, {self.n_pairs} pairs, "
-            f"source={self.source!r})"
+            f"source={self.source!r}, convex={self.convex})"
         )
 
 
-def build_collision_model(robot: Robot, samples: int = DEFAULT_SAMPLES, seed: int = 0) -> CollisionModel:
+def build_collision_model(
+    robot: Robot, convex: bool = True, samples: int = DEFAULT_SAMPLES, seed: int = 0
+) -> CollisionModel:
     """Read the robot's collision geometry, reduce it like the robot's model, remove the disabled pairs.
+
+    By default (``convex=True``) each collision mesh is replaced by its convex hull: the hull
+    contains the mesh, so every distance is a lower bound on the mesh's (collisions are never
+    missed; a concave part may report contact early), distances are signed (GJK/EPA) and
+    ~100× cheaper than between triangle meshes (measured on panda and UR5: 0.1–0.3 ms against
+    20–27 ms for all pairs). ``convex=False`` keeps the triangle meshes. Obstacle meshes of a
+    scene are never replaced.
 
     Args:
         robot: the robot; its ``srdf_path`` (if any) names the disabled pairs.
+        convex: replace the robot's collision meshes by their convex hulls.
         samples: for :func:`disabled_pairs`, used when there is no SRDF or it disables nothing.
         seed: for :func:`disabled_pairs`.
 
@@ -606,6 +683,8 @@ def build_collision_model(robot: Robot, samples: int = DEFAULT_SAMPLES, seed: in
             f"the reduced collision model's joints {list(reduced.names)[1:]} differ from the robot's "
             f"{list(robot.model.names)[1:]}"
         )
+    if convex:
+        _convex_hulls(gm)
     gm.addAllCollisionPairs()  # pairs of geometries on different joints only
     candidates = len(gm.collisionPairs)
     srdf = getattr(robot, "srdf_path", None)
@@ -620,9 +699,9 @@ def build_collision_model(robot: Robot, samples: int = DEFAULT_SAMPLES, seed: in
         if srdf is not None:
             logger.info("SRDF %s disables no pair: computing the disabled pairs", srdf)
         source, srdf = "computed", None
-        disabled = disabled_pairs(robot, samples=samples, seed=seed)
+        disabled = disabled_pairs(robot, samples=samples, seed=seed, convex=convex)
         pin.removeCollisionPairsFromXML(robot.model, gm, srdf_text(robot.name, disabled))
-    model = CollisionModel(robot, gm, srdf, source, disabled, candidates, time.perf_counter() - start)
+    model = CollisionModel(robot, gm, srdf, source, disabled, candidates, time.perf_counter() - start, convex)
     logger.info("collision model of %s: %s in %.3f s", robot.name, model, model.build_time)
     return model
 
@@ -711,7 +790,8 @@ class CollisionChecker:
         self._centres = np.array([_bounding_sphere(g.geometry)[0] for g in gm.geometryObjects]).reshape(-1, 3)
         bounds = model.bounds
         self._bounds = bounds
-        self._radii_key: Any = None
+        shared = self.geometry_joints[self._pairs].min(axis=1) if len(self._pairs) else np.zeros(0, dtype=int)
+        self._relative_mask = (np.arange(1, robot.n + 1)[None, :] > shared[:, None]).astype(float)
         self._weights = self._pair_weights(bounds._radii)
         P, n = len(self._pairs), robot.n
         self._anchor_q = np.zeros((P, n))
@@ -746,10 +826,16 @@ class CollisionChecker:
         )
 
     def _pair_weights(self, radii: np.ndarray) -> np.ndarray:
+        """(P, n) weights w_pj: the pair's distance changes by at most Σ_j w_pj |Δq_j|.
+
+        The joints that carry *both* bodies (j ≤ min(k_a, k_b) on the serial chain) move them
+        rigidly together and leave their distance unchanged, so only the joints between them
+        count: w_pj = r_aj + r_bj for j > min(k_a, k_b), else 0.
+        """
         G = self._gm.ngeoms
         full = np.zeros((G, radii.shape[1]))
         full[: radii.shape[0]] = radii
-        return full[self._pairs[:, 0]] + full[self._pairs[:, 1]]
+        return (full[self._pairs[:, 0]] + full[self._pairs[:, 1]]) * self._relative_mask
 
     def _place(self, q: np.ndarray) -> None:
         key = q.tobytes()
@@ -830,7 +916,7 @@ class CollisionChecker:
             if abs(dist[row]) > 1e-9 and np.linalg.norm(gap) > 1e-9:
                 nrm[row] = gap / dist[row]
             else:
-                a, b = self._pairs[idx[row]]
+                a, b = (int(g) for g in self._pairs[idx[row]])
                 gap = gd.oMg[b].act(self._centres[b]) - gd.oMg[a].act(self._centres[a])
                 norm = np.linalg.norm(gap)
                 nrm[row] = gap / norm if norm > 1e-12 else (0.0, 0.0, 1.0)
@@ -872,11 +958,21 @@ class CollisionChecker:
         out[: radii.shape[0]] = radii @ np.abs(qb - qa)
         return out
 
-    def _weights_for(self, qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
-        radii = self._bounds.matrix(qa, qb)
+    def _weights_for(self, *configurations: np.ndarray) -> np.ndarray:
+        radii = self._bounds.matrix(*configurations)
         if radii is self._bounds._radii:
             return self._weights
         return self._pair_weights(radii)
+
+    def _tight_weights(self, todo: np.ndarray, span: np.ndarray, radii: np.ndarray) -> np.ndarray:
+        """Pair weights (T, n) for pairs ``todo``, valid within ``span`` (T, n) of the pose last placed."""
+        dist = np.zeros((self._gm.ngeoms, self.robot.n))
+        dist[: radii.shape[0]] = self._bounds.axis_distances(self._data)
+        static = np.zeros_like(dist)
+        static[: radii.shape[0]] = radii
+        a, b = self._pairs[todo, 0], self._pairs[todo, 1]
+        tight = _ChainBounds.tight
+        return (tight(static[a], dist[a], span) + tight(static[b], dist[b], span)) * self._relative_mask[todo]
 
     def motion_clearance(
         self,
@@ -892,8 +988,9 @@ class CollisionChecker:
         by at most B_p = Σ_j (r_aj + r_bj) |Δq_j| over the segment (the two bodies' displacement
         bounds), so from distances d₀ at t₀ and d₁ at t₁ it stays ≥ (d₀ + d₁ − B_p (t₁ − t₀))/2
         in between. A pair is first tried against its cached distance (from an earlier call, at
-        another configuration: the bound holds between any two configurations); only pairs not
-        certified that way are computed at the ends, then bisected where the bound is not
+        another configuration: the bound holds between any two configurations), with the
+        static radii, then with radii measured at q_a (see ``_ChainBounds.tight``); only pairs
+        not certified that way are computed at the ends, then bisected where the bound is not
         enough, until the interval's B_p (t₁ − t₀) falls below ``resolution`` (then: not
         clear, ``reason="unresolved"``) or ``max_queries`` distance computations are spent.
 
@@ -914,15 +1011,15 @@ class CollisionChecker:
         P = self.n_pairs
         if P == 0:
             return MotionCheck(True, math.inf, ("", ""), -1, None, 0, "clear")
-        W = self._weights_for(qa, qb)
         A, D = self._anchor_q, self._anchor_d
+        W = self._weights_for(qa, qb, A)
         span = np.maximum(np.abs(qa - A), np.abs(qb - A))
         lower = D - np.einsum("pn,pn->p", W, span)  # certified over the whole segment, from the cache
         todo = np.flatnonzero(lower < margin)
         if todo.size == 0:
             k = int(np.argmin(lower))
             return MotionCheck(True, float(lower[k]), self.pair_names[k], k, None, 0, "clear")
-        return self._advance(qa, qb, margin, resolution, max_queries, W, lower, todo)
+        return self._advance(qa, qb, margin, resolution, max_queries, lower, todo)
 
     def _advance(
         self,
@@ -931,27 +1028,37 @@ class CollisionChecker:
         margin: float,
         resolution: float,
         max_queries: int,
-        W: np.ndarray,
         lower: np.ndarray,
         todo: np.ndarray,
     ) -> MotionCheck:
         """Conservative advancement for the pairs ``todo`` the cache did not certify."""
         dq = qb - qa
-        B = W[todo] @ np.abs(dq)  # motion bound of each pair over the whole segment
         A, D = self._anchor_q, self._anchor_d
+        # Tighter weights from the arm's pose at q_a, valid around it as far as the anchor and q_b.
+        self._place(qa)
+        radii = self._bounds.matrix(qa, qb, A[todo])
+        Wt = self._tight_weights(todo, np.maximum(np.abs(A[todo] - qa), np.abs(dq)), radii)
+        lower = lower.copy()
+        lower[todo] = D[todo] - np.einsum("pn,pn->p", Wt, np.maximum(np.abs(qa - A[todo]), np.abs(qb - A[todo])))
+        keep = lower[todo] < margin
+        todo, Wt = todo[keep], Wt[keep]
+        if todo.size == 0:
+            k = int(np.argmin(lower))
+            return MotionCheck(True, float(lower[k]), self.pair_names[k], k, None, 0, "clear")
+        B = Wt @ np.abs(dq)  # motion bound of each pair over the whole segment
         # Lower bound at q_a from the cache (exact when cached at q_a), then the true distance at q_b.
-        d0 = D[todo] - np.einsum("pn,pn->p", W[todo], np.abs(qa - A[todo]))
+        d0 = D[todo] - np.einsum("pn,pn->p", Wt, np.abs(qa - A[todo]))
         queries = 0
 
         def fail(kind: str, p: int, distance: float, at: float) -> MotionCheck:
             return MotionCheck(False, float(distance), self.pair_names[p], int(p), float(at), queries, kind)
 
-        at_qa = np.all(A[todo] == qa, axis=1)
+        at_qa = np.all(A[todo] == qa, axis=1) & np.isfinite(D[todo])
         self._place(qb)
         d1 = np.array([self._distance(p) for p in todo]) - DISTANCE_SLACK
         queries += todo.size
         A[todo], D[todo] = qb, d1
-        need = np.flatnonzero((d0 + d1 - B < 2 * margin) & ~at_qa)
+        need = np.flatnonzero(((d0 < margin) | (d0 + d1 - B < 2 * margin)) & ~at_qa)
         if need.size:
             self._place(qa)
             exact = np.array([self._distance(todo[i]) for i in need]) - DISTANCE_SLACK
