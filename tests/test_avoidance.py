@@ -1,0 +1,236 @@
+"""Collision-aware plans, checked by an independent dense sampler.
+
+The reference here is Pinocchio and coal called directly: the URDF's collision geometry read with
+``pin.buildGeomFromUrdf``, reduced with ``pin.buildReducedModel`` like the robot, the SRDF's pairs
+removed with ``pin.removeCollisionPairs``, obstacles added as coal shapes, and every path sampled
+between its configurations (at most 0.005 rad apart) with ``pin.computeDistances`` — not the
+planner's checker, its cache or its conservative-advancement bounds.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import coal
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from planner import Robot, plan
+from planner.errors import InvalidConfigurationError, InvalidOptionError
+from planner.poe import PoeRobot
+from planner.scene import Box, Scene, Sphere
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+from benchmark import make_cases  # noqa: E402  (issue 5's protocol: the cases the benchmark runs)
+
+README_Q0 = np.array([0, -0.55, 0, 0.75, 0, 1.26, 0])
+
+
+def _readme_goal() -> np.ndarray:
+    goal = np.eye(4)
+    goal[:3, :3] = pin.Quaternion(0.0443, -0.5984, 0.7993, 0.0332).normalized().toRotationMatrix()
+    goal[:3, 3] = [0.7463, 0.6413, -0.0374]
+    return goal
+
+
+class DenseReference:
+    """Distances of a robot's bodies to obstacles (and to each other), straight from Pinocchio + coal."""
+
+    def __init__(self, robot: Robot, obstacles=(), self_collision: bool = False) -> None:
+        full = robot.full_model
+        geom = pin.buildGeomFromUrdf(
+            full, str(robot.urdf_path), pin.GeometryType.COLLISION, package_dirs=robot.package_dirs
+        )
+        locked = [j for j in range(1, full.njoints) if full.names[j] not in robot.joint_names]
+        self.model, self.geom = pin.buildReducedModel(full, geom, locked, robot.full_q_reference)
+        self.data = self.model.createData()
+        robot_count = self.geom.ngeoms
+        if self_collision:
+            self.geom.addAllCollisionPairs()
+            pin.removeCollisionPairs(self.model, self.geom, str(robot.srdf_path))
+        moving = [i for i in range(robot_count) if self.geom.geometryObjects[i].parentJoint != 0]
+        for obstacle in obstacles:
+            if isinstance(obstacle, Sphere):
+                shape = coal.Sphere(obstacle.radius)
+            elif isinstance(obstacle, Box):
+                shape = coal.Box(*obstacle.size)
+            else:
+                raise TypeError(obstacle)
+            index = self.geom.addGeometryObject(pin.GeometryObject(obstacle.name, 0, 0, pin.SE3(obstacle.pose), shape))
+            for i in moving:
+                self.geom.addCollisionPair(pin.CollisionPair(i, index))
+        self.gdata = pin.GeometryData(self.geom)
+        self.robot = robot
+
+    def distance(self, q: np.ndarray) -> float:
+        pin.computeDistances(self.model, self.data, self.geom, self.gdata, self.robot.to_pinocchio(q))
+        return min(r.min_distance for r in self.gdata.distanceResults)
+
+    def path_distance(self, path: np.ndarray, spacing: float = 0.005) -> float:
+        """Smallest distance over the path, sampled every ``spacing`` rad (max joint change) between rows."""
+        best = self.distance(path[0])
+        for a, b in zip(path[:-1], path[1:]):
+            k = max(1, int(np.ceil(np.abs(b - a).max() / spacing)))
+            for t in np.arange(1, k + 1) / k:
+                best = min(best, self.distance(a + t * (b - a)))
+        return best
+
+
+@pytest.fixture(scope="module")
+def baxter() -> Robot:
+    return Robot.from_example("baxter")
+
+
+def test_a_sphere_on_the_tips_own_path_ends_the_plan_with_collision(baxter):
+    """The README's plan, a sphere where its tip passes halfway: ``collision``, named, and never entered."""
+    goal = _readme_goal()
+    free = plan(baxter, README_Q0, goal, self_collision=False)
+    assert free.converged
+    ball = Sphere("ball", 0.04, free.poses[len(free.poses) // 2][:3, 3])
+    scene = Scene([ball])
+    reference = DenseReference(baxter, [ball])
+    assert reference.path_distance(free.path) < 0  # without avoidance the gripper goes through it
+    p = plan(baxter, README_Q0, goal, scene=scene)
+    assert p.status == "collision"
+    assert "ball" in p.message and p.closest_pair[1] == "ball"
+    assert 0 < p.progress < 1
+    assert p.collision_checked
+    assert reference.path_distance(p.path) >= 0.01 - 1e-6  # the margin held, between the rows too
+    # min_clearance is the smallest distance over the path's rows (the reference at the rows agrees)
+    rows = min(reference.distance(q) for q in p.path)
+    assert p.min_clearance <= rows + 1e-6
+
+
+def _elbow_case(robot: Robot):
+    """Benchmark case 5 (seed 0) and a sphere just outside its elbow halfway: the free plan hits it."""
+    case = make_cases(robot, "baxter", 6, 0)[5]
+    free = plan(robot, case.q_start, case.goal, self_collision=False)
+    q = free.path[len(free.path) // 2]
+    pin.framesForwardKinematics(robot.model, robot.data, q)
+    at = {
+        n: robot.data.oMf[robot.model.getFrameId(n)].translation
+        for n in ("left_upper_shoulder", "left_lower_elbow", "left_wrist")
+    }
+    axis = at["left_wrist"] - at["left_upper_shoulder"]
+    axis /= np.linalg.norm(axis)
+    out = at["left_lower_elbow"] - at["left_upper_shoulder"]
+    out -= np.dot(out, axis) * axis
+    centre = at["left_lower_elbow"] + 0.1 * out / np.linalg.norm(out)
+    return case, free, Sphere("ball", 0.05, centre)
+
+
+def test_an_obstacle_at_the_elbow_is_avoided_with_the_tip_on_the_screw_path(baxter):
+    case, free, ball = _elbow_case(baxter)
+    reference = DenseReference(baxter, [ball])
+    assert free.converged and reference.path_distance(free.path) < 0  # the free plan's elbow hits the ball
+    p = plan(baxter, case.q_start, case.goal, scene=Scene([ball]))
+    assert p.converged, p.message
+    assert p.extra["left_path_at"] is None  # a single pass: the redundancy did it, no join
+    T = baxter.fk(p.path[-1])
+    assert np.linalg.norm(T[:3, 3] - case.goal[:3, 3]) <= 1e-3
+    assert reference.path_distance(p.path) >= 0.01 - 1e-6
+    assert p.path_deviation <= 3e-3 + 1e-9
+    assert float(np.abs(np.diff(p.path, axis=0)).max()) <= 0.05 + 1e-12
+
+
+def _wall_between_rows(robot: Robot, path: np.ndarray) -> Box | None:
+    """A 1 cm wall across the gripper's motion between two rows of ``path``, clear of every row by > 2 cm.
+
+    Searched over the path's motions, wall sizes and shifts along the motion, with the reference only.
+    """
+    for i in range(len(path) - 1):
+        a, b = path[i], path[i + 1]
+        start, end = robot.fk(a)[:3, 3], robot.fk(b)[:3, 3]
+        normal = (end - start) / np.linalg.norm(end - start)
+        side = np.cross(normal, [0.0, 0.0, 1.0])
+        frame = np.eye(4)
+        frame[:3, 0], frame[:3, 1] = normal, side / np.linalg.norm(side)
+        frame[:3, 2] = np.cross(frame[:3, 0], frame[:3, 1])
+        for size in (0.02, 0.04):
+            for shift in (0.5, 0.4, 0.6):
+                frame[:3, 3] = robot.fk(a + shift * (b - a))[:3, 3]
+                wall = Box("wall", [0.01, size, size], frame.copy())
+                reference = DenseReference(robot, [wall])
+                if min(reference.distance(q) for q in path) > 0.02 and reference.path_distance(path) < 0:
+                    return wall
+    return None
+
+
+def test_a_thin_wall_crossed_only_between_two_rows_is_caught(baxter):
+    """Big joint steps: a 1 cm wall that every row of the free plan clears by 2 cm but its motion crosses."""
+    goal = _readme_goal()
+    options = dict(max_joint_step=0.3, max_position_step=0.1, max_rotation_step=0.4)
+    free = plan(baxter, README_Q0, goal, self_collision=False, **options)
+    assert free.converged
+    wall = _wall_between_rows(baxter, free.path)
+    assert wall is not None  # (checking the rows alone would call the free plan clear)
+    p = plan(baxter, README_Q0, goal, scene=Scene([wall]), **options)
+    assert DenseReference(baxter, [wall]).path_distance(p.path) >= 0.01 - 1e-6
+    assert p.status in ("collision", "converged")
+
+
+def test_report_mode_paths_are_checked_afterwards(baxter):
+    goal = _readme_goal()
+    free = plan(baxter, README_Q0, goal, self_collision=False)
+    ball = Sphere("ball", 0.04, free.poses[len(free.poses) // 2][:3, 3])
+    p = plan(baxter, README_Q0, goal, mode="report", scene=Scene([ball]))
+    reference = DenseReference(baxter, [ball])
+    assert reference.path_distance(p.path) < 0.01  # the report's rule goes (almost) straight through
+    assert p.status == "collision" and "ball" in p.message
+
+
+def test_q0_in_collision_is_an_error_naming_the_pair(baxter):
+    tip = baxter.fk(README_Q0)[:3, 3]
+    with pytest.raises(InvalidConfigurationError, match="in collision.*ball|ball.*in collision"):
+        plan(baxter, README_Q0, _readme_goal(), scene=Scene([Sphere("ball", 0.05, tip)]))
+    for offset in ([0.0, 0.0, 0.16], [0.0, 0.0, -0.16], [0.16, 0.0, 0.0], [0.0, 0.16, 0.0], [0.0, -0.16, 0.0]):
+        near = Scene([Sphere("ball", 0.05, tip + offset)])
+        distance = DenseReference(baxter, near.obstacles).distance(README_Q0)
+        if 0.005 < distance < 0.2:
+            break
+    assert 0.005 < distance < 0.2
+    with pytest.raises(InvalidConfigurationError, match="collision_margin"):
+        plan(baxter, README_Q0, _readme_goal(), scene=near, collision_margin=distance + 0.01)
+
+
+def test_what_was_checked_is_said(baxter):
+    goal = _readme_goal()
+    checked = plan(baxter, README_Q0, goal)
+    assert checked.collision_checked and np.isfinite(checked.min_clearance) and len(checked.closest_pair) == 2
+    reference = DenseReference(baxter, self_collision=True)
+    rows = min(reference.distance(q) for q in checked.path)
+    # the planner's meshes are convex hulls (larger than the meshes): its distances are never larger
+    assert checked.min_clearance <= rows + 1e-6
+    unchecked = plan(baxter, README_Q0, goal, self_collision=False)
+    assert not unchecked.collision_checked and np.isnan(unchecked.min_clearance)
+    poe = PoeRobot.from_robot(baxter)
+    assert not plan(poe, README_Q0, goal).collision_checked
+    with pytest.raises(InvalidOptionError, match="no collision model"):
+        plan(poe, README_Q0, goal, scene=Scene([Sphere("ball", 0.05, [2.0, 0.0, 0.0])]))
+
+
+def test_collision_options_are_validated(baxter):
+    for bad in (
+        dict(collision_margin=-0.01),
+        dict(influence_distance=0.0),
+        dict(avoidance_gain=1.5),
+        dict(self_collision="yes"),
+    ):
+        with pytest.raises(InvalidOptionError):
+            plan(baxter, README_Q0, _readme_goal(), **bad)
+
+
+def test_plans_on_random_cases_keep_the_margin(baxter):
+    """Issue 5's cases with collision-free ends: every returned path keeps the margin, densely checked."""
+    reference = DenseReference(baxter, self_collision=True)
+    checked = 0
+    for case in make_cases(baxter, "baxter", 24, 1):
+        if baxter.collisions(case.q_start, margin=0.01) or baxter.collisions(case.q_goal, margin=0.01):
+            continue
+        p = plan(baxter, case.q_start, case.goal)
+        assert p.status in ("converged", "collision", "joint_limit", "singular", "stalled"), p.message
+        assert reference.path_distance(p.path, spacing=0.01) >= 0.01 - 1e-6, p.message
+        checked += 1
+    assert checked >= 6
