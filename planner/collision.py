@@ -299,7 +299,7 @@ class _ChainBounds:
         self.prismatic = np.zeros(n, dtype=bool)
         axes = np.zeros((n, 3))
         for i in range(1, model.njoints):
-            S = pin.getJointJacobian(model, data, i, pin.LOCAL)[:, model.idx_vs[i]]  # [v; ω] in joint i's frame
+            S = pin.getJointJacobian(model, data, i, pin.LOCAL).reshape(6, -1)[:, model.idx_vs[i]]  # [v; ω] in joint i's frame
             self.prismatic[i - 1] = np.linalg.norm(S[3:]) < 1e-12
             axes[i - 1] = S[:3] if self.prismatic[i - 1] else S[3:]
         self.link_length = np.array([np.linalg.norm(model.jointPlacements[i].translation) for i in range(1, n + 1)])

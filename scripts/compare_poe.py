@@ -108,6 +108,11 @@ def eval_cost(robot: Robot, poe: PoeRobot, rng: np.random.Generator, repeat: int
     return {"pinocchio_us": pin_us, "poe_us": poe_us, "ratio": poe_us / pin_us}
 
 
+def _plan(kinematics: Robot | PoeRobot, q0: np.ndarray, goal: np.ndarray, mode: str):
+    """A plan of the kinematics alone (POE has no collision model, so the Pinocchio robot plans without one too)."""
+    return plan(kinematics, q0, goal, mode=mode, self_collision=False)
+
+
 def same_plan(robot: Robot, poe: PoeRobot, rng: np.random.Generator, plan_repeat: int) -> dict[str, Any]:
     """One problem, both modes, both backends: path difference and median times.
 
@@ -121,14 +126,14 @@ def same_plan(robot: Robot, poe: PoeRobot, rng: np.random.Generator, plan_repeat
     out: dict[str, Any] = {"q0": q0.tolist(), "goal": goal.tolist()}
     for mode in MODES:
         times: dict[str, list[float]] = {"pinocchio": [], "poe": []}
-        plans = {label: plan(kin, q0, goal, mode=mode) for label, kin in (("pinocchio", robot), ("poe", poe))}
+        plans = {label: _plan(kin, q0, goal, mode) for label, kin in (("pinocchio", robot), ("poe", poe))}
         for _ in range(plan_repeat):  # bounded; the runs above were warm-ups
             for label, kin in (("pinocchio", robot), ("poe", poe)):
                 t = time.perf_counter()
-                plans[label] = plan(kin, q0, goal, mode=mode)
+                plans[label] = _plan(kin, q0, goal, mode)
                 times[label].append(time.perf_counter() - t)
         a, b = plans["pinocchio"], plans["poe"]
-        moved = plan(robot, q0_moved, goal, mode=mode)
+        moved = _plan(robot, q0_moved, goal, mode)
         out[mode] = {
             "status_pinocchio": a.status,
             "status_poe": b.status,

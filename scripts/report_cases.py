@@ -109,6 +109,7 @@ def run_cases() -> dict:
         "fk_pi3_position_report": REPORT_FK_PI3[:3, 3].tolist(),
         "cases": [],
     }
+    checker = robot.collision_model.checker()  # self-collision, as the planner checks it (SRDF pairs removed)
     cases = []
     for name, start_report, goal_report in (
         ("case 1", REPORT_FK_PI3, REPORT_GOAL_1),
@@ -122,11 +123,15 @@ def run_cases() -> dict:
             "report rule (spatial J1)": dict(mode="report"),
             "report rule as printed (body J1)": dict(mode="report", printed_j1=True),
             "default planner": dict(mode="default"),
+            "default planner, collision-aware": dict(mode="default", self_collision=True),
         }
         for label, kwargs in runs.items():
             start = np.clip(q0, robot.lower, robot.upper) if kwargs["mode"] == "default" else q0
-            result = plan(robot, start, goal, **kwargs)
+            # The report's experiments are kinematic: planned without collision checks, then checked.
+            result = plan(robot, start, goal, **{"self_collision": False, **kwargs})
             obtained = robot.fk(result.q_final)
+            motions = zip(result.path[:-1], result.path[1:])
+            hit = next((c for a, b in motions if not (c := checker.motion_clearance(a, b)).clear), None)
             out["cases"].append(
                 {
                     "case": name,
@@ -141,6 +146,7 @@ def run_cases() -> dict:
                         robot.within_limits(result.path.min(0)) and robot.within_limits(result.path.max(0))
                     ),
                     "path_deviation_m": result.path_deviation,
+                    "self_collision": None if hit is None else list(hit.pair),
                     "desired": goal.tolist(),
                     "obtained": obtained.tolist(),
                     "desired_report_convention": _report_convention(goal, R0).tolist(),
@@ -186,7 +192,8 @@ def main() -> None:
             f"\n{row['case']} — {row['rule']}: {row['status']} after {row['iterations']} iterations; "
             f"position error {row['position_error_m']:.4g} m, rotation error (eq. 9) {row['rotation_error']:.4g}, "
             f"largest joint step {row['max_joint_step_rad']:.3g} rad, within limits: {row['within_limits']}, "
-            f"screw-path deviation {1e3 * row['path_deviation_m']:.1f} mm"
+            f"screw-path deviation {1e3 * row['path_deviation_m']:.1f} mm, "
+            f"self-collision: {' and '.join(row['self_collision']) if row['self_collision'] else 'none'}"
         )
         if row["status"] == "converged":
             print(

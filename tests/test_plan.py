@@ -116,6 +116,11 @@ def test_report_mode_at_singular_start(ur5, ref):
 # Default mode on random batches
 # ---------------------------------------------------------------------------------------
 
+def kinematic_plan(*args, **kwargs):
+    """``plan`` without the collision checks: these tests are about joint paths (collisions: test_avoidance.py)."""
+    return plan(*args, self_collision=False, **kwargs)
+
+
 BATCHES = [("baxter_left", 15), ("panda", 10), ("ur5", 10), ("kinova", 4)]
 
 
@@ -129,7 +134,7 @@ def test_default_mode_random_batch(name, count, request, ref):
         goal = robot.fk(robot.random_configuration(rng, margin=0.1))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # see test_no_runtime_warning_with_continuous_joints
-            result = plan(robot, q0, goal)
+            result = kinematic_plan(robot, q0, goal)
         assert result.status in STATUSES and result.mode == "default"
         path = result.path
         assert path.shape == (result.iterations + 1, robot.n)
@@ -164,7 +169,7 @@ def test_rotation_errors_are_eq9(baxter_left, ref):
     q0 = baxter_left.random_configuration(rng, 0.1)
     goal = baxter_left.fk(baxter_left.random_configuration(rng, 0.1))
     for mode in ("default", "report"):
-        result = plan(baxter_left, q0, goal, mode=mode, max_iterations=300)
+        result = kinematic_plan(baxter_left, q0, goal, mode=mode, max_iterations=300)
         expected = [_errors(ref, baxter_left.fk(q), goal)[1] for q in result.path]
         np.testing.assert_allclose(result.rotation_errors, expected, atol=1e-7)
         assert result.rotation_errors.shape == result.position_errors.shape == (len(result.path),)
@@ -216,7 +221,7 @@ def test_goal_beyond_joint_limit(baxter_left):
     q_goal = np.array([0.0, 1.6, 0, 0, 0, 0, 0])  # left_s1 upper limit is 1.047
     assert q_goal[1] > baxter_left.upper[1]
     started = time.perf_counter()
-    result = plan(baxter_left, np.zeros(7), baxter_left.fk(q_goal))
+    result = kinematic_plan(baxter_left, np.zeros(7), baxter_left.fk(q_goal))
     assert time.perf_counter() - started < 3.0
     assert result.status == "joint_limit"
     assert "left_s1" in result.blocked_joints
@@ -226,7 +231,7 @@ def test_goal_beyond_joint_limit(baxter_left):
 
 def test_single_joint_goal_beyond_limit():
     robot = Robot.from_example("baxter", joints=["left_s0"])
-    result = plan(robot, [0.0], robot.fk([robot.upper[0] + 0.3]))
+    result = kinematic_plan(robot, [0.0], robot.fk([robot.upper[0] + 0.3]))
     assert result.status == "joint_limit"
     assert result.blocked_joints == ("left_s0",)
     assert result.path[-1][0] == pytest.approx(robot.upper[0])
@@ -259,7 +264,7 @@ def test_max_iterations(baxter_left):
     q0 = baxter_left.random_configuration(rng, 0.1)
     goal = baxter_left.fk(baxter_left.random_configuration(rng, 0.1))
     for mode in ("default", "report"):
-        result = plan(baxter_left, q0, goal, mode=mode, max_iterations=3)
+        result = kinematic_plan(baxter_left, q0, goal, mode=mode, max_iterations=3)
         assert result.status == "max_iterations"
         assert result.iterations == 3 and result.path.shape == (4, 7) and result.poses.shape == (4, 4, 4)
         assert "3 iterations" in result.message
@@ -295,7 +300,7 @@ def test_duck_typed_kinematics(panda):
     rng = np.random.default_rng(12)
     q0 = panda.random_configuration(rng, 0.1)
     goal = panda.fk(panda.random_configuration(rng, 0.1))
-    a, b = plan(panda, q0, goal), plan(Wrapped(panda), q0, goal)
+    a, b = kinematic_plan(panda, q0, goal), kinematic_plan(Wrapped(panda), q0, goal)
     # The wrapper has no fk_tip_jacobian, so the planner forms the tip Jacobian itself: the
     # same numbers up to rounding.
     np.testing.assert_allclose(a.path, b.path, rtol=0, atol=1e-9)
@@ -424,7 +429,7 @@ def test_joined_plans_leave_the_path_only_between_the_passes(arm, request, ref):
     for _ in range(12):
         q0, q_goal = robot.random_configuration(rng, 0.05), robot.random_configuration(rng, 0.05)
         goal = robot.fk(q_goal)
-        result = plan(robot, q0, goal)
+        result = kinematic_plan(robot, q0, goal)
         if result.extra.get("left_path_at") is None or not result.converged:
             continue
         joined += 1
@@ -447,7 +452,7 @@ def test_a_pass_that_strays_from_the_path_stops_there(baxter_left, ref, toleranc
     for _ in range(15):
         q0 = baxter_left.random_configuration(rng, 0.05)
         goal = baxter_left.fk(baxter_left.random_configuration(rng, 0.05))
-        result = plan(baxter_left, q0, goal, leave_path=False, path_tolerance=tolerance)
+        result = kinematic_plan(baxter_left, q0, goal, leave_path=False, path_tolerance=tolerance)
         curve = np.array([ref.screw_pose(baxter_left.fk(q0), goal, s)[:3, 3] for s in np.linspace(0, 1, 2001)])
         tips = np.array([baxter_left.fk(q)[:3, 3] for q in result.path])
         dev = np.min(np.linalg.norm(tips[:, None, :] - curve[None], axis=2), axis=1)
@@ -467,8 +472,8 @@ def test_path_tolerance_inf_turns_the_check_off(baxter_left):
     for _ in range(10):
         q0 = baxter_left.random_configuration(rng, 0.05)
         goal = baxter_left.fk(baxter_left.random_configuration(rng, 0.05))
-        tight = plan(baxter_left, q0, goal, leave_path=False)
-        loose = plan(baxter_left, q0, goal, leave_path=False, path_tolerance=float("inf"))
+        tight = kinematic_plan(baxter_left, q0, goal, leave_path=False)
+        loose = kinematic_plan(baxter_left, q0, goal, leave_path=False, path_tolerance=float("inf"))
         assert "strayed" not in loose.message
         longer += loose.iterations > tight.iterations
     assert longer >= 1
@@ -479,7 +484,7 @@ def test_a_joint_pinned_at_the_end_of_its_turns_is_unwound_on_the_path(ur5, ref)
     turn back is a goal configuration whose backward pass joins without leaving the path."""
     q0 = np.array([-1.8219, 1.206, -2.3461, -5.2709, -1.5111, 1.9375])
     goal = ur5.fk(np.array([4.5206, 0.8306, 0.3711, -4.3352, -2.8287, -0.7666]))
-    result = plan(ur5, q0, goal)
+    result = kinematic_plan(ur5, q0, goal)
     assert result.converged and "wrist_1_joint" in result.message
     curve = np.array([ref.screw_pose(ur5.fk(q0), goal, s)[:3, 3] for s in np.linspace(0, 1, 2001)])
     tips = np.array([ur5.fk(q)[:3, 3] for q in result.path])
@@ -499,7 +504,7 @@ def test_whole_turns_bring_the_backward_pass_nearest(ur5):
     for _ in range(50):
         configs = np.array([ur5.random_configuration(rng) for _ in range(3)])
         difference = rng.uniform(-3 * np.pi, 3 * np.pi, size=6)
-        shift = loop._turns(configs, difference)
+        shift = loop.limits.turns(configs, difference)
         for joint in range(6):
             if spans[joint] <= 2 * np.pi + 1e-9:
                 assert shift[joint] == 0.0
@@ -527,10 +532,10 @@ def test_leave_path_false_stops_instead(baxter_left):
 def test_max_iterations_bounds_a_joined_plan(baxter_left):
     """The join of a blocked path counts against max_iterations too: no plan is longer."""
     goal = baxter_left.fk(np.array([0, 0, 0, -1.0, 0, 0, 0]))
-    full = plan(baxter_left, np.zeros(7), goal)
+    full = kinematic_plan(baxter_left, np.zeros(7), goal)
     assert full.converged and full.extra["left_path_at"] is not None
     for bound in (full.iterations - 1, 60, full.iterations + 40):
-        result = plan(baxter_left, np.zeros(7), goal, max_iterations=bound)
+        result = kinematic_plan(baxter_left, np.zeros(7), goal, max_iterations=bound)
         assert result.iterations <= bound and result.path.shape[0] == result.poses.shape[0]
         assert result.status in ("converged", "max_iterations")
         if result.status == "max_iterations":

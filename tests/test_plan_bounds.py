@@ -91,7 +91,7 @@ def test_iteration_bound_holds_for_the_whole_plan(baxter_left):
     for _ in range(12):
         q0 = baxter_left.random_configuration(rng, margin=0.05)
         goal = baxter_left.fk(baxter_left.random_configuration(rng, margin=0.05))
-        p = plan(baxter_left, q0, goal, max_iterations=60)
+        p = plan(baxter_left, q0, goal, max_iterations=60, self_collision=False)
         assert len(p.path) - 1 <= 60
         assert float(np.abs(np.diff(p.path, axis=0)).max(initial=0.0)) <= 0.05 + 1e-12
         lengths.append(len(p.path) - 1)
@@ -108,13 +108,21 @@ def test_a_pass_stopped_within_the_tolerances_is_converged():
     q0 = np.clip(q_goal + rng.normal(size=6) * 0.2, robot.lower, robot.upper)
     q0[3] = robot.upper[3] - 0.2
     goal = robot.fk(q_goal)
-    strict = plan(robot, q0, goal, leave_path=False)
+    strict = plan(robot, q0, goal, leave_path=False, self_collision=False)
     T = robot.fk(strict.path[-1])
     e_p = float(np.linalg.norm(T[:3, 3] - goal[:3, 3]))
     e_r = float(np.linalg.norm(pin.log3(goal[:3, :3].T @ T[:3, :3])))  # angle θ; eq. (9) is 2 sin(θ/4) ≤ θ/2
     assert strict.status == "joint_limit" and e_p > 0.01
     for leave_path in (False, True):
-        loose = plan(robot, q0, goal, leave_path=leave_path, position_tolerance=e_p + 0.01, rotation_tolerance=e_r)
+        loose = plan(
+            robot,
+            q0,
+            goal,
+            leave_path=leave_path,
+            position_tolerance=e_p + 0.01,
+            rotation_tolerance=e_r,
+            self_collision=False,
+        )
         T = robot.fk(loose.path[-1])
         assert np.linalg.norm(T[:3, 3] - goal[:3, 3]) <= e_p + 0.01
         assert loose.status == "converged", loose.message
