@@ -279,10 +279,7 @@ class _ChainBounds:
     the geometry's bounding sphere (c, ρ) in joint k's frame. For j = k (revolute) the distance
     from the axis itself is used: ‖c − (c·a)a‖ + ρ. Integrating over the straight segment gives
     ‖x(q_b) − x(q_a)‖ ≤ Σ_j r_j |q_b,j − q_a,j| for every point of the path.
-
-    These static radii hold in every configuration. :meth:`tight` gives smaller ones valid near
-    a configuration q_a (within a span m of it): a point's distance from axis j depends only
-    on the joints after j, so it is at most its distance at q_a plus Σ_{i=j+1..k} r_i m_i.
+    The radii hold in every configuration, so the bound holds between any two configurations.
     """
 
     def __init__(self, model: pin.Model, geometries: Sequence[pin.GeometryObject]) -> None:
@@ -310,8 +307,6 @@ class _ChainBounds:
         self.joint = np.array([g.parentJoint for g in geometries], dtype=int)
         self.reach = np.zeros(G)  # ‖c‖ + ρ in the joint frame
         self.own_radius = np.zeros(G)  # distance from the own (revolute) axis
-        self.centre = np.zeros((G, 3))  # bounding-sphere centre c in the joint frame
-        self.sphere_radius = np.zeros(G)  # ρ
         for gi, g in enumerate(geometries):
             k = self.joint[gi]
             if k == 0:
@@ -319,10 +314,8 @@ class _ChainBounds:
             centre, radius = _bounding_sphere(g.geometry)
             c = g.placement.act(centre)
             a = axes[k - 1]
-            self.centre[gi], self.sphere_radius[gi] = c, radius
             self.reach[gi] = np.linalg.norm(c) + radius
             self.own_radius[gi] = np.linalg.norm(c - np.dot(c, a) * a) + radius
-        self.axes = axes
         self.n = n
         self._radii = self.radii(self.limit_extent)
 
@@ -350,34 +343,6 @@ class _ChainBounds:
                 extent[self.prismatic] = np.maximum(extent[self.prismatic], reach)
                 return self.radii(extent)
         return self._radii
-
-    def axis_distances(self, data: pin.Data) -> np.ndarray:
-        """(G, n) bound on each geometry's distance from each revolute joint's axis at the pose in ``data``.
-
-        Needs ``pin.forwardKinematics`` done in ``data``; +inf for prismatic joints.
-        """
-        n = self.n
-        rot = np.empty((n + 1, 3, 3))
-        pos = np.empty((n + 1, 3))
-        for j in range(n + 1):
-            M = data.oMi[j]
-            rot[j], pos[j] = M.rotation, M.translation
-        centres = np.einsum("gij,gj->gi", rot[self.joint], self.centre) + pos[self.joint]
-        axes = np.einsum("jik,jk->ji", rot[1:], self.axes)
-        dist = np.linalg.norm(np.cross(centres[:, None, :] - pos[None, 1:, :], axes[None, :, :]), axis=2)
-        dist += self.sphere_radius[:, None]
-        dist[:, self.prismatic] = np.inf
-        return dist
-
-    @staticmethod
-    def tight(static: np.ndarray, axis_distance: np.ndarray, span: np.ndarray) -> np.ndarray:
-        """Radii (m, n) valid within ``span`` (m, n) of the pose ``axis_distance`` (m, n) was measured at.
-
-        r_j = min(static_j, d_j + Σ_{i>j} static_i span_i); ``static`` (m, n) the rows' static radii.
-        """
-        contribution = static * span
-        after = contribution.sum(axis=1, keepdims=True) - np.cumsum(contribution, axis=1)
-        return np.minimum(static, axis_distance + after)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -948,16 +913,6 @@ class CollisionChecker:
             return self._weights
         return self._pair_weights(radii)
 
-    def _tight_weights(self, todo: np.ndarray, span: np.ndarray, radii: np.ndarray) -> np.ndarray:
-        """Pair weights (T, n) for pairs ``todo``, valid within ``span`` (T, n) of the pose last placed."""
-        dist = np.zeros((self._gm.ngeoms, self.robot.n))
-        dist[: radii.shape[0]] = self._bounds.axis_distances(self._data)
-        static = np.zeros_like(dist)
-        static[: radii.shape[0]] = radii
-        a, b = self._pairs[todo, 0], self._pairs[todo, 1]
-        tight = _ChainBounds.tight
-        return (tight(static[a], dist[a], span) + tight(static[b], dist[b], span)) * self._relative_mask[todo]
-
     def motion_clearance(
         self,
         q_a: Any,
@@ -972,8 +927,7 @@ class CollisionChecker:
         by at most B_p = Σ_j (r_aj + r_bj) |Δq_j| over the segment (the two bodies' displacement
         bounds), so from distances d₀ at t₀ and d₁ at t₁ it stays ≥ (d₀ + d₁ − B_p (t₁ − t₀))/2
         in between. A pair is first tried against its cached distance (from an earlier call, at
-        another configuration: the bound holds between any two configurations), with the
-        static radii, then with radii measured at q_a (see ``_ChainBounds.tight``); only pairs
+        another configuration: the bound holds between any two configurations); only pairs
         not certified that way are computed at the ends, then bisected where the bound is not
         enough, until the interval's B_p (t₁ − t₀) falls below ``resolution`` (then: not
         clear, ``reason="unresolved"``) or ``max_queries`` distance computations are spent.
@@ -1003,7 +957,7 @@ class CollisionChecker:
         if todo.size == 0:
             k = int(np.argmin(lower))
             return MotionCheck(True, float(lower[k]), self.pair_names[k], k, None, 0, "clear")
-        return self._advance(qa, qb, margin, resolution, max_queries, lower, todo)
+        return self._advance(qa, qb, margin, resolution, max_queries, W, lower, todo)
 
     def _advance(
         self,
@@ -1012,23 +966,14 @@ class CollisionChecker:
         margin: float,
         resolution: float,
         max_queries: int,
+        W: np.ndarray,
         lower: np.ndarray,
         todo: np.ndarray,
     ) -> MotionCheck:
         """Conservative advancement for the pairs ``todo`` the cache did not certify."""
         dq = qb - qa
         A, D = self._anchor_q, self._anchor_d
-        # Tighter weights from the arm's pose at q_a, valid around it as far as the anchor and q_b.
-        self._place(qa)
-        radii = self._bounds.matrix(qa, qb, A[todo])
-        Wt = self._tight_weights(todo, np.maximum(np.abs(A[todo] - qa), np.abs(dq)), radii)
-        lower = lower.copy()
-        lower[todo] = D[todo] - np.einsum("pn,pn->p", Wt, np.maximum(np.abs(qa - A[todo]), np.abs(qb - A[todo])))
-        keep = lower[todo] < margin
-        todo, Wt = todo[keep], Wt[keep]
-        if todo.size == 0:
-            k = int(np.argmin(lower))
-            return MotionCheck(True, float(lower[k]), self.pair_names[k], k, None, 0, "clear")
+        Wt = W[todo]
         B = Wt @ np.abs(dq)  # motion bound of each pair over the whole segment
         # Lower bound at q_a from the cache (exact when cached at q_a), then the true distance at q_b.
         d0 = D[todo] - np.einsum("pn,pn->p", Wt, np.abs(qa - A[todo]))
@@ -1056,9 +1001,10 @@ class CollisionChecker:
             i = int(np.argmin(d1))
             return fail("violated", todo[i], d1[i], 1.0)
         best = lower.copy()
-        best[todo] = np.inf
+        certified = np.minimum(np.minimum(d0, d1), 0.5 * (d0 + d1 - B))
+        best[todo] = np.where(certified >= margin, certified, np.inf)
         # Intervals still to certify: (pair row, t0, t1, d0, d1).
-        intervals = [(i, 0.0, 1.0, d0[i], d1[i]) for i in range(todo.size)]
+        intervals = [(i, 0.0, 1.0, d0[i], d1[i]) for i in np.flatnonzero(certified < margin)]
         while intervals:
             split: dict[float, list[tuple[int, float, float, float, float]]] = {}
             for i, t0, t1, e0, e1 in intervals:
