@@ -59,6 +59,7 @@ _PI_RE = re.compile(rf"([+-]?)({_NUM})?\*?pi(?:/({_NUM}))?", re.IGNORECASE)
 LIST_OPTIONS = ("--q0", "--goal")
 #: Options whose value is one number (a negative value after them is kept as a value).
 NUMBER_OPTIONS = (
+    "--samples",
     "--tau",
     "--beta",
     "--position-tolerance",
@@ -274,6 +275,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--path-tolerance", type=_float_value, metavar="M", help="how far the tip may stray from the screw path, m"
     )
     opts.add_argument("--max-time", type=_float_value, metavar="S", help="wall-time bound of the loop, s")
+    p.add_argument(
+        "--scene", metavar="FILE", help="world obstacles: a JSON scene file (boxes, spheres, cylinders, meshes; "
+        "poses in the base frame; see planner.scene)"
+    )
     _view_arguments(p)
     p.set_defaults(func=_cmd_plan)
 
@@ -282,7 +287,23 @@ def build_parser() -> argparse.ArgumentParser:
             "the tip and base, the locked joints and the frames of a robot.")
     _robot_arguments(p)
     p.add_argument("--frames", action="store_true", help="list every Pinocchio frame with its type")
+    p.add_argument(
+        "--collisions", action="store_true", help="summarize the collision model (geometries, pairs, SRDF)"
+    )
     p.set_defaults(func=_cmd_info)
+
+    # srdf
+    p = add("srdf", "compute disabled collision pairs and write them as an SRDF",
+            "Compute the link pairs not worth checking for collision, as MoveIt's setup assistant does "
+            "(adjacent links, pairs in collision at the neutral configuration, in (almost) every sampled "
+            "configuration or in none), over every joint of the URDF, and write them as an SRDF file "
+            "(use it with --srdf FILE, or Robot.from_urdf(..., srdf=FILE)).")
+    _robot_arguments(p)
+    p.add_argument("--out", "-o", metavar="FILE", required=True, help="the SRDF file to write (.srdf)")
+    p.add_argument("--samples", type=_samples, default=None, metavar="N",
+                   help="random configurations of the 'never in collision' test (default 1000; MoveIt: 10000)")
+    p.add_argument("--seed", type=_seed, default=0, help="seed of the sampling, a whole number >= 0 (default 0)")
+    p.set_defaults(func=_cmd_srdf)
 
     # replay
     p = add(
@@ -314,6 +335,10 @@ def _robot_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--lock", type=_locks, action="append", metavar="J=V,...", help="values (rad or m) of locked joints")
     g.add_argument(
         "--package-dir", action="append", metavar="DIR", help="folder package:// meshes resolve against (URDF only)"
+    )
+    g.add_argument(
+        "--srdf", metavar="FILE", help="SRDF whose <disable_collisions> pairs are not checked (default: the example "
+        "robot's own SRDF; for a URDF, pairs computed as 'planner srdf' does)"
     )
 
 
@@ -373,11 +398,13 @@ def _build_robot(args: argparse.Namespace) -> Any:
             raise UsageError(f"--tip is required when --robot is a URDF file ({args.robot}){_link_hint(args.robot)}")
         return Robot.from_urdf(
             args.robot, tip=args.tip, base=args.base, joints=args.joints, package_dirs=args.package_dir,
-            locked=locked or None,
+            locked=locked or None, srdf=args.srdf,
         )
     if args.package_dir:
         raise UsageError("--package-dir applies to a URDF file only, not to an example robot")
-    return Robot.from_example(args.robot, tip=args.tip, base=args.base, joints=args.joints, locked=locked or None)
+    return Robot.from_example(
+        args.robot, tip=args.tip, base=args.base, joints=args.joints, locked=locked or None, srdf=args.srdf
+    )
 
 
 def _link_hint(path: str) -> str:
@@ -427,6 +454,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         pio.check_plan_path(args.out)  # fail before planning
     _check_visualization(args)
     goal = _goal(args)
+    scene = _scene(args)  # noqa: F841 - TODO(lead): pass scene=scene to plan()
     robot = _load_robot(args)
     q0 = _start_configuration(args, robot)
     result = run_plan(robot, q0, goal, **_plan_options(args))
@@ -544,6 +572,67 @@ def _cmd_info(args: argparse.Namespace) -> int:
         links = _link_frames(robot)
         print(f"link frames ({len(links)}; usable as --tip / --base; --frames lists all {len(robot.frame_names)}):")
         print(textwrap.fill(", ".join(links), width=100, initial_indent="  ", subsequent_indent="  "))
+    if args.collisions:
+        _print_collision_model(robot)
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------------------- collisions (issue 9)
+def _scene(args: argparse.Namespace) -> Any:
+    """The --scene file as a planner.Scene (validated), or None."""
+    if args.scene is None:
+        return None
+    from planner.scene import Scene
+
+    return Scene.load(args.scene)
+
+
+def _samples(text: str) -> int:
+    """Argparse type of --samples: a whole number from 1 to 1000000."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if not 1 <= value <= 1_000_000:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number from 1 to 1000000")
+    return value
+
+
+def _print_collision_model(robot: Any) -> None:
+    model = robot.collision_model
+    if not model.has_geometry:
+        print("collision model: none (the URDF has no <collision> geometry; no collision check can run)")
+        return
+    shapes = ", ".join(f"{n} {kind}" for kind, n in sorted(model.shape_counts().items()))
+    if model.source == "srdf":
+        source = f"SRDF {model.srdf_path}"
+    else:
+        note = f" (SRDF {robot.srdf_path} disables no pair)" if robot.srdf_path else ""
+        source = f"computed{note}: " + ", ".join(
+            f"{sum(1 for p in model.disabled if p.reason == r)} {r}" for r in ("Adjacent", "Default", "Always", "Never")
+        )
+    moving = sum(1 for g in model.geometry_model.geometryObjects if g.parentJoint > 0)
+    print(f"collision model ({model.build_time:.2f} s to build):")
+    print(f"  geometries     : {model.n_geometries} ({moving} moved by planned joints; {shapes})")
+    print(f"  meshes         : {'convex hulls' if model.convex else 'triangle meshes'}")
+    print(f"  pairs checked  : {model.n_pairs} of {model.candidate_pairs} on different joints")
+    print(f"  disabled pairs : {source}")
+
+
+def _cmd_srdf(args: argparse.Namespace) -> int:
+    from planner.collision import DEFAULT_SAMPLES, REASONS, disabled_pairs, write_srdf
+
+    robot = _load_robot(args)
+    samples = args.samples or DEFAULT_SAMPLES
+    pairs = disabled_pairs(robot, samples=samples, seed=args.seed)
+    if not pairs:
+        raise UsageError(f"robot {robot.name!r} has no collision geometry; there is nothing to disable")
+    comment = (f"disabled collision pairs of {robot.name} ({robot.urdf_path.name}) computed by sclerp-planner: "
+               f"planner.collision.disabled_pairs, {samples} samples, seed {args.seed}")
+    path = write_srdf(args.out, robot.name, pairs, comment=comment)
+    counts = ", ".join(f"{sum(1 for p in pairs if p.reason == r)} {r}" for r in REASONS)
+    print(f"disabled pairs   : {len(pairs)} ({counts}; {samples} samples, seed {args.seed})")
+    print(f"SRDF written to  : {path}")
     return EXIT_OK
 
 

@@ -861,13 +861,18 @@ class CollisionChecker:
             idx = np.asarray(pairs, dtype=int).reshape(-1)
             if idx.size and (idx.min() < 0 or idx.max() >= P):
                 raise InvalidOptionError(f"pair indices {idx.tolist()} must be in 0..{P - 1}")
-        self._place(q)
         m = idx.size
         dist = np.empty(m)
         pa, pb, nrm = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
         gm, gd = self._gm, self._gd
-        for row, i in enumerate(idx):
-            res = pin.computeDistance(gm, gd, int(i))
+        if pairs is None:  # all pairs: one C++ loop
+            pin.computeDistances(self._model, self._data, gm, gd, self.robot.to_pinocchio(q))
+            self._placed = q.tobytes()
+            results = list(gd.distanceResults)
+        else:
+            self._place(q)
+            results = [pin.computeDistance(gm, gd, int(i)) for i in idx]
+        for row, res in enumerate(results):
             dist[row] = res.min_distance
             pa[row] = res.getNearestPoint1()
             pb[row] = res.getNearestPoint2()

@@ -504,7 +504,10 @@ class Scene:
             try:
                 scene.add(_obstacle_from_dict(item, base))
             except SceneError as err:
-                raise SceneError(f"{where}: {err}") from err
+                message = str(err)
+                if isinstance(label, str) and message.startswith(f"obstacle {label!r}: "):
+                    message = message[len(f"obstacle {label!r}: ") :]  # the prefix names it already
+                raise SceneError(f"{where}: {message}") from err
         return scene
 
     @classmethod
