@@ -393,17 +393,18 @@ def _build_robot(args: argparse.Namespace) -> Any:
     locked: dict[str, float] = {}
     for item in args.lock or []:
         locked.update(item)
+    srdf = {"srdf": args.srdf} if args.srdf else {}
     if _looks_like_urdf(args.robot):
         if not args.tip:
             raise UsageError(f"--tip is required when --robot is a URDF file ({args.robot}){_link_hint(args.robot)}")
         return Robot.from_urdf(
             args.robot, tip=args.tip, base=args.base, joints=args.joints, package_dirs=args.package_dir,
-            locked=locked or None, srdf=args.srdf,
+            locked=locked or None, **srdf,
         )
     if args.package_dir:
         raise UsageError("--package-dir applies to a URDF file only, not to an example robot")
     return Robot.from_example(
-        args.robot, tip=args.tip, base=args.base, joints=args.joints, locked=locked or None, srdf=args.srdf
+        args.robot, tip=args.tip, base=args.base, joints=args.joints, locked=locked or None, **srdf
     )
 
 

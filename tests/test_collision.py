@@ -670,3 +670,61 @@ def test_robot_without_srdf_computes_its_pairs(prismatic):
     disabled = {frozenset(p[:2]) for p in model.disabled}
     assert not any(frozenset(n) in disabled for n in names)
     assert prismatic.collisions(prismatic.neutral()) == []
+
+
+def test_mesh_contact_normals_fall_back_to_a_unit_direction(tmp_path):
+    """Two triangle meshes in contact: coal gives no normal; the checker still returns a unit one."""
+    import trimesh
+
+    robot = Robot.from_example("ur5")
+    model = build_collision_model(robot, convex=False)
+    path = tmp_path / "slab.stl"
+    trimesh.creation.box(extents=(0.3, 0.3, 0.3)).export(path)
+    q = robot.neutral()
+    tip = robot.fk(q)
+    scene = Scene().add_mesh("slab", path, tip)  # around the flange: meshes overlap
+    checker = model.checker(scene, self_collision=False)
+    dist = checker.distances(q)
+    inside = dist.distance <= 1e-9
+    assert inside.any()
+    np.testing.assert_allclose(np.linalg.norm(dist.normal, axis=1), 1.0, atol=1e-9)
+
+
+# ---------------------------------------------------------------------------------------------
+# CLI
+# ---------------------------------------------------------------------------------------------
+def test_cli_info_collisions(capsys):
+    from planner import cli
+
+    assert cli.main(["info", "--robot", "baxter", "--collisions"]) == 0
+    out = capsys.readouterr().out
+    assert "geometries     : 41" in out and "pairs checked  : 371 of 506" in out
+    assert "baxter_manipulation.srdf" in out and "convex hulls" in out
+    urdf = str(Path(__file__).resolve().parents[1] / "urdf" / "prismatic_arm.urdf")
+    assert cli.main(["info", "--robot", urdf, "--tip", "tool", "--collisions"]) == 0
+    assert "no collision check can run" in capsys.readouterr().out
+
+
+def test_cli_srdf_writes_a_file_that_loads(tmp_path, capsys, prismatic_collision_urdf):
+    from planner import cli
+
+    out = tmp_path / "arm.srdf"
+    argv = ["srdf", "--robot", str(prismatic_collision_urdf), "--tip", "tool", "--out", str(out), "--samples", "200"]
+    assert cli.main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "SRDF written to" in printed and out.is_file()
+    robot = Robot.from_urdf(prismatic_collision_urdf, tip="tool", srdf=out)
+    listed = read_srdf(out, [f.name for f in robot.full_model.frames])
+    assert listed == disabled_pairs(robot, samples=200, seed=0)
+    assert robot.collision_model.source == "srdf"
+    gm = pin.buildGeomFromUrdf(robot.full_model, str(robot.urdf_path), pin.GeometryType.COLLISION)
+    gm.addAllCollisionPairs()
+    before = len(gm.collisionPairs)
+    pin.removeCollisionPairs(robot.full_model, gm, str(out))
+    assert len(gm.collisionPairs) < before
+    # bad input: one line, exit 2
+    assert cli.main([*argv[:-1], "0"]) == 2
+    assert capsys.readouterr().err.count("\n") == 1
+    assert cli.main(["info", "--robot", "baxter", "--srdf", str(tmp_path / "none.srdf")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "does not exist" in err
