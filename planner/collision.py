@@ -16,12 +16,16 @@ planned-joint configurations ``q`` (n,) like ``robot.fk`` takes, in the robot's 
 normals, how far each body can move along a joint-space segment, and whether a whole segment
 keeps a margin (conservative advancement, guaranteed between samples).
 
+By default the robot's collision meshes are replaced by their convex hulls
+(:func:`build_collision_model`): conservative, and ~100× cheaper to measure.
+
 Bodies are named by their URDF *link* (a link with several collision elements appears in
 several pairs under the same name) and obstacles by their scene name. Distances are coal's:
-signed for pairs of convex shapes (boxes, spheres, cylinders, capsules: a negative value is
-the penetration depth, from GJK/EPA); a mesh is a triangle surface, so for a pair with a mesh
-the distance is to its triangles (negative, but not the depth, when a shape crosses them) and
-two meshes in contact report 0.
+signed for pairs of convex shapes (boxes, spheres, cylinders, capsules, convex hulls: a
+negative value is the penetration depth, from GJK/EPA); a triangle mesh (a scene's mesh
+obstacle, or the robot's with ``convex=False``) is a surface, so for a pair with one the
+distance is to its triangles (negative, but not the depth, when a shape crosses them; a shape
+wholly inside a closed mesh is not in contact) and two meshes in contact report 0.
 """
 
 from __future__ import annotations
@@ -224,7 +228,10 @@ def _urdf_geometry(robot: Robot) -> pin.GeometryModel:
 
 
 def _convex_hulls(gm: pin.GeometryModel) -> int:
-    """Replace every triangle mesh of ``gm`` by its convex hull (qhull via coal); return how many."""
+    """Replace every triangle mesh of ``gm`` by its convex hull (qhull via coal); return how many.
+
+    A mesh qhull cannot wrap (flat or degenerate) stays a triangle mesh, with a warning.
+    """
     import coal
 
     count = 0
@@ -234,7 +241,8 @@ def _convex_hulls(gm: pin.GeometryModel) -> int:
             try:
                 mesh.buildConvexHull(True, "Qt")
             except (RuntimeError, ValueError) as err:
-                raise CollisionError(f"cannot build the convex hull of collision mesh {g.name!r}: {err}") from err
+                logger.warning("collision mesh %s kept as triangles: no convex hull (%s)", g.name, err)
+                continue
             g.geometry = mesh.convex
             count += 1
     return count
@@ -995,13 +1003,11 @@ class CollisionChecker:
         need = np.flatnonzero(((d0 < margin) | (d0 + d1 - B < 2 * margin)) & ~at_qa)
         if need.size:
             self._place(qa)
-            exact = np.array([self._distance(todo[i]) for i in need]) - DISTANCE_SLACK
+            d0[need] = np.array([self._distance(todo[i]) for i in need]) - DISTANCE_SLACK
             queries += need.size
-            d0[need] = exact
-            bad = need[exact < margin]
-            if bad.size:
-                i = bad[np.argmin(exact[exact < margin])]
-                return fail("violated", todo[i], d0[i], 0.0)
+        if np.any(d0 < margin):  # every d0 below the margin is exact here (cached at q_a, or just computed)
+            i = int(np.argmin(d0))
+            return fail("violated", todo[i], d0[i], 0.0)
         if np.any(d1 < margin):
             i = int(np.argmin(d1))
             return fail("violated", todo[i], d1[i], 1.0)

@@ -728,3 +728,16 @@ def test_cli_srdf_writes_a_file_that_loads(tmp_path, capsys, prismatic_collision
     assert cli.main(["info", "--robot", "baxter", "--srdf", str(tmp_path / "none.srdf")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "does not exist" in err
+
+
+def test_segment_starting_in_collision_fails_at_zero(baxter):
+    """Whether or not q_a's distances are cached, a start inside an obstacle fails at t = 0."""
+    scene = Scene().add_box("crate", [0.12, 0.12, 0.12], baxter.fk(Q_TYPICAL))
+    qb = Q_TYPICAL + 0.05
+    for warm in (False, True):
+        checker = baxter.collision_model.checker(scene)
+        if warm:
+            checker.distances(Q_TYPICAL)
+        check = checker.motion_clearance(Q_TYPICAL, qb)
+        assert not check.clear and check.at == 0.0 and check.reason == "violated"
+        assert check.min_distance == pytest.approx(checker.clearance(Q_TYPICAL)[0], abs=1e-5)
