@@ -1,21 +1,23 @@
 #!/usr/bin/env python3
 """Cost and statistics of the collision model (issue 9): build time, query cost, self-collision.
 
-Three tables, from one run:
+Four tables, from one run:
 
 1. **Build** — per example robot: time to build the collision model from the URDF + SRDF
    (``planner.collision.build_collision_model``, median of ``--repeats`` fresh builds; for a
    robot whose SRDF disables nothing this includes computing the disabled pairs), the number
    of geometries, of candidate pairs (geometries on different joints) and of pairs checked.
-2. **Queries** — per arm, in *typical planning states*: the configurations of default-planner
-   paths for issue 5's random cases (q_start, q_goal uniform inside the limits shrunk by 5 %,
-   goal FK(q_goal)). µs per call (median) of ``fk_jacobian`` (the unit), ``collisions``,
-   ``clearance``, ``distances`` over all pairs and over the pairs within 5 cm, and
-   ``motion_clearance`` (margin 1 cm) called along each path's consecutive configurations in
-   order, as the planner would (a new checker per path), with its mean distance queries per
-   call and the share of calls answered from the cache alone. Each cost's ratio to one
-   ``fk_jacobian`` is measured in the same run. Baxter is also measured with a tabletop scene.
-3. **Self-collision** — per arm, ``--samples`` uniform configurations inside the limits shrunk
+2. **One configuration** — per arm, in *typical planning states*: the configurations of
+   default-planner paths for issue 5's random cases (q_start, q_goal uniform inside the limits
+   shrunk by 5 %, goal FK(q_goal)). µs per call (median) of ``fk_jacobian`` (the unit),
+   ``collisions``, ``clearance``, ``distances`` over all pairs and over the pairs within 5 cm
+   (every checked pair involves the planned arm: pairs of fixed bodies are not checked).
+   Baxter is also measured with a tabletop scene.
+3. **motion_clearance** (margin 1 cm) called along each of those paths' consecutive
+   configurations in order, as the planner would (a new checker per path): µs per call, mean
+   distance queries per call, the share of calls answered from the cache alone. Each cost's
+   ratio to one ``fk_jacobian`` is measured in the same run.
+4. **Self-collision** — per arm, ``--samples`` uniform configurations inside the limits shrunk
    by 5 %: the share in self-collision (SRDF pairs removed), the most frequent pairs, and
    percentiles of the smallest self-distance of the collision-free ones.
 
@@ -123,7 +125,7 @@ def query_rows(robot: Robot, paths: list[np.ndarray], scene: Scene | None, label
     out["distances_near"] = median_us(near, configs)
     out["near_pairs"] = float(np.median(near_counts))
     # motion_clearance along each path, in order, a fresh checker per path
-    times, queries, free, unclear = [], [], 0, 0
+    times, queries, clear = [], [], []
     for path in paths:
         checker = model.checker(scene)
         for qa, qb in zip(path[:-1], path[1:]):
@@ -131,14 +133,15 @@ def query_rows(robot: Robot, paths: list[np.ndarray], scene: Scene | None, label
             check = checker.motion_clearance(qa, qb, MARGIN)
             times.append(time.perf_counter() - t)
             queries.append(check.queries)
-            free += check.queries == 0
-            unclear += not check.clear
-    out["motion_median"] = 1e6 * float(np.median(times))
-    out["motion_mean"] = 1e6 * float(np.mean(times))
-    out["motion_queries"] = float(np.mean(queries))
-    out["motion_cache_only"] = free / len(times)
-    out["motion_not_clear"] = unclear / len(times)
+            clear.append(check.clear)
+    times, queries, clear = 1e6 * np.array(times), np.array(queries), np.array(clear)
     out["motion_calls"] = len(times)
+    out["motion_median"] = float(np.median(times))
+    out["motion_clear_median"] = float(np.median(times[clear])) if clear.any() else np.nan
+    out["motion_mean"] = float(np.mean(times))
+    out["motion_queries"] = float(np.mean(queries))
+    out["motion_cache_only"] = float(np.mean(queries == 0))
+    out["motion_not_clear"] = float(np.mean(~clear))
     return out
 
 
@@ -166,47 +169,63 @@ def self_collision_stats(robot: Robot, samples: int, seed: int) -> dict[str, obj
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], allow_abbrev=False)
-    parser.add_argument("--cases", type=int, default=20, help="planner cases per arm for the query costs (20)")
-    parser.add_argument("--samples", type=int, default=2000, help="configurations per arm for self-collision (2000)")
-    parser.add_argument("--repeats", type=int, default=3, help="fresh builds per robot (3)")
+    parser.add_argument("--cases", type=int, help="planner cases per arm for the query costs (20; --quick 3)")
+    parser.add_argument("--samples", type=int, help="configurations per arm for self-collision (2000; --quick 200)")
+    parser.add_argument("--repeats", type=int, help="fresh builds per robot (3; --quick 1)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true", help="a smoke run: 3 cases, 200 samples, 1 build")
+    parser.add_argument("--build-robots", default=",".join(BUILD_ROBOTS), help="robots of the build table")
+    parser.add_argument("--query-robots", default=",".join(QUERY_ROBOTS), help="arms of the query tables")
     args = parser.parse_args(argv)
-    if args.quick:
-        args.cases, args.samples, args.repeats = 3, 200, 1
+    for key, full, quick in (("cases", 20, 3), ("samples", 2000, 200), ("repeats", 3, 1)):
+        if getattr(args, key) is None:
+            setattr(args, key, quick if args.quick else full)
     print(f"# {platform.machine()} {platform.python_version()} pinocchio {pin.__version__}; timings are noisy")
 
     print("\n## Build (ms: median of fresh builds)\n")
     print(f"{'robot':8} {'geoms':>5} {'cand.':>6} {'pairs':>6} {'source':>9} {'srdf':>26} {'ms':>8}")
-    for name, g, c, p, source, srdf, ms in build_table(BUILD_ROBOTS, args.repeats):
+    for name, g, c, p, source, srdf, ms in build_table(args.build_robots.split(","), args.repeats):
         print(f"{name:8} {g:5d} {c:6d} {p:6d} {source:>9} {srdf:>26} {ms:8.1f}")
 
-    print(f"\n## Queries in planning states (µs, median; ratio = / fk_jacobian; motion margin {MARGIN} m)\n")
-    header = (
-        f"{'arm':16} {'pairs':>5} {'FK+J':>6} {'collide':>8} {'x':>5} {'clear':>8} {'x':>5} {'dist all':>9} "
-        f"{'x':>5} {'near':>4} {'dist near':>9} {'x':>5} {'motion':>7} {'x':>5} {'mean':>7} {'queries':>7} "
-        f"{'cache%':>6} {'notclr%':>7}"
-    )
-    print(header)
-    print("-" * len(header))
-    for name in QUERY_ROBOTS:
+    rows = []
+    for name in args.query_robots.split(","):
         robot = Robot.from_example(name)
         paths = planning_paths(robot, args.cases, args.seed)
         variants = [(None, name)] + ([(tabletop(), "baxter+tabletop")] if name == "baxter" else [])
-        for scene, label in variants:
-            r = query_rows(robot, paths, scene, label)
-            f = r["fk_jacobian"]
-            print(
-                f"{label:16} {r['pairs']:5d} {f:6.1f} {r['collisions']:8.1f} {r['collisions'] / f:5.1f} "
-                f"{r['clearance']:8.1f} {r['clearance'] / f:5.1f} {r['distances_all']:9.1f} "
-                f"{r['distances_all'] / f:5.1f} {r['near_pairs']:4.0f} {r['distances_near']:9.1f} "
-                f"{r['distances_near'] / f:5.1f} {r['motion_median']:7.1f} {r['motion_median'] / f:5.1f} "
-                f"{r['motion_mean']:7.1f} {r['motion_queries']:7.1f} {100 * r['motion_cache_only']:6.1f} "
-                f"{100 * r['motion_not_clear']:7.1f}"
-            )
-    print("  (near: median number of pairs within 5 cm; motion: median and mean µs per motion_clearance call;")
-    print("   queries: mean distance computations per call; cache%: calls answered without any; notclr%: calls")
-    print("   not certified clear at the margin)")
+        rows += [query_rows(robot, paths, scene, label) for scene, label in variants]
+
+    print("\n## One configuration (µs, median over planning states; x = ratio to one fk_jacobian)\n")
+    columns = [
+        ("collisions", "collisions"),
+        ("clearance", "clearance"),
+        ("distances_all", "distances all"),
+        ("distances_near", "distances <5cm"),
+    ]
+    print(
+        f"{'arm':16} {'pairs':>5} {'FK+J':>6}"
+        + "".join(f" {title:>14} {'x':>5}" for _, title in columns)
+        + f" {'pairs <5cm':>10}"
+    )
+    for r in rows:
+        f = r["fk_jacobian"]
+        cells = "".join(f" {r[key]:14.1f} {r[key] / f:5.1f}" for key, _ in columns)
+        print(f"{r['label']:16} {r['pairs']:5d} {f:6.1f}{cells} {r['near_pairs']:10.0f}")
+
+    print(f"\n## motion_clearance along planner paths, in order (margin {MARGIN} m; µs; x = / fk_jacobian)\n")
+    print(
+        f"{'arm':16} {'calls':>6} {'median':>8} {'x':>5} {'clear calls':>11} {'x':>5} {'mean':>8} "
+        f"{'queries':>7} {'cache only':>10} {'not clear':>9}"
+    )
+    for r in rows:
+        f = r["fk_jacobian"]
+        print(
+            f"{r['label']:16} {r['motion_calls']:6d} {r['motion_median']:8.1f} {r['motion_median'] / f:5.1f} "
+            f"{r['motion_clear_median']:11.1f} {r['motion_clear_median'] / f:5.1f} {r['motion_mean']:8.1f} "
+            f"{r['motion_queries']:7.1f} {100 * r['motion_cache_only']:9.1f}% {100 * r['motion_not_clear']:8.1f}%"
+        )
+    print("  (clear calls: median of the calls certified clear; queries: mean coal distance computations per call;")
+    print("   cache only: calls answered from cached distances alone; not clear: calls whose segment comes")
+    print("   closer than the margin — the planner does not avoid collisions yet, so some of its steps do)")
 
     print(f"\n## Self-collision of uniform configurations (limits shrunk 5 %, {args.samples} samples)\n")
     print(
@@ -214,7 +233,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"{'<1cm':>5} {'<2cm':>5} {'<5cm':>5}"
     )
     tops = []
-    for name in QUERY_ROBOTS:
+    for name in args.query_robots.split(","):
         s = self_collision_stats(Robot.from_example(name), args.samples, args.seed)
         pct = " ".join(f"{1e3 * v:7.1f}" for v in s["percentiles"])
         below = " ".join(f"{100 * v:4.1f}%" for v in s["below"])

@@ -741,3 +741,17 @@ def test_segment_starting_in_collision_fails_at_zero(baxter):
         check = checker.motion_clearance(Q_TYPICAL, qb)
         assert not check.clear and check.at == 0.0 and check.reason == "violated"
         assert check.min_distance == pytest.approx(checker.clearance(Q_TYPICAL)[0], abs=1e-5)
+
+
+def test_collision_benchmark_smoke_run():
+    import subprocess
+    import sys
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "collision_benchmark.py"
+    argv = [sys.executable, str(script), "--quick", "--build-robots", "ur5", "--query-robots", "ur5", "--samples", "50"]
+    proc = subprocess.run(argv, capture_output=True, text=True, timeout=600, check=False)
+    assert proc.returncode == 0, proc.stderr
+    for title in ("## Build", "## One configuration", "## motion_clearance", "## Self-collision"):
+        assert title in proc.stdout
+    row = next(line for line in proc.stdout.splitlines() if line.startswith("ur5 ") and "srdf" in line)
+    assert row.split()[1:4] == ["8", "27", "17"]  # geometries, candidate pairs, pairs after the SRDF
