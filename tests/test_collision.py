@@ -299,6 +299,21 @@ def _find(baxter: Robot, want, seed: int = 3, tries: int = 4000) -> np.ndarray:
     raise AssertionError("no configuration found")
 
 
+def _link_hits(robot: Robot, q: np.ndarray, link_a: str, link_b: str) -> bool:
+    """Whether any URDF collision shape of link_a collides with one of link_b at q (coal, yourdfpy FK)."""
+    poses = link_poses(robot, q)
+    shapes = urdf_shapes(robot)
+    return any(
+        coal.collide(
+            sa, coal_pose(poses[a] @ oa), sb, coal_pose(poses[b] @ ob), coal.CollisionRequest(), coal.CollisionResult()
+        )
+        for a, _, sa, oa, _ in shapes
+        if a == link_a
+        for b, _, sb, ob, _ in shapes
+        if b == link_b
+    )
+
+
 def test_touching_its_own_torso():
     """With the exact meshes (convex=False), the checker's torso contacts are coal's on the URDF mesh."""
     baxter = Robot.from_example("baxter")
@@ -306,37 +321,10 @@ def test_touching_its_own_torso():
     q = _find(baxter, lambda q: any("torso" in p for p in baxter.collisions(q)))
     pair = next(p for p in baxter.collisions(q) if "torso" in p)
     other = pair[1] if pair[0] == "torso" else pair[0]
-    poses = link_poses(baxter, q)
-    shapes = {(name, i): (s, o) for name, i, s, o, _ in urdf_shapes(baxter)}
-    torso, torso_origin = shapes[("torso", 0)]
-    hit = any(
-        coal.collide(
-            s,
-            coal_pose(poses[other] @ o),
-            torso,
-            coal_pose(poses["torso"] @ torso_origin),
-            coal.CollisionRequest(),
-            coal.CollisionResult(),
-        )
-        for (name, _), (s, o) in shapes.items()
-        if name == other
-    )
-    assert hit, pair
+    assert _link_hits(baxter, q, other, "torso"), pair
     # A configuration where the checker sees no collision: coal agrees for that link pair.
     free = _find(baxter, lambda q: baxter.collisions(q) == [], seed=4)
-    poses = link_poses(baxter, free)
-    assert not any(
-        coal.collide(
-            s,
-            coal_pose(poses[other] @ o),
-            torso,
-            coal_pose(poses["torso"] @ torso_origin),
-            coal.CollisionRequest(),
-            coal.CollisionResult(),
-        )
-        for (name, _), (s, o) in shapes.items()
-        if name == other
-    )
+    assert not _link_hits(baxter, free, other, "torso")
     assert baxter.clearance(free)[0] > 0
 
 
@@ -599,39 +587,22 @@ def panda_pairs() -> tuple[Robot, list[DisabledPair]]:
 def test_disabled_pairs_include_the_adjacent_links(panda_pairs):
     robot, pairs = panda_pairs
     urdf = _urdf(robot)
-    with_geometry = {link.name for link in urdf.robot.links if link.collisions}
-    parent = {j.child: j.parent for j in urdf.robot.joints}
-    adjacent = set()
-    for link in with_geometry:
-        up = parent.get(link)
-        while up is not None and up not in with_geometry:
-            up = parent.get(up)
-        if up is not None:
-            adjacent.add(frozenset((link, up)))
     got = {frozenset((a, b)): reason for a, b, reason in pairs}
-    assert adjacent and all(got.get(pair) == "Adjacent" for pair in adjacent)
-    assert frozenset(("panda_link0", "panda_link1")) in adjacent
-    assert {reason for _, _, reason in pairs} <= {"Adjacent", "Default", "Always", "Never"}
     assert len(got) == len(pairs)  # each pair once
+    assert {reason for _, _, reason in pairs} <= {"Adjacent", "Default", "Always", "Never"}
+    # every URDF joint between two links with collision geometry makes them adjacent
+    with_geometry = {link.name for link in urdf.robot.links if link.collisions}
+    direct = [frozenset((j.parent, j.child)) for j in urdf.robot.joints if {j.parent, j.child} <= with_geometry]
+    assert direct and all(got.get(pair) == "Adjacent" for pair in direct)
+    # panda_link8 has no geometry and joins panda_link7 to panda_hand: those two are adjacent through it
+    joint_of = {j.child: j for j in urdf.robot.joints}
+    assert "panda_link8" not in with_geometry and joint_of["panda_link8"].parent == "panda_link7"
+    assert joint_of["panda_hand"].parent == "panda_link8"
+    assert got.get(frozenset(("panda_link7", "panda_hand"))) == "Adjacent"
     # Default pairs really collide at the neutral configuration (coal on the URDF's shapes).
-    poses = link_poses(robot, np.zeros(robot.n))
-    shapes = urdf_shapes(robot)
     for a, b, reason in pairs:
         if reason == "Default":
-            assert any(
-                coal.collide(
-                    sa,
-                    coal_pose(poses[a] @ oa),
-                    sb,
-                    coal_pose(poses[b] @ ob),
-                    coal.CollisionRequest(),
-                    coal.CollisionResult(),
-                )
-                for la, _, sa, oa, _ in shapes
-                if la == a
-                for lb, _, sb, ob, _ in shapes
-                if lb == b
-            ), (a, b)
+            assert _link_hits(robot, robot.neutral(), a, b), (a, b)  # zeros clipped into the limits
 
 
 def test_disabled_pairs_are_reproducible_and_validated(panda_pairs):
