@@ -835,9 +835,11 @@ class CollisionChecker:
             for request in self._gd.collisionRequests:
                 request.security_margin = margin
             self._security_margin = margin
-        pin.computeCollisions(self._model, self._data, self._gm, self._gd, self.robot.to_pinocchio(q), False)
+        hit = pin.computeCollisions(self._model, self._data, self._gm, self._gd, self.robot.to_pinocchio(q), False)
         self._placed = q.tobytes()
         out: list[tuple[str, str]] = []
+        if not hit:
+            return out
         for i, result in enumerate(self._gd.collisionResults):
             if result.isCollision() and self.pair_names[i] not in out:
                 out.append(self.pair_names[i])

@@ -232,6 +232,10 @@ class Robot(JointSpace):
         lower, upper: joint limits, shape (n,), rad or m (±inf for continuous joints).
         locked: the value each locked joint is held at (rad or m), by name.
         model: the reduced Pinocchio model (planned joints only); ``data`` its workspace.
+        base_pose: (4, 4) pose of the base link in Pinocchio's world (the URDF root).
+        srdf_path: the SRDF whose disabled collision pairs the collision model skips, or None.
+        collision_model: the collision geometry (``planner.collision``), built on first use;
+            ``collisions(q, scene)`` and ``clearance(q, scene)`` query it.
     """
 
     def __init__(
@@ -490,7 +494,7 @@ class Robot(JointSpace):
         Built by ``planner.collision.build_collision_model(robot)`` (meshes as convex hulls);
         assign another one (e.g. ``build_collision_model(robot, convex=False)``) to replace it.
         """
-        if self._collision is None:
+        if getattr(self, "_collision", None) is None:
             from planner.collision import build_collision_model
 
             self._collision = build_collision_model(self)
