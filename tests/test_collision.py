@@ -726,3 +726,30 @@ def test_collision_benchmark_smoke_run():
         assert title in proc.stdout
     row = next(line for line in proc.stdout.splitlines() if line.startswith("ur5 ") and "srdf" in line)
     assert row.split()[1:4] == ["8", "27", "17"]  # geometries, candidate pairs, pairs after the SRDF
+
+
+def test_chained_calls_agree_with_dense_sampling(baxter):
+    """A random walk checked step by step (each call starting where the last ended, as the planner
+    calls it): every step certified clear is clear at 41 samples along it; every step with a sample
+    below the margin is reported not clear."""
+    tip = baxter.fk(Q_TYPICAL)[:3, 3]
+    scene = Scene().add_sphere("ball", 0.05, tip + [0.0, 0.0, -0.12])  # just below the gripper
+    scene.add_box("wall", [0.02, 0.6, 0.6], [tip[0] + 0.15, tip[1], tip[2], 1, 0, 0, 0])
+    checker = baxter.collision_model.checker(scene)
+    rng = np.random.default_rng(21)
+    margin = 0.02
+    q = Q_TYPICAL.copy()
+    outcomes = {True: 0, False: 0}
+    for _ in range(150):
+        step = rng.uniform(-1, 1, baxter.n) + 2.0 * (Q_TYPICAL - q)  # a walk that stays near the start
+        step *= rng.uniform(0.02, 0.1) / np.abs(step).max()
+        qb = np.clip(q + step, baxter.lower, baxter.upper)
+        check = checker.motion_clearance(q, qb, margin=margin)
+        dense = min(checker.clearance(q + t * (qb - q))[0] for t in np.linspace(0, 1, 41))
+        if check.clear:
+            assert dense >= margin - 1e-6 and check.min_distance <= dense + 1e-9
+        if dense < margin:
+            assert not check.clear
+        outcomes[check.clear] += 1
+        q = qb
+    assert outcomes[True] > 20 and outcomes[False] > 5, outcomes
