@@ -288,13 +288,6 @@ class _ChainBounds:
     from the axis itself is used: ‖c − (c·a)a‖ + ρ. Integrating over the straight segment gives
     ‖x(q_b) − x(q_a)‖ ≤ Σ_j r_j |q_b,j − q_a,j| for every point of the path.
     The radii hold in every configuration, so the bound holds between any two configurations.
-
-    :meth:`segment_motion` gives a tighter bound for one short segment, from the poses at its
-    ends: the second derivatives of a point along a straight joint-space line are bounded by
-    the same radii, ‖∂²x/∂q_i∂q_j‖ ≤ r_max(i,j) (for revolute joints ω_i × (ω_j × (x − p_j)),
-    Jacobi identity), so ‖ẍ‖ ≤ A = Σ_ij r_max(i,j) |Δq_i||Δq_j|, and a point's distance from
-    its start is at most t‖x(1) − x(0)‖ + A t(1 − t)/2 ≤ chord + A/8 (linear interpolation
-    error), where the chord of any point of the bounding sphere is ≤ ‖Δc‖ + ρ‖R₁ − R₀‖.
     """
 
     def __init__(self, model: pin.Model, geometries: Sequence[pin.GeometryObject]) -> None:
@@ -322,8 +315,6 @@ class _ChainBounds:
         self.joint = np.array([g.parentJoint for g in geometries], dtype=int)
         self.reach = np.zeros(G)  # ‖c‖ + ρ in the joint frame
         self.own_radius = np.zeros(G)  # distance from the own (revolute) axis
-        self.centre = np.zeros((G, 3))  # bounding-sphere centre c in the joint frame
-        self.sphere_radius = np.zeros(G)  # ρ
         for gi, g in enumerate(geometries):
             k = self.joint[gi]
             if k == 0:
@@ -331,7 +322,6 @@ class _ChainBounds:
             centre, radius = _bounding_sphere(g.geometry)
             c = g.placement.act(centre)
             a = axes[k - 1]
-            self.centre[gi], self.sphere_radius[gi] = c, radius
             self.reach[gi] = np.linalg.norm(c) + radius
             self.own_radius[gi] = np.linalg.norm(c - np.dot(c, a) * a) + radius
         self.n = n
@@ -351,36 +341,6 @@ class _ChainBounds:
             r[self.prismatic[:k]] = 1.0
             R[gi, :k] = r
         return R
-
-    def segment_motion(
-        self,
-        frames_a: tuple[np.ndarray, np.ndarray],
-        frames_b: tuple[np.ndarray, np.ndarray],
-        step: np.ndarray,
-        radii: np.ndarray,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Chord and curvature bounds (G,) [m] of each geometry on one straight segment.
-
-        Args:
-            frames_a: joint rotations (n+1, 3, 3) and origins (n+1, 3) at the start (world).
-            frames_b: the same at the end.
-            step: |q_b − q_a| (n,).
-            radii: static radii (G, n) valid on the segment.
-
-        Returns:
-            ``(chord, bend)``: every point of geometry g ends within chord_g of where it started,
-            and stays within chord_g + bend_g / 8 of it on the way.
-        """
-        (Ra, pa), (Rb, pb) = frames_a, frames_b
-        k = self.joint
-        centre_a = np.einsum("gij,gj->gi", Ra[k], self.centre) + pa[k]
-        centre_b = np.einsum("gij,gj->gi", Rb[k], self.centre) + pb[k]
-        trace = np.einsum("jik,jik->j", Ra, Rb)  # trace(R_aᵀ R_b) per joint
-        turn = np.sqrt(np.maximum(3.0 - trace, 0.0))  # ‖R_b − R_a‖ = 2 sin(θ/2)
-        chord = np.linalg.norm(centre_b - centre_a, axis=1) + self.sphere_radius * turn[k]
-        before = np.cumsum(step) - step  # Σ_{i<j} |Δq_i|
-        bend = radii @ (step * (2.0 * before + step))  # Σ_ij r_max(i,j) |Δq_i||Δq_j|
-        return chord, bend
 
     def matrix(self, *configurations: np.ndarray) -> np.ndarray:
         """Static radii (G, n) valid between any of ``configurations`` ((n,) or (m, n) arrays)."""
@@ -811,10 +771,6 @@ class CollisionChecker:
         self._anchor_d = np.full(P, -np.inf)  # unknown: certifies nothing
         self._security_margin = 0.0
         self._placed: bytes | None = None
-        self._kinematics = robot.model.createData()
-        self._frames: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
-        self._last_q: np.ndarray | None = None  # q_b of the last motion_clearance call
-        self._last_lower = np.full(P, -np.inf)  # lower bounds on each pair's distance there
         baseMo = oMbase.inverse()
         self._base_rot = baseMo.rotation.copy()
         self._base_pos = baseMo.translation.copy()
@@ -860,30 +816,6 @@ class CollisionChecker:
             pin.forwardKinematics(self._model, self._data, self.robot.to_pinocchio(q))
             pin.updateGeometryPlacements(self._model, self._data, self._gm, self._gd)
             self._placed = key
-
-    def _joint_frames(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """World rotations (n+1, 3, 3) and origins (n+1, 3) of the joints at q (the last two cached)."""
-        key = q.tobytes()
-        frames = self._frames.get(key)
-        if frames is None:
-            pin.forwardKinematics(self._model, self._kinematics, self.robot.to_pinocchio(q))
-            M = np.array([m.homogeneous for m in self._kinematics.oMi])
-            frames = (M[:, :3, :3], M[:, :3, 3])
-            if len(self._frames) >= 2:
-                self._frames.pop(next(iter(self._frames)))
-            self._frames[key] = frames
-        return frames
-
-    def _segment_motion(self, qa: np.ndarray, qb: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per-pair chord and curvature bounds (P,) on q_a → q_b (see ``_ChainBounds.segment_motion``)."""
-        chord_g, bend_g = self._bounds.segment_motion(
-            self._joint_frames(qa), self._joint_frames(qb), np.abs(qb - qa), radii
-        )
-        G = self._gm.ngeoms
-        chord, bend = np.zeros(G), np.zeros(G)
-        chord[: chord_g.size], bend[: bend_g.size] = chord_g, bend_g
-        a, b = self._pairs[:, 0], self._pairs[:, 1]
-        return chord[a] + chord[b], bend[a] + bend[b]
 
     def _distance(self, index: int) -> float:
         return pin.computeDistance(self._gm, self._gd, int(index)).min_distance
@@ -981,17 +913,13 @@ class CollisionChecker:
     def displacement_bounds(self, q_a: Any, q_b: Any) -> np.ndarray:
         """(G,) upper bounds [m] on how far any point of each geometry moves along q_a → q_b.
 
-        The smaller of Σ_j r_j |q_b,j − q_a,j| (Schwarzer, Saha & Latombe 2005) and the chord
-        + curvature bound from the poses at both ends (see ``_ChainBounds``); 0 for fixed
-        bodies and obstacles. Geometries in ``geometry_names`` order.
+        Σ_j r_j |q_b,j − q_a,j| (Schwarzer, Saha & Latombe 2005; see ``_ChainBounds``); 0 for
+        fixed bodies and obstacles. Geometries in ``geometry_names`` order.
         """
         qa, qb = self.robot._q(q_a), self.robot._q(q_b)
         radii = self._bounds.matrix(qa, qb)
-        chord, bend = self._bounds.segment_motion(
-            self._joint_frames(qa), self._joint_frames(qb), np.abs(qb - qa), radii
-        )
         out = np.zeros(self._gm.ngeoms)
-        out[: radii.shape[0]] = np.minimum(radii @ np.abs(qb - qa), chord + bend / 8.0)
+        out[: radii.shape[0]] = radii @ np.abs(qb - qa)
         return out
 
     def _weights_for(self, *configurations: np.ndarray) -> np.ndarray:
@@ -1010,17 +938,14 @@ class CollisionChecker:
     ) -> MotionCheck:
         """Certify that the straight joint-space segment q_a → q_b keeps every active pair ≥ ``margin``.
 
-        Conservative advancement (Schwarzer, Saha & Latombe 2005). Each pair's distance at q_a
-        is bounded below without computing it where possible: from its distance cached at any
-        earlier configuration (minus the static motion bound Σ_j w_j |Δq_j| between the two,
-        valid between any two configurations), or, when this call starts where the last one
-        ended, from the bound carried along the path so far. Over the segment the distance
-        drops by at most the pair's motion bound D_p (the smaller of the static bound and the
-        chord + curvature bound from the poses at both ends). Pairs not certified that way
-        are computed at q_b (and at q_a if needed) and tried with both ends, then bisected
-        where that is not enough, with the static bound, until an interval's bound falls below
-        ``resolution`` (then: not clear, ``reason="unresolved"``) or ``max_queries`` distance
-        computations are spent (``reason="budget"``).
+        Conservative advancement (Schwarzer, Saha & Latombe 2005): a pair's distance changes
+        by at most B_p = Σ_j (r_aj + r_bj) |Δq_j| over the segment (the two bodies' displacement
+        bounds), so from distances d₀ at t₀ and d₁ at t₁ it stays ≥ (d₀ + d₁ − B_p (t₁ − t₀))/2
+        in between. A pair is first tried against its cached distance (from an earlier call, at
+        another configuration: the bound holds between any two configurations); only pairs
+        not certified that way are computed at the ends, then bisected where the bound is not
+        enough, until the interval's B_p (t₁ − t₀) falls below ``resolution`` (then: not
+        clear, ``reason="unresolved"``) or ``max_queries`` distance computations are spent.
 
         Args:
             q_a: the segment's start (n,).
@@ -1036,24 +961,18 @@ class CollisionChecker:
         margin = _margin(margin)
         if not (math.isfinite(resolution) and resolution > 0):
             raise InvalidOptionError(f"resolution {resolution!r} must be a positive distance (m)")
-        if self.n_pairs == 0:
+        P = self.n_pairs
+        if P == 0:
             return MotionCheck(True, math.inf, ("", ""), -1, None, 0, "clear")
         A, D = self._anchor_q, self._anchor_d
         W = self._weights_for(qa, qb, A)
-        step = np.abs(qb - qa)
-        at_a = D - np.einsum("pn,pn->p", W, np.abs(qa - A))  # lower bounds at q_a from the cache
-        if self._last_q is not None and np.array_equal(qa, self._last_q):
-            at_a = np.maximum(at_a, self._last_lower)
-        lipschitz = W @ step
-        chord, bend = self._segment_motion(qa, qb, self._bounds.matrix(qa, qb))
-        over = np.minimum(chord + bend / 8.0, lipschitz)  # how far each distance can drop on the segment
-        lower = at_a - over
-        self._last_q, self._last_lower = qb, at_a - np.minimum(chord, lipschitz)  # bounds at q_b
+        span = np.maximum(np.abs(qa - A), np.abs(qb - A))
+        lower = D - np.einsum("pn,pn->p", W, span)  # certified over the whole segment, from the cache
         todo = np.flatnonzero(lower < margin)
         if todo.size == 0:
             k = int(np.argmin(lower))
             return MotionCheck(True, float(lower[k]), self.pair_names[k], k, None, 0, "clear")
-        return self._advance(qa, qb, margin, resolution, max_queries, at_a, lower, todo, lipschitz, chord, bend)
+        return self._advance(qa, qb, margin, resolution, max_queries, W, lower, todo)
 
     def _advance(
         self,
@@ -1062,34 +981,28 @@ class CollisionChecker:
         margin: float,
         resolution: float,
         max_queries: int,
-        at_a: np.ndarray,
+        W: np.ndarray,
         lower: np.ndarray,
         todo: np.ndarray,
-        lipschitz: np.ndarray,
-        chord: np.ndarray,
-        bend: np.ndarray,
     ) -> MotionCheck:
-        """Distances for the pairs ``todo`` the bounds did not certify, then bisection."""
+        """Conservative advancement for the pairs ``todo`` the cache did not certify."""
+        dq = qb - qa
         A, D = self._anchor_q, self._anchor_d
+        Wt = W[todo]
+        B = Wt @ np.abs(dq)  # motion bound of each pair over the whole segment
+        # Lower bound at q_a from the cache (exact when cached at q_a), then the true distance at q_b.
+        d0 = D[todo] - np.einsum("pn,pn->p", Wt, np.abs(qa - A[todo]))
         queries = 0
 
         def fail(kind: str, p: int, distance: float, at: float) -> MotionCheck:
             return MotionCheck(False, float(distance), self.pair_names[p], int(p), float(at), queries, kind)
 
-        def both_ends(d0: np.ndarray, d1: np.ndarray) -> np.ndarray:
-            """Lower bound over the segment from both ends: the better of the two motion bounds."""
-            linear = 0.5 * (d0 + d1 - lipschitz[todo])
-            curved = 0.5 * (d0 + d1 - chord[todo]) - bend[todo] / 8.0
-            return np.minimum(np.minimum(d0, d1), np.maximum(linear, curved))
-
-        d0 = at_a[todo].copy()
-        exact = np.all(A[todo] == qa, axis=1) & np.isfinite(D[todo])
+        at_qa = np.all(A[todo] == qa, axis=1) & np.isfinite(D[todo])
         self._place(qb)
         d1 = np.array([self._distance(p) for p in todo]) - DISTANCE_SLACK
         queries += todo.size
         A[todo], D[todo] = qb, d1
-        self._last_lower[todo] = d1
-        need = np.flatnonzero(((d0 < margin) | (both_ends(d0, d1) < margin)) & ~exact)
+        need = np.flatnonzero(((d0 < margin) | (d0 + d1 - B < 2 * margin)) & ~at_qa)
         if need.size:
             self._place(qa)
             d0[need] = np.array([self._distance(todo[i]) for i in need]) - DISTANCE_SLACK
@@ -1101,22 +1014,20 @@ class CollisionChecker:
             i = int(np.argmin(d1))
             return fail("violated", todo[i], d1[i], 1.0)
         best = lower.copy()
-        certified = both_ends(d0, d1)
+        certified = np.minimum(np.minimum(d0, d1), 0.5 * (d0 + d1 - B))
         best[todo] = np.where(certified >= margin, certified, np.inf)
-        # Bisection with the static bound: intervals (pair row, t0, t1, d0, d1).
-        B = lipschitz[todo]
-        dq = qb - qa
+        # Intervals still to certify: (pair row, t0, t1, d0, d1).
         intervals = [(i, 0.0, 1.0, d0[i], d1[i]) for i in np.flatnonzero(certified < margin)]
         while intervals:
             split: dict[float, list[tuple[int, float, float, float, float]]] = {}
             for i, t0, t1, e0, e1 in intervals:
                 bound = B[i] * (t1 - t0)
-                value = min(e0, e1, 0.5 * (e0 + e1 - bound))
-                if value >= margin:
-                    best[todo[i]] = min(best[todo[i]], value)
+                certified = min(e0, e1, 0.5 * (e0 + e1 - bound))
+                if certified >= margin:
+                    best[todo[i]] = min(best[todo[i]], certified)
                     continue
                 if bound <= resolution:
-                    return fail("unresolved", todo[i], value, 0.5 * (t0 + t1))
+                    return fail("unresolved", todo[i], certified, 0.5 * (t0 + t1))
                 split.setdefault(0.5 * (t0 + t1), []).append((i, t0, t1, e0, e1))
             if queries + sum(len(v) for v in split.values()) > max_queries and split:
                 t, items = min(split.items())
