@@ -325,6 +325,7 @@ class _ChainBounds:
             self.reach[gi] = np.linalg.norm(c) + radius
             self.own_radius[gi] = np.linalg.norm(c - np.dot(c, a) * a) + radius
         self.n = n
+        self.has_prismatic = bool(self.prismatic.any())
         self._radii = self.radii(self.limit_extent)
 
     def radii(self, extent: np.ndarray) -> np.ndarray:
@@ -344,7 +345,7 @@ class _ChainBounds:
 
     def matrix(self, *configurations: np.ndarray) -> np.ndarray:
         """Static radii (G, n) valid between any of ``configurations`` ((n,) or (m, n) arrays)."""
-        if self.prismatic.any():
+        if self.has_prismatic:
             reach = np.max([np.abs(np.atleast_2d(c)[:, self.prismatic]).max(axis=0) for c in configurations], axis=0)
             if np.any(reach > self.limit_extent[self.prismatic]):
                 extent = self.limit_extent.copy()
@@ -820,6 +821,11 @@ class CollisionChecker:
     def _distance(self, index: int) -> float:
         return pin.computeDistance(self._gm, self._gd, int(index)).min_distance
 
+    def _distances(self, indices: np.ndarray) -> np.ndarray:
+        """Coal distances [m] of the pairs ``indices`` at the placed configuration."""
+        compute, gm, gd = pin.computeDistance, self._gm, self._gd
+        return np.array([compute(gm, gd, i).min_distance for i in indices.tolist()])
+
     # ---------------------------------------------------------------- single configurations
     def collisions(self, q: Any, margin: float = 0.0) -> list[tuple[str, str]]:
         """Pairs closer than ``margin`` [m] at ``q`` (in contact or penetrating when 0); empty when free.
@@ -999,13 +1005,13 @@ class CollisionChecker:
 
         at_qa = np.all(A[todo] == qa, axis=1) & np.isfinite(D[todo])
         self._place(qb)
-        d1 = np.array([self._distance(p) for p in todo]) - DISTANCE_SLACK
+        d1 = self._distances(todo) - DISTANCE_SLACK
         queries += todo.size
         A[todo], D[todo] = qb, d1
         need = np.flatnonzero(((d0 < margin) | (d0 + d1 - B < 2 * margin)) & ~at_qa)
         if need.size:
             self._place(qa)
-            d0[need] = np.array([self._distance(todo[i]) for i in need]) - DISTANCE_SLACK
+            d0[need] = self._distances(todo[need]) - DISTANCE_SLACK
             queries += need.size
         if np.any(d0 < margin):  # every d0 below the margin is exact here (cached at q_a, or just computed)
             i = int(np.argmin(d0))
