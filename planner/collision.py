@@ -878,8 +878,6 @@ class CollisionChecker:
             if idx.size and (idx.min() < 0 or idx.max() >= P):
                 raise InvalidOptionError(f"pair indices {idx.tolist()} must be in 0..{P - 1}")
         m = idx.size
-        dist = np.empty(m)
-        pa, pb, nrm = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
         gm, gd = self._gm, self._gd
         if pairs is None:  # all pairs: one C++ loop
             pin.computeDistances(self._model, self._data, gm, gd, self.robot.to_pinocchio(q))
@@ -887,12 +885,11 @@ class CollisionChecker:
             results = list(gd.distanceResults)
         else:
             self._place(q)
-            results = [pin.computeDistance(gm, gd, int(i)) for i in idx]
-        for row, res in enumerate(results):
-            dist[row] = res.min_distance
-            pa[row] = res.getNearestPoint1()
-            pb[row] = res.getNearestPoint2()
-            nrm[row] = res.normal
+            results = [pin.computeDistance(gm, gd, i) for i in idx.tolist()]
+        dist = np.array([res.min_distance for res in results], dtype=float).reshape(m)
+        pa = np.array([res.getNearestPoint1() for res in results], dtype=float).reshape(m, 3)
+        pb = np.array([res.getNearestPoint2() for res in results], dtype=float).reshape(m, 3)
+        nrm = np.array([res.normal for res in results], dtype=float).reshape(m, 3)
         # Where coal gives no normal (meshes in contact), use the points, else the bodies' centres.
         weak = np.abs(np.linalg.norm(nrm, axis=1) - 1.0) > 1e-6
         for row in np.flatnonzero(weak):

@@ -21,8 +21,10 @@ Four tables, from one run:
    by 5 %: the share in self-collision (SRDF pairs removed), the most frequent pairs, and
    percentiles of the smallest self-distance of the collision-free ones.
 
-Run ``python scripts/collision_benchmark.py --help``. Timings depend on the machine's load;
-the same-run ratios are the comparable figures.
+Query times are CPU time of the thread (``time.thread_time``), which other processes on a
+shared machine inflate less than wall time; build times are wall time. Timings depend on the
+machine's load; the same-run ratios are the comparable figures.
+Run ``python scripts/collision_benchmark.py --help``.
 """
 
 from __future__ import annotations
@@ -62,9 +64,9 @@ def median_us(fn: Callable[[np.ndarray], object], configs: Sequence[np.ndarray],
     for q in configs:
         best = np.inf
         for _ in range(repeats):
-            t = time.perf_counter()
+            t = time.thread_time()
             fn(q)
-            best = min(best, time.perf_counter() - t)
+            best = min(best, time.thread_time() - t)
         out.append(best)
     return 1e6 * float(np.median(out))
 
@@ -129,9 +131,9 @@ def query_rows(robot: Robot, paths: list[np.ndarray], scene: Scene | None, label
     for path in paths:
         checker = model.checker(scene)
         for qa, qb in zip(path[:-1], path[1:]):
-            t = time.perf_counter()
+            t = time.thread_time()
             check = checker.motion_clearance(qa, qb, MARGIN)
-            times.append(time.perf_counter() - t)
+            times.append(time.thread_time() - t)
             queries.append(check.queries)
             clear.append(check.clear)
     times, queries, clear = 1e6 * np.array(times), np.array(queries), np.array(clear)
@@ -194,7 +196,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         variants = [(None, name)] + ([(tabletop(), "baxter+tabletop")] if name == "baxter" else [])
         rows += [query_rows(robot, paths, scene, label) for scene, label in variants]
 
-    print("\n## One configuration (µs, median over planning states; x = ratio to one fk_jacobian)\n")
+    print("\n## One configuration (CPU µs, median over planning states; x = ratio to one fk_jacobian)\n")
     columns = [
         ("collisions", "collisions"),
         ("clearance", "clearance"),
@@ -211,7 +213,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         cells = "".join(f" {r[key]:14.1f} {r[key] / f:5.1f}" for key, _ in columns)
         print(f"{r['label']:16} {r['pairs']:5d} {f:6.1f}{cells} {r['near_pairs']:10.0f}")
 
-    print(f"\n## motion_clearance along planner paths, in order (margin {MARGIN} m; µs; x = / fk_jacobian)\n")
+    print(f"\n## motion_clearance along planner paths, in order (margin {MARGIN} m; CPU µs; x = / fk_jacobian)\n")
     print(
         f"{'arm':16} {'calls':>6} {'median':>8} {'x':>5} {'clear calls':>11} {'x':>5} {'mean':>8} "
         f"{'queries':>7} {'cache only':>10} {'not clear':>9}"
