@@ -299,6 +299,21 @@ def _find(baxter: Robot, want, seed: int = 3, tries: int = 4000) -> np.ndarray:
     raise AssertionError("no configuration found")
 
 
+def _link_hits(robot: Robot, q: np.ndarray, link_a: str, link_b: str) -> bool:
+    """Whether any URDF collision shape of link_a collides with one of link_b at q (coal, yourdfpy FK)."""
+    poses = link_poses(robot, q)
+    shapes = urdf_shapes(robot)
+    return any(
+        coal.collide(
+            sa, coal_pose(poses[a] @ oa), sb, coal_pose(poses[b] @ ob), coal.CollisionRequest(), coal.CollisionResult()
+        )
+        for a, _, sa, oa, _ in shapes
+        if a == link_a
+        for b, _, sb, ob, _ in shapes
+        if b == link_b
+    )
+
+
 def test_touching_its_own_torso():
     """With the exact meshes (convex=False), the checker's torso contacts are coal's on the URDF mesh."""
     baxter = Robot.from_example("baxter")
@@ -306,37 +321,10 @@ def test_touching_its_own_torso():
     q = _find(baxter, lambda q: any("torso" in p for p in baxter.collisions(q)))
     pair = next(p for p in baxter.collisions(q) if "torso" in p)
     other = pair[1] if pair[0] == "torso" else pair[0]
-    poses = link_poses(baxter, q)
-    shapes = {(name, i): (s, o) for name, i, s, o, _ in urdf_shapes(baxter)}
-    torso, torso_origin = shapes[("torso", 0)]
-    hit = any(
-        coal.collide(
-            s,
-            coal_pose(poses[other] @ o),
-            torso,
-            coal_pose(poses["torso"] @ torso_origin),
-            coal.CollisionRequest(),
-            coal.CollisionResult(),
-        )
-        for (name, _), (s, o) in shapes.items()
-        if name == other
-    )
-    assert hit, pair
+    assert _link_hits(baxter, q, other, "torso"), pair
     # A configuration where the checker sees no collision: coal agrees for that link pair.
     free = _find(baxter, lambda q: baxter.collisions(q) == [], seed=4)
-    poses = link_poses(baxter, free)
-    assert not any(
-        coal.collide(
-            s,
-            coal_pose(poses[other] @ o),
-            torso,
-            coal_pose(poses["torso"] @ torso_origin),
-            coal.CollisionRequest(),
-            coal.CollisionResult(),
-        )
-        for (name, _), (s, o) in shapes.items()
-        if name == other
-    )
+    assert not _link_hits(baxter, free, other, "torso")
     assert baxter.clearance(free)[0] > 0
 
 
@@ -599,39 +587,22 @@ def panda_pairs() -> tuple[Robot, list[DisabledPair]]:
 def test_disabled_pairs_include_the_adjacent_links(panda_pairs):
     robot, pairs = panda_pairs
     urdf = _urdf(robot)
-    with_geometry = {link.name for link in urdf.robot.links if link.collisions}
-    parent = {j.child: j.parent for j in urdf.robot.joints}
-    adjacent = set()
-    for link in with_geometry:
-        up = parent.get(link)
-        while up is not None and up not in with_geometry:
-            up = parent.get(up)
-        if up is not None:
-            adjacent.add(frozenset((link, up)))
     got = {frozenset((a, b)): reason for a, b, reason in pairs}
-    assert adjacent and all(got.get(pair) == "Adjacent" for pair in adjacent)
-    assert frozenset(("panda_link0", "panda_link1")) in adjacent
-    assert {reason for _, _, reason in pairs} <= {"Adjacent", "Default", "Always", "Never"}
     assert len(got) == len(pairs)  # each pair once
+    assert {reason for _, _, reason in pairs} <= {"Adjacent", "Default", "Always", "Never"}
+    # every URDF joint between two links with collision geometry makes them adjacent
+    with_geometry = {link.name for link in urdf.robot.links if link.collisions}
+    direct = [frozenset((j.parent, j.child)) for j in urdf.robot.joints if {j.parent, j.child} <= with_geometry]
+    assert direct and all(got.get(pair) == "Adjacent" for pair in direct)
+    # panda_link8 has no geometry and joins panda_link7 to panda_hand: those two are adjacent through it
+    joint_of = {j.child: j for j in urdf.robot.joints}
+    assert "panda_link8" not in with_geometry and joint_of["panda_link8"].parent == "panda_link7"
+    assert joint_of["panda_hand"].parent == "panda_link8"
+    assert got.get(frozenset(("panda_link7", "panda_hand"))) == "Adjacent"
     # Default pairs really collide at the neutral configuration (coal on the URDF's shapes).
-    poses = link_poses(robot, np.zeros(robot.n))
-    shapes = urdf_shapes(robot)
     for a, b, reason in pairs:
         if reason == "Default":
-            assert any(
-                coal.collide(
-                    sa,
-                    coal_pose(poses[a] @ oa),
-                    sb,
-                    coal_pose(poses[b] @ ob),
-                    coal.CollisionRequest(),
-                    coal.CollisionResult(),
-                )
-                for la, _, sa, oa, _ in shapes
-                if la == a
-                for lb, _, sb, ob, _ in shapes
-                if lb == b
-            ), (a, b)
+            assert _link_hits(robot, robot.neutral(), a, b), (a, b)  # zeros clipped into the limits
 
 
 def test_disabled_pairs_are_reproducible_and_validated(panda_pairs):
@@ -670,3 +641,115 @@ def test_robot_without_srdf_computes_its_pairs(prismatic):
     disabled = {frozenset(p[:2]) for p in model.disabled}
     assert not any(frozenset(n) in disabled for n in names)
     assert prismatic.collisions(prismatic.neutral()) == []
+
+
+def test_mesh_contact_normals_fall_back_to_a_unit_direction(tmp_path):
+    """Two triangle meshes in contact: coal gives no normal; the checker still returns a unit one."""
+    import trimesh
+
+    robot = Robot.from_example("ur5")
+    model = build_collision_model(robot, convex=False)
+    path = tmp_path / "slab.stl"
+    trimesh.creation.box(extents=(0.3, 0.3, 0.3)).export(path)
+    q = robot.neutral()
+    tip = robot.fk(q)
+    scene = Scene().add_mesh("slab", path, tip)  # around the flange: meshes overlap
+    checker = model.checker(scene, self_collision=False)
+    dist = checker.distances(q)
+    inside = dist.distance <= 1e-9
+    assert inside.any()
+    np.testing.assert_allclose(np.linalg.norm(dist.normal, axis=1), 1.0, atol=1e-9)
+
+
+# ---------------------------------------------------------------------------------------------
+# CLI
+# ---------------------------------------------------------------------------------------------
+def test_cli_info_collisions(capsys):
+    from planner import cli
+
+    assert cli.main(["info", "--robot", "baxter", "--collisions"]) == 0
+    out = capsys.readouterr().out
+    assert "geometries     : 41" in out and "pairs checked  : 371 of 506" in out
+    assert "baxter_manipulation.srdf" in out and "convex hulls" in out
+    urdf = str(Path(__file__).resolve().parents[1] / "urdf" / "prismatic_arm.urdf")
+    assert cli.main(["info", "--robot", urdf, "--tip", "tool", "--collisions"]) == 0
+    assert "no collision check can run" in capsys.readouterr().out
+
+
+def test_cli_srdf_writes_a_file_that_loads(tmp_path, capsys, prismatic_collision_urdf):
+    from planner import cli
+
+    out = tmp_path / "arm.srdf"
+    argv = ["srdf", "--robot", str(prismatic_collision_urdf), "--tip", "tool", "--out", str(out), "--samples", "200"]
+    assert cli.main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "SRDF written to" in printed and out.is_file()
+    robot = Robot.from_urdf(prismatic_collision_urdf, tip="tool", srdf=out)
+    listed = read_srdf(out, [f.name for f in robot.full_model.frames])
+    assert listed == disabled_pairs(robot, samples=200, seed=0)
+    assert robot.collision_model.source == "srdf"
+    gm = pin.buildGeomFromUrdf(robot.full_model, str(robot.urdf_path), pin.GeometryType.COLLISION)
+    gm.addAllCollisionPairs()
+    before = len(gm.collisionPairs)
+    pin.removeCollisionPairs(robot.full_model, gm, str(out))
+    assert len(gm.collisionPairs) < before
+    # bad input: one line, exit 2
+    assert cli.main([*argv[:-1], "0"]) == 2
+    assert capsys.readouterr().err.count("\n") == 1
+    assert cli.main(["info", "--robot", "baxter", "--srdf", str(tmp_path / "none.srdf")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "does not exist" in err
+
+
+def test_segment_starting_in_collision_fails_at_zero(baxter):
+    """Whether or not q_a's distances are cached, a start inside an obstacle fails at t = 0."""
+    scene = Scene().add_box("crate", [0.12, 0.12, 0.12], baxter.fk(Q_TYPICAL))
+    qb = Q_TYPICAL + 0.05
+    for warm in (False, True):
+        checker = baxter.collision_model.checker(scene)
+        if warm:
+            checker.distances(Q_TYPICAL)
+        check = checker.motion_clearance(Q_TYPICAL, qb)
+        assert not check.clear and check.at == 0.0 and check.reason == "violated"
+        assert check.min_distance == pytest.approx(checker.clearance(Q_TYPICAL)[0], abs=1e-5)
+
+
+def test_collision_benchmark_smoke_run():
+    import subprocess
+    import sys
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "collision_benchmark.py"
+    argv = [sys.executable, str(script), "--quick", "--build-robots", "ur5", "--query-robots", "ur5", "--samples", "50"]
+    proc = subprocess.run(argv, capture_output=True, text=True, timeout=600, check=False)
+    assert proc.returncode == 0, proc.stderr
+    for title in ("## Build", "## One configuration", "## motion_clearance", "## Self-collision"):
+        assert title in proc.stdout
+    row = next(line for line in proc.stdout.splitlines() if line.startswith("ur5 ") and "srdf" in line)
+    assert row.split()[1:4] == ["8", "27", "17"]  # geometries, candidate pairs, pairs after the SRDF
+
+
+def test_chained_calls_agree_with_dense_sampling(baxter):
+    """A random walk checked step by step (each call starting where the last ended, as the planner
+    calls it): every step certified clear is clear at 41 samples along it; every step with a sample
+    below the margin is reported not clear."""
+    tip = baxter.fk(Q_TYPICAL)[:3, 3]
+    scene = Scene().add_sphere("ball", 0.05, tip + [0.0, 0.0, -0.12])  # just below the gripper
+    scene.add_box("wall", [0.02, 0.6, 0.6], [tip[0] + 0.15, tip[1], tip[2], 1, 0, 0, 0])
+    checker = baxter.collision_model.checker(scene)
+    rng = np.random.default_rng(21)
+    margin = 0.02
+    q = Q_TYPICAL.copy()
+    outcomes = {True: 0, False: 0}
+    for _ in range(150):
+        step = rng.uniform(-1, 1, baxter.n) + 2.0 * (Q_TYPICAL - q)  # a walk that stays near the start
+        step *= rng.uniform(0.02, 0.1) / np.abs(step).max()
+        qb = np.clip(q + step, baxter.lower, baxter.upper)
+        check = checker.motion_clearance(q, qb, margin=margin)
+        dense = min(checker.clearance(q + t * (qb - q))[0] for t in np.linspace(0, 1, 41))
+        if check.clear:
+            assert dense >= margin - 1e-6 and check.min_distance <= dense + 1e-9
+        if dense < margin:
+            assert not check.clear
+        outcomes[check.clear] += 1
+        q = qb
+    assert outcomes[True] > 20 and outcomes[False] > 5, outcomes
