@@ -37,7 +37,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from planner.errors import InvalidPoseError
+from planner.errors import InvalidOptionError, InvalidPoseError, shorten
 
 __all__ = [
     "check_transform",
@@ -126,9 +126,11 @@ def _log_half(a: list[float]) -> tuple[float, float, float, float, float, float]
 
 def _exp_half(ax: float, ay: float, az: float, bx: float, by: float, bz: float) -> list[float]:
     """Exponential of the pure dual quaternion ``(0, a) + ε(0, b)`` (a = ω/2, b = v/2)."""
-    phi = math.sqrt(ax * ax + ay * ay + az * az)
+    phi = math.hypot(ax, ay, az)
     if phi == 0.0:
         return [1.0, 0.0, 0.0, 0.0, 0.0, bx, by, bz]
+    if not math.isfinite(phi):  # (a scaled twist beyond float range: the callers report it)
+        return [math.nan] * 8
     sinc = math.sin(phi) / phi  # accurate for every φ > 0 (no cancellation)
     ab = ax * bx + ay * by + az * bz
     cab = _c_coef(phi) * ab
@@ -211,13 +213,56 @@ def _position(a: list[float]) -> tuple[float, float, float]:
 
 
 def _floats(a: npt.ArrayLike, n: int, name: str) -> list[float]:
-    """Return ``a`` as a flat list of ``n`` Python floats (no copy through numpy if a list)."""
-    if isinstance(a, np.ndarray) and a.shape == (n,):
-        return a.tolist()
-    arr = np.asarray(a, dtype=float)
-    if arr.shape != (n,):
-        raise ValueError(f"{name} has shape {arr.shape}; expected ({n},)")
-    return arr.tolist()
+    """Return ``a`` as a flat list of ``n`` finite Python floats, or raise InvalidPoseError.
+
+    A float64 array of shape ``(n,)`` takes the fast path (no copy through numpy); anything
+    else goes through :func:`_real_array`, which refuses complex, non-numeric and ragged input.
+    """
+    if isinstance(a, np.ndarray) and a.shape == (n,) and a.dtype == np.float64:
+        out = a.tolist()
+    else:
+        arr = _real_array(a, name, f"({n},)")
+        if arr.shape != (n,):
+            raise InvalidPoseError(f"{name} has shape {arr.shape}; expected ({n},)")
+        out = arr.tolist()
+    if not all(map(math.isfinite, out)):
+        raise InvalidPoseError(f"{name} has NaN or infinite values: {shorten(out)}")
+    return out
+
+
+def _real_array(a: npt.ArrayLike, name: str, shape: str) -> np.ndarray:
+    """``a`` as a float array; complex, non-numeric or ragged input raises InvalidPoseError (no warning)."""
+    try:
+        arr = np.asarray(a)
+    except (TypeError, ValueError) as err:  # ragged nested lists
+        raise InvalidPoseError(f"{name} = {shorten(a)} is not an array of numbers; expected shape {shape}") from err
+    if arr.dtype.kind == "c":  # refused rather than cast (numpy would warn and drop the imaginary part)
+        raise InvalidPoseError(f"{name} = {shorten(a)} has complex values; expected real numbers of shape {shape}")
+    if arr.dtype.kind not in "iuf":  # bool, str, object
+        raise InvalidPoseError(
+            f"{name} = {shorten(a)} is not a numeric array (dtype {arr.dtype}); expected real numbers of shape {shape}"
+        )
+    return arr.astype(float, copy=False)
+
+
+def _tau(tau: float, name: str = "tau") -> float:
+    """The exponent τ as a finite float, or raise InvalidOptionError."""
+    if isinstance(tau, (bool, np.bool_)) or isinstance(tau, (complex, np.complexfloating)):
+        raise InvalidOptionError(f"{name} = {tau!r} must be a real number")
+    try:
+        value = float(tau)
+    except (TypeError, ValueError, OverflowError) as err:
+        raise InvalidOptionError(f"{name} = {shorten(tau)} is not a finite real number") from err
+    if not math.isfinite(value):
+        raise InvalidOptionError(f"{name} = {value!r} is not a finite real number")
+    return value
+
+
+def _finite(out: list[float], what: str) -> list[float]:
+    """``out`` itself if every entry is finite; else InvalidOptionError naming ``what`` overflowed."""
+    if not all(map(math.isfinite, out)):
+        raise InvalidOptionError(f"{what} overflows: the result has infinite or NaN entries")
+    return out
 
 
 # ---------------------------------------------------------------------------------------
@@ -240,7 +285,8 @@ def quat_mul(a: npt.ArrayLike, b: npt.ArrayLike) -> np.ndarray:
         The product ``a ⊗ b``, shape ``(4,)``.
 
     Raises:
-        ValueError: if an input does not have 4 elements.
+        InvalidPoseError: if an input does not have 4 elements, or has complex,
+            non-numeric or non-finite values.
     """
     aw, ax, ay, az = _floats(a, 4, "a")
     bw, bx, by, bz = _floats(b, 4, "b")
@@ -264,7 +310,8 @@ def quat_conj(q: npt.ArrayLike) -> np.ndarray:
         The conjugate, shape ``(4,)``.
 
     Raises:
-        ValueError: if ``q`` does not have 4 elements.
+        InvalidPoseError: if ``q`` does not have 4 elements, or has complex,
+            non-numeric or non-finite values.
     """
     w, x, y, z = _floats(q, 4, "q")
     return np.array([w, -x, -y, -z])
@@ -287,11 +334,14 @@ def quat_from_matrix(R: npt.ArrayLike) -> np.ndarray:
         Unit quaternion ``(w, x, y, z)`` with ``w ≥ 0``, shape ``(4,)``.
 
     Raises:
-        ValueError: if ``R`` is smaller than 3x3.
+        InvalidPoseError: if ``R`` is smaller than 3x3, or has complex, non-numeric or
+            non-finite values.
     """
-    m = np.asarray(R, dtype=float)
+    m = _real_array(R, "R", "(3, 3)")
     if m.ndim != 2 or m.shape[0] < 3 or m.shape[1] < 3:
-        raise ValueError(f"R has shape {m.shape}; expected (3, 3)")
+        raise InvalidPoseError(f"R has shape {m.shape}; expected (3, 3)")
+    if not np.isfinite(m[:3, :3]).all():
+        raise InvalidPoseError(f"R has NaN or infinite values: {shorten(m[:3, :3])}")
     return np.array(_quat_from_rot(m.tolist()))
 
 
@@ -305,7 +355,8 @@ def quat_to_matrix(q: npt.ArrayLike) -> np.ndarray:
         Rotation matrix ``R`` such that ``R u = q ⊗ (0, u) ⊗ q*``, shape ``(3, 3)``.
 
     Raises:
-        ValueError: if ``q`` does not have 4 elements.
+        InvalidPoseError: if ``q`` does not have 4 elements, or has complex,
+            non-numeric or non-finite values.
     """
     return np.array(_rot_rows(*_floats(q, 4, "q")))
 
@@ -320,7 +371,8 @@ def rotation_angle(q: npt.ArrayLike) -> float:
         Angle in ``[0, π]`` [rad].
 
     Raises:
-        ValueError: if ``q`` does not have 4 elements.
+        InvalidPoseError: if ``q`` does not have 4 elements, or has complex,
+            non-numeric or non-finite values.
     """
     w, x, y, z = _floats(q, 4, "q")
     return 2.0 * math.atan2(math.sqrt(x * x + y * y + z * z), abs(w))
@@ -343,12 +395,15 @@ def quat_distance(q1: npt.ArrayLike, q2: npt.ArrayLike) -> float:
         The distance φ (dimensionless).
 
     Raises:
-        ValueError: if an input does not have 4 elements.
+        InvalidPoseError: if an input does not have 4 elements, or has complex,
+            non-numeric or non-finite values.
     """
     aw, ax, ay, az = _floats(q1, 4, "q1")
     bw, bx, by, bz = _floats(q2, 4, "q2")
-    minus = (aw - bw) ** 2 + (ax - bx) ** 2 + (ay - by) ** 2 + (az - bz) ** 2
-    plus = (aw + bw) ** 2 + (ax + bx) ** 2 + (ay + by) ** 2 + (az + bz) ** 2
+    mw, mx, my, mz = aw - bw, ax - bx, ay - by, az - bz
+    pw, px, py, pz = aw + bw, ax + bx, ay + by, az + bz
+    minus = mw * mw + mx * mx + my * my + mz * mz  # (products, not ** 2: they overflow to inf, not an error)
+    plus = pw * pw + px * px + py * py + pz * pz
     return math.sqrt(min(minus, plus))
 
 
@@ -372,10 +427,7 @@ def check_transform(T: npt.ArrayLike, tol: float = RIGID_TOLERANCE) -> np.ndarra
             infinite entries, its rotation part is not orthonormal within ``tol``, its
             determinant is not +1 (a reflection), or its bottom row is not ``[0, 0, 0, 1]``.
     """
-    try:
-        M = np.array(T, dtype=float)
-    except (TypeError, ValueError) as err:
-        raise InvalidPoseError(f"pose is not a numeric array ({err}); expected a (4, 4) homogeneous matrix") from err
+    M = np.array(_real_array(T, "pose", "(4, 4)"), dtype=float)
     if M.shape != (4, 4):
         raise InvalidPoseError(f"pose has shape {M.shape}; expected (4, 4)")
     if not np.isfinite(M).all():
@@ -441,7 +493,8 @@ def to_matrix(dq: npt.ArrayLike) -> np.ndarray:
         Pose ``[[R, p], [0, 1]]``, shape ``(4, 4)``, position in [m].
 
     Raises:
-        ValueError: if ``dq`` does not have 8 elements.
+        InvalidPoseError: if ``dq`` does not have 8 elements, or has complex,
+            non-numeric or non-finite values.
     """
     a = _floats(dq, 8, "dq")
     r0, r1, r2 = _rot_rows(a[0], a[1], a[2], a[3])
@@ -466,8 +519,8 @@ def from_pose(p: npt.ArrayLike, q: npt.ArrayLike) -> np.ndarray:
         InvalidPoseError: if ``p`` or ``q`` has the wrong shape or non-finite values, or if
             ``‖q‖`` differs from 1 by more than 1e-6.
     """
-    pa = np.asarray(p, dtype=float)
-    qa = np.asarray(q, dtype=float)
+    pa = _real_array(p, "position", "(3,)")
+    qa = _real_array(q, "quaternion", "(4,)")
     if pa.shape != (3,):
         raise InvalidPoseError(f"position has shape {pa.shape}; expected (3,)")
     if qa.shape != (4,):
@@ -493,7 +546,8 @@ def to_pose(dq: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         real part ``q = r`` ``(w, x, y, z)``, shape ``(4,)``, with its sign as stored.
 
     Raises:
-        ValueError: if ``dq`` does not have 8 elements.
+        InvalidPoseError: if ``dq`` does not have 8 elements, or has complex,
+            non-numeric or non-finite values.
     """
     a = _floats(dq, 8, "dq")
     return np.array(_position(a)), np.array(a[:4])
@@ -517,14 +571,15 @@ def to_gamma(dq: npt.ArrayLike, reference: npt.ArrayLike | None = None) -> np.nd
         ``[px, py, pz, w, x, y, z]``, shape ``(7,)``, position in [m].
 
     Raises:
-        ValueError: if ``dq`` does not have 8 elements.
+        InvalidPoseError: if ``dq`` does not have 8 elements, or has complex,
+            non-numeric or non-finite values.
         InvalidPoseError: if ``reference`` has neither 4 nor 7 elements.
     """
     a = _floats(dq, 8, "dq")
     px, py, pz = _position(a)
     w, x, y, z = a[:4]
     if reference is not None:
-        ref = np.asarray(reference, dtype=float)
+        ref = _real_array(reference, "reference", "(4,) or (7,)")
         if ref.shape == (7,):
             ref = ref[3:]
         elif ref.shape != (4,):
@@ -554,7 +609,8 @@ def mul(a: npt.ArrayLike, b: npt.ArrayLike) -> np.ndarray:
         The product ``a ⊗ b``, shape ``(8,)``.
 
     Raises:
-        ValueError: if an input does not have 8 elements.
+        InvalidPoseError: if an input does not have 8 elements, or has complex,
+            non-numeric or non-finite values.
     """
     return np.array(_dq_mul(_floats(a, 8, "a"), _floats(b, 8, "b")))
 
@@ -571,7 +627,8 @@ def conj(a: npt.ArrayLike) -> np.ndarray:
         The conjugate, shape ``(8,)``.
 
     Raises:
-        ValueError: if ``a`` does not have 8 elements.
+        InvalidPoseError: if ``a`` does not have 8 elements, or has complex,
+            non-numeric or non-finite values.
     """
     rw, rx, ry, rz, dw, dx, dy, dz = _floats(a, 8, "a")
     return np.array([rw, -rx, -ry, -rz, dw, -dx, -dy, -dz])
@@ -602,7 +659,8 @@ def log(dq: npt.ArrayLike) -> np.ndarray:
         Twist ``[v; ω]``, shape ``(6,)``: ``v`` in [m], ``ω`` in [rad] with ``‖ω‖ ≤ π``.
 
     Raises:
-        ValueError: if ``dq`` does not have 8 elements.
+        InvalidPoseError: if ``dq`` does not have 8 elements, or has complex,
+            non-numeric or non-finite values.
     """
     ax, ay, az, bx, by, bz = _log_half(_floats(dq, 8, "dq"))
     return np.array([2.0 * bx, 2.0 * by, 2.0 * bz, 2.0 * ax, 2.0 * ay, 2.0 * az])
@@ -627,10 +685,14 @@ def exp(twist: npt.ArrayLike) -> np.ndarray:
         Unit dual quaternion, shape ``(8,)``.
 
     Raises:
-        ValueError: if ``twist`` does not have 6 elements.
+        InvalidPoseError: if ``twist`` does not have 6 elements, or has complex,
+            non-numeric or non-finite values.
+        InvalidOptionError: if the result overflows (a twist near the float range).
     """
     vx, vy, vz, wx, wy, wz = _floats(twist, 6, "twist")
-    return np.array(_exp_half(0.5 * wx, 0.5 * wy, 0.5 * wz, 0.5 * vx, 0.5 * vy, 0.5 * vz))
+    if not math.isfinite(math.hypot(wx, wy, wz)):  # a rotation too large to take its sine
+        raise InvalidPoseError(f"twist {shorten([vx, vy, vz, wx, wy, wz])} has a rotation too large to exponentiate")
+    return np.array(_finite(_exp_half(0.5 * wx, 0.5 * wy, 0.5 * wz, 0.5 * vx, 0.5 * vy, 0.5 * vz), "exp(twist)"))
 
 
 def power(a: npt.ArrayLike, tau: float) -> np.ndarray:
@@ -653,9 +715,12 @@ def power(a: npt.ArrayLike, tau: float) -> np.ndarray:
         Unit dual quaternion ``a^τ``, shape ``(8,)``; ``τ = 0`` gives exactly the identity.
 
     Raises:
-        ValueError: if ``a`` does not have 8 elements.
+        InvalidPoseError: if ``a`` does not have 8 elements, or has complex,
+            non-numeric or non-finite values.
+        InvalidOptionError: if ``tau`` is not a finite real number, or so large that
+            ``τ·log a`` overflows.
     """
-    return np.array(_power(_floats(a, 8, "a"), float(tau)))
+    return np.array(_finite(_power(_floats(a, 8, "a"), _tau(tau)), f"power(a, tau = {tau!r})"))
 
 
 def sclerp(a: npt.ArrayLike, b: npt.ArrayLike, tau: float) -> np.ndarray:
@@ -680,10 +745,13 @@ def sclerp(a: npt.ArrayLike, b: npt.ArrayLike, tau: float) -> np.ndarray:
         ``a``.
 
     Raises:
-        ValueError: if an input does not have 8 elements.
+        InvalidPoseError: if an input does not have 8 elements, or has complex,
+            non-numeric or non-finite values.
+        InvalidOptionError: if ``tau`` is not a finite real number, or so large that the
+            power overflows.
     """
     fa = _floats(a, 8, "a")
     fb = _floats(b, 8, "b")
     rw, rx, ry, rz, dw, dx, dy, dz = fa
     a_conj = [rw, -rx, -ry, -rz, dw, -dx, -dy, -dz]
-    return np.array(_dq_mul(fa, _power(_dq_mul(a_conj, fb), float(tau))))
+    return np.array(_finite(_dq_mul(fa, _power(_dq_mul(a_conj, fb), _tau(tau))), f"sclerp(a, b, tau = {tau!r})"))

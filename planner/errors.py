@@ -1,9 +1,16 @@
 """The library's exceptions: one family rooted at :class:`PlannerError`.
 
-Each message names the bad value and, where there is a list, the valid choices.
+Each message names the bad value and, where there is a list, the valid choices. Values are
+quoted with :func:`shorten`, so that a message stays one readable line however large the
+value (a goal file of a million numbers gives a message of a few hundred characters).
 """
 
 from __future__ import annotations
+
+from typing import Any
+
+#: Longest quoted value in a message, characters (see :func:`shorten`).
+MAX_QUOTED = 200
 
 
 class PlannerError(Exception):
@@ -32,3 +39,34 @@ class PlanFileError(PlannerError):
 
 class MissingExtraError(PlannerError, ImportError):
     """An optional dependency (an extra such as ``[viz]`` or ``[plot]``) is not installed."""
+
+
+def shorten(value: Any, limit: int = MAX_QUOTED) -> str:
+    """``repr``-like text of ``value`` cut to about ``limit`` characters, saying how long it was.
+
+    Arrays and sequences are shown as lists; a long text keeps its head and says how many
+    items it had, e.g. ``[0.1, 0.2, 0.3 ... (1000000 items)``. Used to quote user values in error messages.
+
+    Args:
+        value: anything; numpy arrays are turned into lists first.
+        limit: the longest text returned, characters (≥ 20).
+
+    Returns:
+        The text.
+    """
+    size = getattr(value, "size", None)
+    count = None
+    if hasattr(value, "tolist") and hasattr(value, "ravel") and isinstance(size, int):
+        count = size
+        flat = value.ravel()
+        value = flat.tolist() if size <= limit else flat[:limit].tolist()  # never render more than `limit` items
+    elif isinstance(value, (list, tuple)):
+        count = len(value)
+        value = list(value[:limit])
+    text = repr(value) if not isinstance(value, str) else value
+    limit = max(20, int(limit))
+    if len(text) <= limit and (count is None or count <= limit):
+        return text
+    head = text[: (2 * limit) // 3].rstrip(", ")
+    what = f"{count} items" if count is not None else f"{len(text)} characters"
+    return f"{head} ... ({what})"
