@@ -56,14 +56,16 @@ def shorten(value: Any, limit: int = MAX_QUOTED) -> str:
     """
     size = getattr(value, "size", None)
     count = None
-    if hasattr(value, "tolist") and hasattr(value, "ravel") and isinstance(size, int):
+    if getattr(value, "ndim", 0) >= 1 and hasattr(value, "ravel") and isinstance(size, int):
         count = size
         flat = value.ravel()
         value = flat.tolist() if size <= limit else flat[:limit].tolist()  # never render more than `limit` items
+    elif hasattr(value, "ndim") and hasattr(value, "item"):  # a numpy scalar or 0-d array
+        value = value.item()
     elif isinstance(value, (list, tuple)):
         count = len(value)
         value = list(value[:limit])
-    text = repr(value) if not isinstance(value, str) else value
+    text = repr(value)
     limit = max(20, int(limit))
     if len(text) <= limit and (count is None or count <= limit):
         return text

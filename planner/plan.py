@@ -36,9 +36,10 @@ from typing import Any, Protocol
 import numpy as np
 
 from planner import dualquat
-from planner.errors import InvalidConfigurationError, InvalidOptionError
+from planner.errors import InvalidConfigurationError, InvalidOptionError, shorten
 from planner.ik import solve_ik, tip_error, tip_kinematics
 from planner.path import beyond_curve, curve_distance, path_deviation, screw_length, screw_path, screw_positions
+from planner.reach import reach_bound
 from planner.result import Plan
 from planner.step import SingularJacobianError, StepResult, limited_step, report_step
 
@@ -75,9 +76,41 @@ class Kinematics(Protocol):
         ...
 
 
+#: Valid range (low, high) of each numeric option; the bounds say whether they are included.
+#: The step bounds keep a plan finite: below 1e-4 (rad, m) a screw path of a few metres or
+#: turns would need more pose steps than any iteration bound lets the planner take.
+OPTION_RANGES: dict[str, tuple[float, float, str]] = {
+    "position_tolerance": (0.0, math.inf, "(]"),
+    "rotation_tolerance": (0.0, math.sqrt(2.0), "(]"),
+    "max_time": (0.0, math.inf, "(]"),
+    "tau": (0.0, 1.0, "(]"),
+    "beta": (0.0, 1.0, "(]"),
+    "max_joint_step": (1e-4, math.pi, "[]"),
+    "max_position_step": (1e-4, math.inf, "[)"),
+    "max_rotation_step": (1e-4, math.pi, "[]"),
+    "path_tolerance": (0.0, math.inf, "(]"),
+    "min_progress": (0.0, 1.0, "()"),
+    "null_space_gain": (0.0, 1.0, "[]"),
+    "rejoin_overlap": (0.0, 1.0, "[]"),
+}
+#: Valid range of each whole-number option (both ends included).
+COUNT_RANGES: dict[str, tuple[int, int]] = {
+    "max_iterations": (1, 1_000_000),
+    "patience": (1, 1_000_000),
+    "ik_restarts": (1, 1000),
+}
+
+
 @dataclass(frozen=True)
 class PlanOptions:
-    """Validated options of :func:`plan` (see there for their meaning)."""
+    """Validated options of :func:`plan` (see there for their meaning).
+
+    Ranges (:data:`OPTION_RANGES`, :data:`COUNT_RANGES`): tolerances > 0 (the rotation
+    tolerance at most √2, the largest eq. (9) distance); ``max_joint_step`` and
+    ``max_rotation_step`` in [1e-4, π], ``max_position_step`` ≥ 1e-4 m; ``max_iterations``
+    and ``patience`` from 1 to 10⁶, ``ik_restarts`` from 1 to 1000; ``tau`` and ``beta`` in
+    (0, 1]; ``max_time`` and ``path_tolerance`` > 0 (``inf`` allowed).
+    """
 
     mode: str = "default"
     position_tolerance: float = 1e-3
@@ -119,38 +152,26 @@ class PlanOptions:
         return options
 
     def _validate(self) -> None:
-        def positive(name: str, upper: float = math.inf, closed: bool = False) -> None:
+        for name, (low, high, ends) in OPTION_RANGES.items():
             value = getattr(self, name)
-            number = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
-            ok = number and value > 0 and (value <= upper if closed else value < upper)
-            if not ok:
-                bound = f"(0, {upper}]" if closed else f"(0, {upper})"
-                raise InvalidOptionError(f"{name} = {value!r} is out of range; expected a number in {bound}")
-
-        for name in (
-            "position_tolerance",
-            "rotation_tolerance",
-            "max_joint_step",
-            "max_position_step",
-            "max_rotation_step",
-            "max_time",
-            "path_tolerance",
-        ):
-            positive(name, closed=name in ("max_time", "path_tolerance"))
-        positive("tau", 1.0, closed=True)
-        positive("min_progress", 1.0)
-        positive("beta", 1.0, closed=True)
-        for name in ("max_iterations", "patience", "ik_restarts"):
+            number = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+                value, (bool, np.bool_)
+            )
+            above = number and (value >= low if ends[0] == "[" else value > low)
+            below = number and (value <= high if ends[1] == "]" else value < high)
+            if not (above and below):
+                bounds = f"{ends[0]}{low:g}, {high:g}{ends[1]}"
+                raise InvalidOptionError(f"{name} = {shorten(value)} is out of range; expected a number in {bounds}")
+        for name, (low, high) in COUNT_RANGES.items():
             value = getattr(self, name)
-            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
-                raise InvalidOptionError(f"{name} = {value!r} is out of range; expected a whole number ≥ 1")
-        for name in ("null_space_gain", "rejoin_overlap"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
-                raise InvalidOptionError(f"{name} = {value!r} is out of range; expected a number in [0, 1]")
+            whole = isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+            if not (whole and low <= value <= high):
+                raise InvalidOptionError(
+                    f"{name} = {shorten(value)} is out of range; expected a whole number from {low} to {high}"
+                )
         for name in ("leave_path", "printed_j1"):
             if not isinstance(getattr(self, name), bool):
-                raise InvalidOptionError(f"{name} = {getattr(self, name)!r} must be True or False")
+                raise InvalidOptionError(f"{name} = {shorten(getattr(self, name))} must be True or False")
 
 
 def plan(robot: Kinematics, q0: Any, goal: Any, mode: str = "default", **options: Any) -> Plan:
@@ -179,18 +200,26 @@ def plan(robot: Kinematics, q0: Any, goal: Any, mode: str = "default", **options
             ``min_progress`` (relative decrease of the remaining distance that counts as
             progress, 1e-3), ``ik_restarts`` (random IK seeds when the path is blocked, 8).
 
+    Continuous joints of q0 outside [−π, π] are wrapped into it (the same pose): ``path[0]``
+    is then the wrapped q0, and ``extra["q0_wrapped"]`` holds the values given. A goal the
+    chain cannot reach (:func:`planner.reach.reach_bound`: farther from its first joint
+    than the joint offsets and prismatic travel add up to, by more than
+    ``position_tolerance``) ends at once with status ``unreachable`` (a one-configuration
+    path; ``extra["reach_m"]`` and ``extra["goal_distance_m"]``).
+
     Returns:
         A :class:`planner.result.Plan`; ``plan.status`` says how the loop ended.
 
     Raises:
-        InvalidConfigurationError: q0 has the wrong shape, is not finite, or (default mode)
-            is outside the joint limits.
+        InvalidConfigurationError: q0 has the wrong shape, is not finite, has a joint beyond
+            ±:data:`MAX_JOINT_VALUE`, or (default mode) is outside the joint limits.
         InvalidPoseError: goal is not a rigid transform.
         InvalidOptionError: an option is unknown or out of range.
     """
     opts = PlanOptions.make(mode, **options)
     q0 = robot.check_configuration(q0)
     goal = dualquat.check_transform(goal)
+    q0, wrapped = _wrap_continuous(robot, q0)
     if opts.mode == "default":
         outside = [
             f"{name} = {value:.6g} not in [{lo:.6g}, {hi:.6g}]"
@@ -199,13 +228,68 @@ def plan(robot: Kinematics, q0: Any, goal: Any, mode: str = "default", **options
         ]
         if outside:
             raise InvalidConfigurationError(f"q0 is outside the joint limits: {'; '.join(outside)}")
-        loop = _DefaultLoop(robot, q0, goal, opts)
-    else:
-        loop = _ReportLoop(robot, q0, goal, opts)
     started = time.perf_counter()
+    beyond = _beyond_reach(robot, q0, goal, opts)
+    if beyond is not None:
+        loop: _Loop = _Loop(robot, q0, goal, opts)
+        loop.extra.update(beyond[1])
+        loop.extra.update(wrapped)
+        return loop.result("unreachable", beyond[0], time.perf_counter() - started)
+    loop = _DefaultLoop(robot, q0, goal, opts) if opts.mode == "default" else _ReportLoop(robot, q0, goal, opts)
+    loop.extra.update(wrapped)
     status, message = loop.run(started)
     elapsed = time.perf_counter() - started
     return loop.result(status, message, elapsed)
+
+
+#: Largest |q| (rad or m) accepted for any joint of q0: past it a float's resolution (2e-10 at
+#: 1e6) no longer allows small steps, and no joint turns or slides that far.
+MAX_JOINT_VALUE = 1e6
+
+
+def _wrap_continuous(robot: Kinematics, q0: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
+    """q0 with continuous joints wrapped into [−π, π], and ``{"q0_wrapped": {name: given value}}`` (or {}).
+
+    A continuous joint at q and at q − 2πk gives the same pose; the planner starts from the
+    wrapped value, so ``path[0]`` is the wrapped q0 and poses and FK(path) agree (the given
+    value is kept in ``extra``). |q| > :data:`MAX_JOINT_VALUE` is refused for every joint.
+    """
+    absurd = [f"{name} = {value:.6g}" for name, value in zip(robot.joint_names, q0) if abs(value) > MAX_JOINT_VALUE]
+    if absurd:
+        raise InvalidConfigurationError(
+            f"q0 has joint values beyond ±{MAX_JOINT_VALUE:g} (rad or m): {', '.join(absurd)}; "
+            "a continuous joint's angle can be given within [-pi, pi]"
+        )
+    types = getattr(robot, "joint_types", None)
+    if types is None:
+        return q0, {}
+    given = {}
+    q = q0.copy()
+    for i, (name, kind) in enumerate(zip(robot.joint_names, types)):
+        if kind == "continuous" and abs(q[i]) > math.pi:
+            given[name] = float(q[i])
+            q[i] = math.remainder(q[i], 2.0 * math.pi)
+    return (q, {"q0_wrapped": given}) if given else (q0, {})
+
+
+def _beyond_reach(robot: Kinematics, q0: np.ndarray, goal: np.ndarray, opts: PlanOptions) -> tuple[str, dict] | None:
+    """(message, extra) when the goal is farther from the chain than it can reach (:mod:`planner.reach`), else None.
+
+    The goal counts as reachable when it is within ``position_tolerance`` (plus round-off)
+    of the reach ball: only goals no configuration can get within tolerance of are refused.
+    """
+    reach = reach_bound(robot, q0, limits=opts.mode == "default")
+    if reach is None or not math.isfinite(reach.radius):
+        return None
+    excess = reach.excess(goal[:3, 3])
+    if excess <= opts.position_tolerance + 1e-9 * (1.0 + reach.radius):
+        return None
+    distance = excess + reach.radius
+    message = (
+        f"the goal is {distance:.4g} m from the chain's first joint, which the tip can never be farther from than "
+        f"{reach.radius:.4g} m (the joint offsets and prismatic travel summed): unreachable, no iteration was run"
+    )
+    return message, {"reach_m": reach.radius, "goal_distance_m": distance, "reach_center": reach.center.tolist()}
 
 
 # ---------------------------------------------------------------------------------------- loops
@@ -214,15 +298,23 @@ def plan(robot: Kinematics, q0: Any, goal: Any, mode: str = "default", **options
 def goal_errors(poses: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     r"""Position (eq. 8, m) and rotation (eq. 9) errors of poses (k, 4, 4) to the goal (4, 4).
 
-    Eq. (9) is evaluated from the rotation matrices: with θ the angle of R_goalᵀR,
-    cos θ = (tr(R_goalᵀR) − 1)/2 and |Q·Q_goal| = cos(θ/2), so
-    φ = min(‖Q − Q_goal‖, ‖Q + Q_goal‖) = √(2 − 2 cos(θ/2)) = 2 sin(θ/4)
-    (resolution about 1e-8 near 0, from acos).
+    Eq. (9) is evaluated from the rotation matrices. With θ the angle of
+    R_rel = R_goalᵀR, |Q·Q_goal| = cos(θ/2), so
+    φ = min(‖Q − Q_goal‖, ‖Q + Q_goal‖) = √(2 − 2 cos(θ/2)) = 2 sin(θ/4).
+    θ itself is taken as atan2(sin θ, cos θ) with sin θ = ‖vee(R_rel − R_relᵀ)‖/2 (the
+    antisymmetric part) and cos θ = (tr R_rel − 1)/2: each is accurate where the other is
+    not (sin near 0, cos near π), so θ and φ are exact to round-off (~1e-16) over [0, π], where
+    acos of the trace alone resolves only ~1e-8 near 0. Returns two arrays of shape (k,).
     """
     poses = np.asarray(poses, dtype=float).reshape(-1, 4, 4)
-    e_p = np.linalg.norm(poses[:, :3, 3] - goal[:3, 3], axis=1)
-    c = np.clip(0.5 * (np.einsum("kij,ij->k", poses[:, :3, :3], goal[:3, :3]) - 1.0), -1.0, 1.0)
-    return e_p, 2.0 * np.sin(0.25 * np.arccos(c))
+    d = poses[:, :3, 3] - goal[:3, 3]
+    e_p = np.hypot(np.hypot(d[:, 0], d[:, 1]), d[:, 2])  # (no overflow for far goals)
+    rel = np.einsum("ji,kjl->kil", goal[:3, :3], poses[:, :3, :3])  # R_goalᵀ R, (k, 3, 3)
+    twice_sin = np.sqrt(
+        (rel[:, 2, 1] - rel[:, 1, 2]) ** 2 + (rel[:, 0, 2] - rel[:, 2, 0]) ** 2 + (rel[:, 1, 0] - rel[:, 0, 1]) ** 2
+    )
+    theta = np.arctan2(0.5 * twice_sin, 0.5 * (np.trace(rel, axis1=1, axis2=2) - 1.0))
+    return e_p, 2.0 * np.sin(0.25 * theta)
 
 
 class _Loop:
@@ -257,7 +349,8 @@ class _Loop:
         e_p, e_r = goal_errors(poses, self.goal)
         # Best configuration: smallest error, position (m) and rotation (≈ rad/2) together.
         best = int(np.argmin(e_p + e_r))
-        deviation = float(np.max(path_deviation(poses[:, :3, 3], poses[0], self.goal)))
+        # (A one-pose path is on the path: its start. No curve is sampled, which could overflow for far goals.)
+        deviation = float(np.max(path_deviation(poses[:, :3, 3], poses[0], self.goal))) if len(poses) > 1 else 0.0
         goal = self.goal.copy()
         for array in (path, poses, e_p, e_r, goal):
             array.setflags(write=False)
@@ -282,9 +375,26 @@ class _Loop:
 
 
 class _ReportLoop(_Loop):
-    """The report's Section 3.3 loop (with J₁ in its spatial form and a bound)."""
+    """The report's Section 3.3 loop (with J₁ in its spatial form and a bound).
+
+    The rule ignores joint limits, as the report does; where its path leaves them, the
+    message says so and ``extra["limit_violations"]`` says where (:func:`_limit_violations`).
+    """
 
     def run(self, started: float) -> tuple[str, str]:
+        status, message = self._iterate(started)
+        violations = _limit_violations(self.robot, np.asarray(self.path))
+        if violations:
+            self.extra["limit_violations"] = violations
+            v = violations
+            message += (
+                f"; the path leaves the joint limits (the report's rule ignores them) at {v['configurations']} of "
+                f"{len(self.path)} configurations, first at step {v['first_at']}, most {v['joint']} by {v['by']:.4g} "
+                f"{v['unit']}"
+            )
+        return status, message
+
+    def _iterate(self, started: float) -> tuple[str, str]:
         opts = self.opts
         gamma_prev = None
         for iteration in range(opts.max_iterations + 1):
@@ -313,6 +423,28 @@ class _ReportLoop(_Loop):
             f"goal not reached in {opts.max_iterations} iterations "
             f"(position error {e_p[0]:.4g} m, rotation error {e_r[0]:.4g})"
         )
+
+
+def _limit_violations(robot: Kinematics, path: np.ndarray) -> dict[str, Any]:
+    """Where ``path`` (m+1, n) leaves the joint limits: {} if nowhere.
+
+    Otherwise ``configurations`` (how many rows are outside), ``first_at`` (the first such
+    row), ``joint``, ``by`` and ``unit`` (the joint farthest outside, how far, rad or m).
+    """
+    lower, upper = np.asarray(robot.lower, dtype=float), np.asarray(robot.upper, dtype=float)
+    beyond = np.maximum(lower - path, path - upper)  # > 0 outside, (m+1, n)
+    rows = np.flatnonzero((beyond > 0.0).any(axis=1))
+    if not len(rows):
+        return {}
+    row, joint = np.unravel_index(int(np.argmax(beyond)), beyond.shape)
+    types = getattr(robot, "joint_types", ("revolute",) * len(lower))
+    return {
+        "configurations": len(rows),
+        "first_at": int(rows[0]),
+        "joint": robot.joint_names[joint],
+        "by": float(beyond[row, joint]),
+        "unit": "m" if types[joint] == "prismatic" else "rad",
+    }
 
 
 @dataclass

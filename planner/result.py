@@ -17,6 +17,7 @@ STATUSES: dict[str, str] = {
     "singular": "the Jacobian became singular (J Jᵀ not invertible) and no step could be taken",
     "stalled": "the error stopped decreasing: the goal is out of reach from here",
     "numerical_failure": "a NaN or infinite value appeared in the step",
+    "unreachable": "the goal is beyond the chain's reach (decided before any iteration; see planner.reach)",
 }
 
 
