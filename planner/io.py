@@ -29,12 +29,24 @@ first; lengths in metres, angles in radians):
 
 ``.csv``
     Comment lines first, each ``# key: <json>``: ``# format: "sclerp-planner/plan"``,
-    ``# version: 1``, ``# robot: {...}`` and ``# plan: {...}`` (every Plan field except the
-    per-step arrays, as in the json file, including the goal). Then a header row and one row
+    ``# version: 1``, ``# robot: {...}``, ``# plan: {...}`` (every Plan field except the
+    per-step arrays, as in the json file, including the goal) and ``# rows: N`` (the number
+    of step rows, so that a file cut at a row boundary is detected). Then a header row and one row
     per step: ``step``, the n joint values, the tip pose ``x, y, z, qw, qx, qy, qz``, then
     ``position_error`` and ``rotation_error``. Numbers are written with ``repr`` (exact round
     trip; ``nan``/``inf`` for non-finite values). :func:`load_plan` rebuilds the poses from
     the position and quaternion columns (exact to rounding, ~1e-16).
+
+Reading is bounded: only regular files are read (a FIFO or a device such as ``/dev/zero``
+is refused at once, never waited on), at most :data:`GOAL_FILE_MAX_BYTES` for a goal file
+and :data:`PLAN_FILE_MAX_BYTES` for a plan file (an npz's unpacked size included), and a
+loaded plan is checked: finite path and poses, at least one step, unit quaternions, fields
+of the right types. :func:`verify_plan` (done by ``planner replay``) also checks that the
+recorded poses are FK of the path on the robot the file records.
+
+Temporary files are named ``.NAME.PID.XXXXXXXX.tmp``. They are removed on any error, on
+Ctrl-C and on SIGTERM during the write; after a SIGKILL, the next write of the same file
+removes those whose process is gone.
 """
 
 from __future__ import annotations
@@ -46,10 +58,14 @@ import json
 import logging
 import math
 import os
+import re
+import signal
+import stat
 import tempfile
+import threading
 import zipfile
 import zlib
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
@@ -57,8 +73,8 @@ import numpy as np
 import numpy.typing as npt
 
 from planner import dualquat
-from planner.errors import InvalidPoseError, PlanFileError
-from planner.result import Plan
+from planner.errors import InvalidPoseError, PlanFileError, shorten
+from planner.result import STATUSES, Plan
 
 logger = logging.getLogger(__name__)
 
@@ -74,6 +90,11 @@ __all__ = [
     "robot_from_spec",
     "parse_goal",
     "load_goal",
+    "verify_plan",
+    "atomic_write",
+    "GOAL_FILE_MAX_BYTES",
+    "PLAN_FILE_MAX_BYTES",
+    "POSE_MATCH_TOLERANCE",
 ]
 
 #: File suffixes :func:`save_plan` and :func:`load_plan` understand.
@@ -86,6 +107,14 @@ FORMAT_VERSION = 1
 #: onto SE(3)): 1e-3 lets through a matrix or quaternion typed with 4 decimals, as printed in
 #: the report (0.7071 for √2/2), and rejects anything visibly wrong.
 GOAL_TOLERANCE = 1e-3
+#: Largest goal file read, bytes (64 MiB: a saved json plan of ~100k steps is a goal file too).
+GOAL_FILE_MAX_BYTES = 64 * 2**20
+#: Largest plan file read, bytes (1 GiB; for an npz, also the bound on its unpacked size).
+PLAN_FILE_MAX_BYTES = 2**30
+#: How far (m, and rad for the rotation) a recorded pose may be from FK of its path row in
+#: :func:`verify_plan`: far above round-off and a csv's quaternion encoding (~1e-15), far
+#: below any real difference of robot.
+POSE_MATCH_TOLERANCE = 1e-6
 
 _SPEC_KEYS = ("example", "urdf", "tip", "base", "joints", "locked", "package_dirs")
 _CSV_POSE_COLUMNS = ("x", "y", "z", "qw", "qx", "qy", "qz")
@@ -202,19 +231,24 @@ def parse_goal(values: npt.ArrayLike, tol: float = GOAL_TOLERANCE) -> np.ndarray
         InvalidPoseError: wrong count, non-numeric, NaN or infinite values, a quaternion far
             from unit norm, or a matrix that is not a rigid transform.
     """
+    expected = "expected 7 (x, y, z, qw, qx, qy, qz) or 16 (row-major 4x4)"
     try:
-        arr = np.asarray(values, dtype=float).reshape(-1)
+        raw = np.asarray(values)
+    except (TypeError, ValueError, RecursionError) as err:  # ragged or absurdly nested lists
+        raise InvalidPoseError(f"goal {shorten(values)} is not a list of numbers; {expected}") from err
+    if raw.dtype.kind == "c":  # (numpy would warn and drop the imaginary part)
+        raise InvalidPoseError(f"goal {shorten(values)} has complex numbers; {expected}")
+    try:
+        arr = raw.astype(float).reshape(-1)  # (numbers, or texts of numbers)
     except (TypeError, ValueError) as err:
-        raise InvalidPoseError(
-            f"goal {values!r} is not a list of numbers; expected 7 (x, y, z, qw, qx, qy, qz) or 16 (row-major 4x4)"
-        ) from err
+        raise InvalidPoseError(f"goal {shorten(values)} is not a list of numbers; {expected}") from err
     if arr.size not in (7, 16):
         raise InvalidPoseError(
-            f"goal has {arr.size} numbers {arr.tolist()}; expected 7 (x, y, z, qw, qx, qy, qz) "
+            f"goal has {arr.size} numbers {shorten(arr)}; expected 7 (x, y, z, qw, qx, qy, qz) "
             "or 16 (a row-major 4x4 matrix)"
         )
     if not np.all(np.isfinite(arr)):
-        raise InvalidPoseError(f"goal has NaN or infinite values: {arr.tolist()}")
+        raise InvalidPoseError(f"goal has NaN or infinite values: {shorten(arr)}")
     if arr.size == 7:
         p, q = arr[:3], arr[3:]
         norm = float(np.linalg.norm(q))
@@ -257,15 +291,18 @@ def load_goal(path: str | os.PathLike) -> np.ndarray:
         InvalidPoseError: the numbers are not a valid goal.
     """
     path = Path(path)
+    data = read_bounded(path, GOAL_FILE_MAX_BYTES, "goal file")
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        raise PlanFileError(f"cannot read goal file {str(path)!r}: {err}") from err
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise PlanFileError(f"cannot read goal file {str(path)!r}: it is not UTF-8 text ({err})") from err
     if path.suffix.lower() == ".json" or text.lstrip().startswith(("[", "{")):
         try:
             doc = json.loads(text)
         except json.JSONDecodeError as err:
             raise PlanFileError(f"goal file {str(path)!r} is not valid JSON: {err}") from err
+        except RecursionError as err:
+            raise PlanFileError(f"goal file {str(path)!r} nests brackets too deeply to be a goal") from err
         if isinstance(doc, dict):
             if "goal" not in doc:
                 raise PlanFileError(f"goal file {str(path)!r} is a JSON object without a 'goal' entry")
@@ -274,11 +311,74 @@ def load_goal(path: str | os.PathLike) -> np.ndarray:
     tokens = []
     for line in text.splitlines():
         tokens += line.split("#", 1)[0].replace(",", " ").split()
+        if len(tokens) > 16:  # (no need to read a million numbers to know they are not a goal)
+            raise InvalidPoseError(
+                f"goal file {str(path)!r} holds more than 16 numbers; expected 7 (x, y, z, qw, qx, qy, qz) "
+                "or 16 (a row-major 4x4 matrix)"
+            )
     try:
         numbers = [float(t) for t in tokens]
     except ValueError as err:
         raise PlanFileError(f"goal file {str(path)!r} holds something other than numbers: {err}") from err
     return parse_goal(numbers)
+
+
+def read_bounded(path: str | os.PathLike, limit: int, what: str = "file") -> bytes:
+    """The bytes of a regular file of at most ``limit`` bytes, or PlanFileError.
+
+    The file is opened without blocking (``O_NONBLOCK``: a FIFO with no writer does not
+    wait), then refused unless it is a regular file (FIFOs, devices such as ``/dev/zero``,
+    sockets and folders are not read) or if it is larger than ``limit``; at most
+    ``limit + 1`` bytes are ever read, so a file that grows meanwhile is caught too.
+
+    Args:
+        path: the file.
+        limit: the largest size accepted, bytes.
+        what: what the file is, for messages ("goal file", "plan file").
+
+    Returns:
+        The contents.
+    """
+    name = str(path)
+    try:
+        fd = os.open(name, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0))
+    except OSError as err:
+        raise PlanFileError(f"cannot read {what} {name!r}: {err.strerror or err}") from err
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            kind = _file_kind(info.st_mode)
+            raise PlanFileError(f"cannot read {what} {name!r}: it is {kind}, not a regular file")
+        if info.st_size > limit:
+            raise PlanFileError(f"{what} {name!r} is {info.st_size} bytes; the limit is {limit} bytes")
+        chunks, size = [], 0
+        while size <= limit:  # bounded: at most limit + 1 bytes
+            chunk = os.read(fd, min(1 << 20, limit + 1 - size))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            size += len(chunk)
+        if size > limit:
+            raise PlanFileError(f"{what} {name!r} grew past the limit of {limit} bytes while being read")
+        return b"".join(chunks)
+    except OSError as err:
+        raise PlanFileError(f"cannot read {what} {name!r}: {err.strerror or err}") from err
+    finally:
+        os.close(fd)
+
+
+def _file_kind(mode: int) -> str:
+    """'a FIFO', 'a character device', ... for a file mode."""
+    for test, kind in (
+        (stat.S_ISDIR, "a folder"),
+        (stat.S_ISFIFO, "a FIFO (named pipe)"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISSOCK, "a socket"),
+    ):
+        if test(mode):
+            return kind
+    return "not a regular file"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -380,9 +480,13 @@ def atomic_write(
 ) -> None:
     """Write through ``write(file)`` into a temp file beside ``path``, then rename it onto ``path``.
 
-    The temp file is fsynced, gets the mode a new file would get (0o666 minus the umask, or
-    the replaced file's mode), and is removed on any failure, so ``path`` is either the old
-    file or the complete new one. OS errors become :class:`PlanFileError` naming ``what``.
+    The temp file, ``.NAME.PID.XXXXXXXX.tmp``, is fsynced, gets the mode a new file would get
+    (0o666 minus the umask, or the replaced file's mode), and is removed on any failure, on
+    Ctrl-C and on SIGTERM (while the write runs in the main thread with SIGTERM's default
+    action, SIGTERM raises ``SystemExit(143)`` so that the cleanup runs), so ``path`` is
+    either the old file or the complete new one. A SIGKILL cannot be caught: temp files of
+    ``path`` left by processes that are gone are removed by the next write of ``path``. OS
+    errors become :class:`PlanFileError` naming ``what``.
 
     Args:
         path: the file to write.
@@ -394,28 +498,99 @@ def atomic_write(
     directory = path.parent
     if path.is_dir():
         raise PlanFileError(f"cannot write {what} {str(path)!r}: it is a folder")
-    try:
-        if make_parents:
-            directory.mkdir(parents=True, exist_ok=True)
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
-    except FileNotFoundError as err:
-        raise PlanFileError(f"cannot write {what} {str(path)!r}: folder {str(directory)!r} does not exist") from err
-    except OSError as err:
-        raise PlanFileError(f"cannot write {what} {str(path)!r}: {err}") from err
-    tmp = Path(tmp_name)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, _file_mode(path))
-        os.replace(tmp, path)
-    except BaseException as err:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        if isinstance(err, OSError):
+    with _sigterm_as_exit():
+        try:
+            if make_parents:
+                directory.mkdir(parents=True, exist_ok=True)
+            remove_stale_temps(path)
+            fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp", dir=directory)
+        except FileNotFoundError as err:
+            raise PlanFileError(f"cannot write {what} {str(path)!r}: folder {str(directory)!r} does not exist") from err
+        except OSError as err:
             raise PlanFileError(f"cannot write {what} {str(path)!r}: {err}") from err
-        raise
+        tmp = Path(tmp_name)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                write(f)
+                f.flush()
+                os.fsync(f.fileno())
+            os.chmod(tmp, _file_mode(path))
+            os.replace(tmp, path)
+        except BaseException as err:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+            if isinstance(err, OSError):
+                raise PlanFileError(f"cannot write {what} {str(path)!r}: {err}") from err
+            raise
+
+
+@contextlib.contextmanager
+def _sigterm_as_exit() -> Iterator[None]:
+    """While inside, SIGTERM raises ``SystemExit(143)`` if its action was the default one (main thread only).
+
+    The default action ends the process at once, leaving the temp file; the exception lets
+    ``atomic_write`` remove it, then ends the process as SIGTERM would have (exit 128 + 15).
+    A handler someone else installed (the ``planner`` command has its own) is left alone.
+    """
+    if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGTERM) != signal.SIG_DFL:
+        yield
+        return
+
+    def terminate(signum: int, frame: Any) -> None:
+        raise SystemExit(128 + signal.SIGTERM)
+
+    signal.signal(signal.SIGTERM, terminate)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def remove_stale_temps(path: str | os.PathLike, prefix: str | None = None) -> list[Path]:
+    """Remove the temp files ``.NAME.PID.*.tmp`` of ``path`` whose process PID has ended.
+
+    Only on POSIX, where ``os.kill(pid, 0)`` asks whether a process exists without touching
+    it. A temp file of a live process (another writer right now) is left alone.
+
+    Args:
+        path: the target file whose temp files are looked for (beside it).
+        prefix: the name part before the PID (default ``"." + path.name``).
+
+    Returns:
+        The files removed.
+    """
+    if os.name != "posix":
+        return []
+    path = Path(path)
+    head = prefix if prefix is not None else f".{path.name}"
+    pattern = re.compile(re.escape(head) + r"\.(\d+)\.[^/]*\.tmp")
+    removed = []
+    try:
+        candidates = [entry for entry in os.scandir(path.parent) if entry.name.startswith(head)]
+    except OSError:
+        return []
+    for entry in candidates:
+        match = pattern.fullmatch(entry.name)
+        if match and not _process_alive(int(match.group(1))):
+            with contextlib.suppress(OSError):
+                os.unlink(entry.path)
+                removed.append(Path(entry.path))
+    if removed:
+        logger.info("removed %d stale temp file(s) of %s", len(removed), path)
+    return removed
+
+
+def _process_alive(pid: int) -> bool:
+    """Whether process ``pid`` exists (POSIX; a process of another user counts as alive)."""
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, OSError):
+        return True
+    return True
 
 
 def _file_mode(path: Path) -> int:
@@ -456,6 +631,7 @@ def _csv_text(plan: Plan, arrays: Mapping[str, np.ndarray], meta: Mapping[str, A
     out.write(f"# version: {FORMAT_VERSION}\n")
     out.write(f"# robot: {_json_line(spec)}\n")
     out.write(f"# plan: {_json_line(header)}\n")
+    out.write(f"# rows: {len(path)}\n")
     writer = csv.writer(out, lineterminator="\n")
     writer.writerow(["step", *plan.joint_names, *_CSV_POSE_COLUMNS, *_CSV_ERROR_COLUMNS])
     for k, (q, T) in enumerate(zip(path, poses, strict=True)):
@@ -468,72 +644,133 @@ def _csv_text(plan: Plan, arrays: Mapping[str, np.ndarray], meta: Mapping[str, A
 # ---------------------------------------------------------------------------------------------
 # loading
 # ---------------------------------------------------------------------------------------------
-def load_plan(path: str | os.PathLike) -> tuple[Plan, dict[str, Any] | None]:
+def load_plan(path: str | os.PathLike, robot: Any = None) -> tuple[Plan, dict[str, Any] | None]:
     """Read a plan written by :func:`save_plan`.
 
     Args:
         path: a ``.json``, ``.csv`` or ``.npz`` plan file.
+        robot: optional; the robot the plan is for. If given, :func:`verify_plan` checks that
+            the recorded poses are its FK of the path.
 
     Returns:
-        ``(plan, robot_spec)``; ``robot_spec`` is None when the file records no robot.
-        json and npz give back every Plan field; csv rebuilds the poses from the position and
-        quaternion columns.
+        A pair ``(plan, robot_spec)``: the :class:`~planner.result.Plan` (json and npz give
+        back every field; csv rebuilds the poses from the position and quaternion columns),
+        and the :func:`robot_spec` dict the file records (rebuild the robot with
+        :func:`robot_from_spec`), or None when it records none.
 
     Raises:
-        PlanFileError: unknown suffix, unreadable file, or a file that is not a plan.
+        PlanFileError: unknown suffix, unreadable or non-regular file, a file larger than
+            :data:`PLAN_FILE_MAX_BYTES`, a file that is not a plan or is cut short (a csv's
+            row count), non-finite path or poses, fields of the wrong type, or (with
+            ``robot``) poses that are not the robot's FK of the path.
     """
     path = Path(path)
     fmt = check_plan_path(path)
     try:
         if fmt == ".json":
-            return _load_json(path)
-        if fmt == ".npz":
-            return _load_npz(path)
-        return _load_csv(path)
+            plan, spec = _load_json(path)
+        elif fmt == ".npz":
+            plan, spec = _load_npz(path)
+        else:
+            plan, spec = _load_csv(path)
     except PlanFileError:
         raise
     except KeyError as err:
         raise PlanFileError(f"plan file {str(path)!r} has no field {err.args[0]!r}: it is incomplete") from err
     except (zipfile.BadZipFile, EOFError) as err:
         raise PlanFileError(f"cannot read plan file {str(path)!r}: not an npz (zip) file ({err})") from err
-    except (OSError, ValueError, TypeError, IndexError, zlib.error) as err:
+    except RecursionError as err:
+        raise PlanFileError(f"cannot read plan file {str(path)!r}: it nests brackets too deeply") from err
+    except (OSError, ValueError, TypeError, IndexError, AttributeError, zlib.error) as err:
         if fmt == ".npz" and "pickled" in str(err):
             raise PlanFileError(f"cannot read plan file {str(path)!r}: not an npz file written by planner") from err
-        raise PlanFileError(f"cannot read plan file {str(path)!r}: {type(err).__name__}: {err}") from err
+        raise PlanFileError(f"cannot read plan file {str(path)!r}: {type(err).__name__}: {shorten(str(err))}") from err
+    if robot is not None:
+        verify_plan(plan, robot, where=f"plan file {str(path)!r}")
+    return plan, spec
+
+
+def verify_plan(plan: Plan, robot: Any, tolerance: float = POSE_MATCH_TOLERANCE, where: str = "the plan") -> None:
+    """Check that ``plan`` is a plan for ``robot``: its joints, and its poses equal to FK(path).
+
+    A plan file records the robot by name or URDF path; if that file changed (another robot,
+    an edited URDF) the recorded errors and status would describe another motion. Every
+    row is recomputed: FK(path[k]) against poses[k].
+
+    Args:
+        plan: the plan (e.g. from :func:`load_plan`).
+        robot: the kinematics (``joint_names`` and ``fk``).
+        tolerance: the largest position difference (m) and rotation angle (rad) accepted.
+        where: what the plan is, for the message.
+
+    Raises:
+        PlanFileError: the joint names differ, or a row's pose is farther than ``tolerance``
+            from FK of its configuration (the message names the worst row and the distance).
+    """
+    if tuple(plan.joint_names) != tuple(robot.joint_names):
+        raise PlanFileError(
+            f"{where} is for joints {shorten(list(plan.joint_names))}, not the robot's "
+            f"{shorten(list(robot.joint_names))}"
+        )
+    worst, worst_at, worst_p, worst_r = -1.0, 0, 0.0, 0.0
+    for k, (q, recorded) in enumerate(zip(plan.path, plan.poses)):
+        T = robot.fk(q)
+        dp = float(np.linalg.norm(T[:3, 3] - recorded[:3, 3]))
+        cos = 0.5 * (float(np.trace(T[:3, :3].T @ recorded[:3, :3])) - 1.0)
+        dr = math.acos(max(-1.0, min(1.0, cos)))  # (acos resolves ~1e-8 rad: ample against 1e-6)
+        if max(dp, dr) > worst:
+            worst, worst_at, worst_p, worst_r = max(dp, dr), k, dp, dr
+    if worst > tolerance:
+        raise PlanFileError(
+            f"{where} does not match its robot: at step {worst_at} the recorded tip pose is {worst_p:.4g} m and "
+            f"{worst_r:.4g} rad from FK of the recorded joints (tolerance {tolerance:g}); was it planned for "
+            "another robot, or has the URDF changed?"
+        )
 
 
 def _check_format(path: Path, fmt: Any, version: Any) -> None:
     if fmt != FORMAT_NAME:
-        raise PlanFileError(f"{str(path)!r} is not a plan file (format {fmt!r}; expected {FORMAT_NAME!r})")
+        raise PlanFileError(f"{str(path)!r} is not a plan file (format {shorten(fmt)}; expected {FORMAT_NAME!r})")
     if version != FORMAT_VERSION:
         raise PlanFileError(
-            f"plan file {str(path)!r} has version {version!r}; this planner reads version {FORMAT_VERSION}"
+            f"plan file {str(path)!r} has version {shorten(version)}; this planner reads version {FORMAT_VERSION}"
         )
 
 
 def _load_json(path: Path) -> tuple[Plan, dict[str, Any] | None]:
-    doc = json.loads(path.read_text(encoding="utf-8"))
+    doc = json.loads(read_bounded(path, PLAN_FILE_MAX_BYTES, "plan file").decode("utf-8"))
     if not isinstance(doc, dict):
         raise PlanFileError(f"{str(path)!r} is not a plan file (a JSON {type(doc).__name__}, not an object)")
     _check_format(path, doc.get("format"), doc.get("version"))
     arrays = {name: _decode_numbers(doc[name]) for name in _ARRAY_FIELDS}
-    return _make_plan(path, arrays, doc), _decode_free(doc.get("robot"))
+    return _make_plan(path, arrays, doc), _decode_spec(path, doc.get("robot"))
 
 
 def _load_npz(path: Path) -> tuple[Plan, dict[str, Any] | None]:
-    with open(path, "rb") as f, np.load(f, allow_pickle=False) as npz:  # our handle: closed even on a bad zip
+    data = read_bounded(path, PLAN_FILE_MAX_BYTES, "plan file")
+    with zipfile.ZipFile(io.BytesIO(data)) as archive:  # refuse a zip that unpacks past the limit
+        unpacked = sum(info.file_size for info in archive.infolist())
+    if unpacked > PLAN_FILE_MAX_BYTES:
+        raise PlanFileError(
+            f"plan file {str(path)!r} unpacks to {unpacked} bytes; the limit is {PLAN_FILE_MAX_BYTES} bytes"
+        )
+    with np.load(io.BytesIO(data), allow_pickle=False) as npz:
         files = set(npz.files)
         if "format" not in files:
-            raise PlanFileError(f"{str(path)!r} is not a plan file (no 'format' entry; it has {sorted(files)})")
+            raise PlanFileError(
+                f"{str(path)!r} is not a plan file (no 'format' entry; it has {shorten(sorted(files))})"
+            )
         _check_format(path, str(npz["format"].item()), int(npz["version"].item()))
         arrays = {name: np.array(npz[name], dtype=float) for name in _ARRAY_FIELDS}
         meta = json.loads(str(npz["meta"].item()))
         spec = json.loads(str(npz["robot"].item()))
-    return _make_plan(path, arrays, meta), _decode_free(spec)
+    if not isinstance(meta, dict):
+        raise PlanFileError(f"plan file {str(path)!r}: its 'meta' entry is not a JSON object")
+    return _make_plan(path, arrays, meta), _decode_spec(path, spec)
 
 
 def _load_csv(path: Path) -> tuple[Plan, dict[str, Any] | None]:
-    text = path.read_text(encoding="utf-8")
+    text = read_bounded(path, PLAN_FILE_MAX_BYTES, "plan file").decode("utf-8")
     header: dict[str, Any] = {}
     body = []
     for line in text.splitlines():
@@ -544,13 +781,25 @@ def _load_csv(path: Path) -> tuple[Plan, dict[str, Any] | None]:
         elif line.strip():
             body.append(line)
     _check_format(path, header.get("format"), header.get("version"))
-    if "plan" not in header:
-        raise PlanFileError(f"plan file {str(path)!r} has no '# plan:' header line")
-    meta = header["plan"]
-    n = len(meta["joint_names"])
+    meta = header.get("plan")
+    if not isinstance(meta, dict):
+        raise PlanFileError(f"plan file {str(path)!r} has no '# plan:' header line with a JSON object")
+    names = meta.get("joint_names")
+    if not isinstance(names, list):
+        raise PlanFileError(f"plan file {str(path)!r}: 'joint_names' is not a list of joint names")
+    n = len(names)
     rows = list(csv.reader(body))
     if not rows:
         raise PlanFileError(f"plan file {str(path)!r} has no column header row")
+    count = header.get("rows")
+    if not isinstance(count, int) or isinstance(count, bool):
+        raise PlanFileError(f"plan file {str(path)!r} has no '# rows: N' line (the number of step rows)")
+    if len(rows) - 1 != count:
+        raise PlanFileError(
+            f"plan file {str(path)!r} has {len(rows) - 1} step rows but records {count}: it is cut short or damaged"
+        )
+    if not text.endswith("\n"):
+        raise PlanFileError(f"plan file {str(path)!r} does not end with a newline: its last row is cut short")
     expected = 1 + n + len(_CSV_POSE_COLUMNS) + len(_CSV_ERROR_COLUMNS)
     values = []
     for k, row in enumerate(rows[1:]):
@@ -558,11 +807,18 @@ def _load_csv(path: Path) -> tuple[Plan, dict[str, Any] | None]:
             raise PlanFileError(f"plan file {str(path)!r}: row {k} has {len(row)} columns; expected {expected}")
         values.append([float(v) for v in row[1:]])
     table = np.array(values, dtype=float).reshape(len(values), expected - 1)
+    quats = table[:, n + 3 : n + 7]
+    norms = np.linalg.norm(quats, axis=1)
+    bad = np.flatnonzero(~(np.abs(norms - 1.0) <= 1e-9))  # (NaN rows too)
+    if len(bad):
+        raise PlanFileError(
+            f"plan file {str(path)!r}: row {int(bad[0])} has a quaternion of norm {norms[bad[0]]:.12g}, "
+            "not a unit quaternion (a damaged or edited row)"
+        )
     poses = np.tile(np.eye(4), (len(table), 1, 1))
     for k, row in enumerate(table):
-        x, quat = row[n : n + 3], row[n + 3 : n + 7]
-        poses[k, :3, 3] = x
-        poses[k, :3, :3] = dualquat.quat_to_matrix(quat) if np.all(np.isfinite(quat)) else np.nan
+        poses[k, :3, 3] = row[n : n + 3]
+        poses[k, :3, :3] = dualquat.quat_to_matrix(row[n + 3 : n + 7])
     arrays = {
         "path": table[:, :n],
         "poses": poses,
@@ -570,7 +826,15 @@ def _load_csv(path: Path) -> tuple[Plan, dict[str, Any] | None]:
         "position_errors": table[:, n + 7],
         "rotation_errors": table[:, n + 8],
     }
-    return _make_plan(path, arrays, meta), _decode_free(header.get("robot"))
+    return _make_plan(path, arrays, meta), _decode_spec(path, header.get("robot"))
+
+
+def _decode_spec(path: Path, spec: Any) -> dict[str, Any] | None:
+    """The robot record of a plan file: a dict or None."""
+    spec = _decode_free(spec)
+    if spec is not None and not isinstance(spec, dict):
+        raise PlanFileError(f"plan file {str(path)!r}: its robot record is {shorten(spec)}, not an object or null")
+    return spec
 
 
 def _check_shapes(where: str, a: Mapping[str, np.ndarray], n: int) -> None:
@@ -590,19 +854,47 @@ def _check_shapes(where: str, a: Mapping[str, np.ndarray], n: int) -> None:
             )
 
 
+#: Plan fields of a file and the type each must have (after decoding).
+_META_TYPES: dict[str, type | tuple[type, ...]] = {
+    "status": str,
+    "message": str,
+    "mode": str,
+    "joint_names": list,
+    "blocked_joints": list,
+    "best_index": int,
+    "options": dict,
+    "extra": dict,
+}
+
+
 def _make_plan(path: Path, arrays: Mapping[str, Any], meta: Mapping[str, Any]) -> Plan:
+    where = f"plan file {str(path)!r}"
+    for name, kind in _META_TYPES.items():
+        if name in meta and (not isinstance(meta[name], kind) or isinstance(meta[name], bool)):
+            raise PlanFileError(f"{where}: {name!r} is {shorten(meta[name])}; expected a {_type_name(kind)}")
+    if not all(isinstance(j, str) for j in meta["joint_names"]):
+        raise PlanFileError(f"{where}: 'joint_names' must be a list of strings; got {shorten(meta['joint_names'])}")
+    if meta["status"] not in STATUSES:
+        raise PlanFileError(f"{where}: status {shorten(meta['status'])} is not one of {', '.join(STATUSES)}")
     a = {name: np.array(value, dtype=float) for name, value in arrays.items()}
-    _check_shapes(f"plan file {str(path)!r}", a, len(meta["joint_names"]))
+    _check_shapes(where, a, len(meta["joint_names"]))
+    if len(a["path"]) == 0:
+        raise PlanFileError(f"{where} has no steps (an empty path): a plan has at least its start configuration")
+    for name in ("path", "poses", "goal"):
+        bad = np.argwhere(~np.isfinite(a[name]))
+        if len(bad):
+            at = "" if name == "goal" else f" at step {int(bad[0][0])}"
+            raise PlanFileError(f"{where}: {name} has a NaN or infinite value{at}; a plan's {name} is finite")
     return Plan(
         path=a["path"],
         poses=a["poses"],
         goal=a["goal"],
         position_errors=a["position_errors"],
         rotation_errors=a["rotation_errors"],
-        status=str(meta["status"]),
-        message=str(meta["message"]),
+        status=meta["status"],
+        message=meta["message"],
         joint_names=tuple(meta["joint_names"]),
-        mode=str(meta["mode"]),
+        mode=meta["mode"],
         options=_decode_free(meta.get("options", {})),
         elapsed=float(_decode_numbers(meta["elapsed"])),
         path_deviation=float(_decode_numbers(meta.get("path_deviation", "NaN"))),
@@ -611,6 +903,12 @@ def _make_plan(path: Path, arrays: Mapping[str, Any], meta: Mapping[str, Any]) -
         best_index=int(meta.get("best_index", -1)),
         extra=_decode_free(meta.get("extra", {})),
     )
+
+
+def _type_name(kind: type | tuple[type, ...]) -> str:
+    names = {str: "string", list: "list", int: "whole number", dict: "object (dict)"}
+    kinds = kind if isinstance(kind, tuple) else (kind,)
+    return " or ".join(names.get(k, k.__name__) for k in kinds)
 
 
 # ---------------------------------------------------------------------------------------------

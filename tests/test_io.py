@@ -176,7 +176,8 @@ def test_csv_is_plain_csv(baxter, tmp_path):
     path = pio.save_plan(plan, tmp_path / "plan.csv", robot=baxter)
     lines = path.read_text().splitlines()
     comments = [line for line in lines if line.startswith("#")]
-    assert [c.split(":")[0] for c in comments] == ["# format", "# version", "# robot", "# plan"]
+    assert [c.split(":")[0] for c in comments] == ["# format", "# version", "# robot", "# plan", "# rows"]
+    assert comments[-1] == f"# rows: {len(plan.path)}"
     rows = list(csv.reader(line for line in lines if not line.startswith("#")))
     header = rows[0]
     assert header == ["step", *baxter.joint_names, "x", "y", "z", "qw", "qx", "qy", "qz",
@@ -193,7 +194,7 @@ def test_csv_is_plain_csv(baxter, tmp_path):
         np.testing.assert_allclose(row[11:15], q, atol=1e-14)
     np.testing.assert_array_equal(table[:, 15], plan.position_errors)
     # numpy reads it directly.
-    np.testing.assert_array_equal(np.loadtxt(path, delimiter=",", skiprows=5), table)
+    np.testing.assert_array_equal(np.loadtxt(path, delimiter=",", skiprows=6), table)
 
 
 # ------------------------------------------------------------------------------------ atomic writes
