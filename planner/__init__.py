@@ -6,6 +6,9 @@ twin of a robot. Visualization (:mod:`planner.replay`, :mod:`planner.plot`) is o
 never imported here.
 """
 
+# First, in the `planner` command only: Ctrl-C while it starts (these imports take ~1 s) exits
+# with one line, not a traceback (importing planner._signals installs that; see its docstring).
+from planner import _signals  # noqa: F401
 from planner.errors import (
     InvalidConfigurationError,
     InvalidOptionError,

@@ -4,14 +4,18 @@ Run ``planner --help`` (or ``python -m planner.cli --help``). This module only p
 arguments, calls the library and maps outcomes to exit codes:
 
 * 0 — success (``plan``: the goal was reached);
-* 1 — ``plan``: the goal was not reached (the plan file is written anyway and records why);
+* 1 — ``plan``: the goal was not reached, or is ``unreachable`` (beyond the chain's reach);
+  the plan file is written anyway and records why;
 * 2 — bad input: a usage error or any :class:`planner.PlannerError` (unknown robot or frame,
   wrong number of joints, a goal that is not a rigid transform, unreadable file, missing
   optional extra, ...), or an OS error on a file the user named;
 * 3 — an internal error (a bug: rerun with ``--debug`` for the traceback);
-* 130 — interrupted (Ctrl-C).
+* 130 — interrupted (Ctrl-C), at any moment (see :mod:`planner._signals`);
+* 143 — terminated (SIGTERM): temp files and the live viewer's server and folder are removed.
 
-Errors are one line on stderr, ``planner: error: <message>``, never a traceback.
+Errors are one line on stderr, ``planner: error: <message>``, never a traceback, at most
+:data:`MAX_ERROR_CHARS` characters long. Python warnings (e.g. numpy's RuntimeWarnings) are
+not printed (``--debug`` shows them).
 
 Number lists (``--q0``, ``--goal``) may be written ``-0.1,0.5,...``, ``--q0=-0.1,0.5``, or
 as separate words ``--q0 -0.1 0.5 ...``: before argparse sees them, the words after such an
@@ -27,9 +31,12 @@ import logging
 import math
 import os
 import re
+import signal
 import sys
 import tempfile
 import textwrap
+import threading
+import warnings
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -37,7 +44,8 @@ from typing import Any
 import numpy as np
 
 import planner
-from planner.errors import InvalidConfigurationError, InvalidPoseError, PlannerError
+from planner import _signals
+from planner.errors import InvalidConfigurationError, InvalidPoseError, PlannerError, shorten
 
 __all__ = ["main", "build_parser", "join_number_words", "EXIT_OK", "EXIT_NOT_REACHED", "EXIT_BAD_INPUT"]
 
@@ -46,6 +54,10 @@ EXIT_NOT_REACHED = 1
 EXIT_BAD_INPUT = 2
 EXIT_INTERNAL = 3
 EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143
+
+#: Longest error line printed, characters (a goal file of 10⁶ numbers gives a short line).
+MAX_ERROR_CHARS = 600
 
 PROG = "planner"
 
@@ -56,7 +68,7 @@ _NUMBER_RE = re.compile(_NUMBER, re.IGNORECASE)
 _PI_RE = re.compile(rf"([+-]?)({_NUM})?\*?pi(?:/({_NUM}))?", re.IGNORECASE)
 
 #: Options whose value is a list of numbers (the words after them are joined).
-LIST_OPTIONS = ("--q0", "--goal")
+LIST_OPTIONS = ("--q0", "--goal", "--goal-q", "--q")
 #: Options whose value is one number (a negative value after them is kept as a value).
 NUMBER_OPTIONS = (
     "--tau",
@@ -75,13 +87,15 @@ NUMBER_OPTIONS = (
 _EPILOG = """\
 exit codes:
   0    success (plan: the goal was reached)
-  1    plan: the goal was not reached; the plan file is still written and records why
+  1    plan: the goal was not reached (or is beyond the arm's reach: status 'unreachable');
+       the plan file is still written and records why
   2    bad input: usage error, unknown robot/frame/joint, wrong number of joints, a goal that
        is not a rigid transform, unreadable URDF or plan file, missing optional extra
   3    internal error (a bug; rerun with --debug to see the traceback)
   130  interrupted (Ctrl-C)
+  143  terminated (SIGTERM)
 
-number lists (--q0, --goal) can be written -0.1,0.5,... or --q0=-0.1,0.5,... or as separate
+number lists (--q0, --goal, --goal-q, --q) can be written -0.1,0.5,... or --q0=-0.1,0.5,... or as separate
 words (--q0 -0.1 0.5 ...); pi is understood (pi/3, -pi/2, 2*pi/3).
 goal: 7 numbers x,y,z,qw,qx,qy,qz (m; unit quaternion, real part first) or 16 numbers
 (row-major 4x4 homogeneous matrix), in the robot's base frame.
@@ -146,16 +160,25 @@ def _is_number_list(word: str) -> bool:
 
 
 def _number(text: str) -> float:
-    """One number word (``-0.5``, ``1e-3``, ``nan``, ``pi/3``, ``-2pi``) as a float."""
+    """One number word (``-0.5``, ``1e-3``, ``nan``, ``pi/3``, ``-2pi``) as a float.
+
+    Raises:
+        ValueError: not a number, a division by zero (``pi/0``) or a result beyond the float range.
+    """
     text = text.strip()
     m = _PI_RE.fullmatch(text)
     if m:
         sign = -1.0 if m.group(1) == "-" else 1.0
         factor = float(m.group(2)) if m.group(2) else 1.0
         divisor = float(m.group(3)) if m.group(3) else 1.0
-        return sign * factor * math.pi / divisor
+        if divisor == 0.0:
+            raise ValueError(f"{shorten(text)} divides by zero")
+        value = sign * factor * math.pi / divisor
+        if not math.isfinite(value):
+            raise ValueError(f"{shorten(text)} is beyond the range of floating-point numbers")
+        return value
     if not _NUMBER_RE.fullmatch(text):
-        raise ValueError(f"{text!r} is not a number")
+        raise ValueError(f"{shorten(text)} is not a number")
     return float(text)
 
 
@@ -163,11 +186,11 @@ def number_list(text: str) -> tuple[float, ...]:
     """Parse ``"-0.1, 0.5 pi/3"`` (commas and/or spaces, optional brackets) into floats."""
     words = [w for w in re.split(r"[\s,]+", text.strip().strip("[]()")) if w]
     if not words:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a list of numbers")
+        raise argparse.ArgumentTypeError(f"{shorten(text)} is not a list of numbers")
     try:
         return tuple(_number(w) for w in words)
     except ValueError as err:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a list of numbers: {err}") from err
+        raise argparse.ArgumentTypeError(f"{shorten(text)} is not a list of numbers: {err}") from err
 
 
 def _q0_value(text: str) -> str | tuple[float, ...]:
@@ -198,18 +221,20 @@ def _locks(text: str) -> dict[str, float]:
     out = {}
     for item in (w for w in re.split(r"[\s,]+", text.strip()) if w):
         name, sep, value = item.partition("=")
+        if not (sep and name):
+            raise argparse.ArgumentTypeError(f"{shorten(item)} is not NAME=VALUE (e.g. head_pan=0.3)")
         try:
-            if not (sep and name):
-                raise ValueError(item)
             out[name] = _number(value)
         except ValueError as err:
-            raise argparse.ArgumentTypeError(f"{item!r} is not NAME=VALUE (e.g. head_pan=0.3)") from err
+            raise argparse.ArgumentTypeError(f"{shorten(item)}: the value {err} (expected rad or m)") from err
     return out
 
 
 # ---------------------------------------------------------------------------------- the parser
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``planner`` command (subcommands plan, info, replay, robots)."""
+    from planner.plan import COUNT_RANGES, OPTION_RANGES, PlanOptions
+
     parser = _Parser(
         prog=PROG,
         description="ScLERP motion planning for URDF robot arms (screw-linear interpolation on Pinocchio).",
@@ -261,26 +286,68 @@ def build_parser() -> argparse.ArgumentParser:
     goal.add_argument(
         "--goal-file", metavar="FILE", help="read the goal from a file (JSON or text; a saved .json plan works)"
     )
-    p.add_argument("--out", "-o", metavar="FILE", help="write the plan to FILE (.json, .csv or .npz)")
-    opts = p.add_argument_group("planner options (default: the planner's own defaults)")
-    opts.add_argument("--mode", choices=("default", "report"), help="step rule (default: 'default')")
-    opts.add_argument("--tau", type=_float_value, help="report mode: ScLERP fraction per step τ in (0, 1]")
-    opts.add_argument("--beta", type=_float_value, help="report mode: joint step gain β in (0, 1]")
-    opts.add_argument("--position-tolerance", type=_float_value, metavar="M", help="position tolerance, m (eq. 8)")
-    opts.add_argument("--rotation-tolerance", type=_float_value, metavar="PHI", help="rotation tolerance (eq. 9)")
-    opts.add_argument("--max-iterations", type=int, metavar="N", help="iteration bound")
-    opts.add_argument("--max-joint-step", type=_float_value, metavar="RAD", help="largest joint move per step")
-    opts.add_argument(
-        "--path-tolerance", type=_float_value, metavar="M", help="how far the tip may stray from the screw path, m"
+    goal.add_argument(
+        "--goal-q",
+        type=number_list,
+        metavar="Q",
+        help="plan to the tip pose FK(Q) of the configuration Q (n numbers, rad or m): a goal the arm can reach",
     )
-    opts.add_argument("--max-time", type=_float_value, metavar="S", help="wall-time bound of the loop, s")
+    p.add_argument("--out", "-o", metavar="FILE", help="write the plan to FILE (.json, .csv or .npz)")
+    d = PlanOptions()
+    opts = p.add_argument_group("planner options (defaults: the planner's, shown here; report mode in brackets)")
+    opts.add_argument("--mode", choices=("default", "report"), help="step rule (default: default)")
+    opts.add_argument("--tau", type=_float_value, help=f"report mode: ScLERP fraction per step τ in (0, 1] ({d.tau:g})")
+    opts.add_argument("--beta", type=_float_value, help=f"report mode: joint step gain β in (0, 1] ({d.beta:g})")
+    opts.add_argument(
+        "--position-tolerance",
+        type=_float_value,
+        metavar="M",
+        help=f"position tolerance, m (eq. 8; default {d.position_tolerance:g} [0.01])",
+    )
+    opts.add_argument(
+        "--rotation-tolerance",
+        type=_float_value,
+        metavar="PHI",
+        help=f"rotation tolerance (eq. 9 distance, at most √2; default {d.rotation_tolerance:g} [0.01])",
+    )
+    opts.add_argument(
+        "--max-iterations",
+        type=int,
+        metavar="N",
+        help=f"iteration bound, 1 to {COUNT_RANGES['max_iterations'][1]} (default {d.max_iterations} [2000])",
+    )
+    low, high, _ = OPTION_RANGES["max_joint_step"]
+    opts.add_argument(
+        "--max-joint-step",
+        type=_float_value,
+        metavar="RAD",
+        help=f"largest joint move per step, rad or m, {low:g} to {high:.4g} (default {d.max_joint_step:g})",
+    )
+    opts.add_argument(
+        "--path-tolerance",
+        type=_float_value,
+        metavar="M",
+        help=f"how far the tip may stray from the screw path, m; inf: no limit (default {d.path_tolerance:g})",
+    )
+    opts.add_argument(
+        "--max-time", type=_float_value, metavar="S", help="wall-time bound of the plan, s (default: none, inf)"
+    )
     _view_arguments(p)
     p.set_defaults(func=_cmd_plan)
 
     # info
     p = add("info", "describe a robot: joints, limits, frames", "List the planned joints with their limits, "
-            "the tip and base, the locked joints and the frames of a robot.")
+            "the tip and base, the locked joints and the frames of a robot, and the tip pose at a "
+            "configuration as the 7 numbers 'planner plan --goal' takes.")
     _robot_arguments(p)
+    p.add_argument(
+        "--q",
+        type=_q0_value,
+        default="neutral",
+        metavar="Q",
+        help="configuration whose tip pose is printed: n numbers (rad or m), 'neutral' (default) or 'random'",
+    )
+    p.add_argument("--seed", type=_seed, default=0, help="seed of --q random, a whole number >= 0 (default 0)")
     p.add_argument("--frames", action="store_true", help="list every Pinocchio frame with its type")
     p.set_defaults(func=_cmd_info)
 
@@ -323,7 +390,7 @@ def _view_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--plot", metavar="OUT", help="write plots: a .png file stem or a folder")
     g.add_argument("--live", action="store_true", help="show the plan in a live MeshCat viewer (Ctrl-C to quit)")
     g.add_argument("--open", action="store_true", help="with --live: open the viewer in a browser")
-    g.add_argument("--live-seconds", type=_float_value, metavar="S", help="with --live: stop after S s")
+    g.add_argument("--live-seconds", type=_float_value, metavar="S", help="with --live: stop after S s (> 0)")
     g.add_argument("--fps", type=_float_value, default=30.0, help="replay frames per second (default 30)")
 
 
@@ -391,20 +458,24 @@ def _link_hint(path: str) -> str:
     return "; links are: " + ", ".join(link.name for link in urdf.robot.links)
 
 
-def _start_configuration(args: argparse.Namespace, robot: Any) -> np.ndarray:
-    if args.q0 == "neutral":
+def _configuration(value: Any, seed: int, robot: Any, option: str) -> np.ndarray:
+    """The configuration an option names: ``"neutral"``, ``"random"`` (seeded) or n numbers."""
+    if value == "neutral":
         return robot.neutral()
-    if args.q0 == "random":
-        return robot.random_configuration(np.random.default_rng(args.seed), margin=0.05)
+    if value == "random":
+        return robot.random_configuration(np.random.default_rng(seed), margin=0.05)
     try:
-        return robot.check_configuration(args.q0)
+        return robot.check_configuration(value)
     except InvalidConfigurationError as err:
-        raise InvalidConfigurationError(f"--q0: {len(args.q0)} values given; {err}") from err
+        raise InvalidConfigurationError(f"{option}: {len(value)} values given; {err}") from err
 
 
-def _goal(args: argparse.Namespace) -> np.ndarray:
+def _goal(args: argparse.Namespace, robot: Any = None) -> np.ndarray:
+    """The goal pose of --goal, --goal-file, or (with the robot) FK of --goal-q."""
     from planner import io as pio
 
+    if args.goal_q is not None:
+        return robot.fk(_configuration(args.goal_q, 0, robot, "--goal-q"))
     if args.goal_file is not None:
         return pio.load_goal(args.goal_file)
     try:
@@ -426,9 +497,11 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     if args.out is not None:
         pio.check_plan_path(args.out)  # fail before planning
     _check_visualization(args)
-    goal = _goal(args)
+    goal = _goal(args) if args.goal_q is None else None  # (a bad goal fails before the robot loads)
     robot = _load_robot(args)
-    q0 = _start_configuration(args, robot)
+    q0 = _configuration(args.q0, args.seed, robot, "--q0")
+    if goal is None:
+        goal = _goal(args, robot)
     result = run_plan(robot, q0, goal, **_plan_options(args))
     written = pio.save_plan(result, args.out, robot=robot) if args.out is not None else None
     _print_validation(result, robot)
@@ -450,10 +523,8 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     robot = pio.robot_from_spec(spec) if spec is not None else None
     if robot is None and (args.html or args.live):
         raise UsageError(f"plan file {args.plan_file} records no robot; it cannot be replayed in MeshCat")
-    if robot is not None and tuple(robot.joint_names) != tuple(result.joint_names):
-        raise UsageError(
-            f"plan joints {list(result.joint_names)} differ from the rebuilt robot's {list(robot.joint_names)}"
-        )
+    if robot is not None:  # the recorded poses must be this robot's FK of the path (same URDF, same joints)
+        pio.verify_plan(result, robot, where=f"plan file {str(args.plan_file)!r}")
     _print_validation(result, robot)
     _visualize(args, result, robot)
     return EXIT_OK
@@ -474,6 +545,10 @@ def _check_visualization(args: argparse.Namespace) -> None:
     """Reject bad --html / --plot / --fps before any planning or writing."""
     if not (math.isfinite(args.fps) and args.fps > 0):
         raise UsageError(f"--fps {args.fps!r}: expected a positive number of frames per second")
+    if args.live_seconds is not None and not (math.isfinite(args.live_seconds) and args.live_seconds > 0):
+        raise UsageError(f"--live-seconds {args.live_seconds!r}: expected a positive number of seconds")
+    if args.live_seconds is not None and not args.live:
+        raise UsageError("--live-seconds applies with --live only")
     if args.html or args.live:
         from planner import replay
 
@@ -533,9 +608,14 @@ def _cmd_info(args: argparse.Namespace) -> int:
                             initial_indent="  ", subsequent_indent="  "))
     else:
         print("locked joints: none")
-    q = robot.neutral()
-    print("tip pose at q = neutral (base frame):")
-    print(_matrix_lines(robot.fk(q), indent=2))
+    q = _configuration(args.q, args.seed, robot, "--q")
+    T = robot.fk(q)
+    label = args.q if isinstance(args.q, str) else "--q"
+    print(f"tip pose at q = {label} (base frame):")
+    print(_matrix_lines(T, indent=2))
+    if label != "--q":
+        print(f"  q = {_numbers_word(q)}")
+    print(f"  as --goal (x,y,z,qw,qx,qy,qz): {_numbers_word(_pose_numbers(T))}")
     if args.frames:
         print(f"frames ({len(robot.model.frames)}):")
         rows = [("name", "type")] + [(f.name, str(f.type).rsplit(".", 1)[-1]) for f in robot.model.frames]
@@ -575,6 +655,18 @@ def _matrix_lines(T: np.ndarray, indent: int = 0) -> str:
     return "\n".join(" " * indent + "".join(_fmt(v) for v in row) for row in np.asarray(T))
 
 
+def _numbers_word(values: Any) -> str:
+    """Numbers as one comma-separated word that --goal, --q0 and --q read back (10 significant digits)."""
+    return ",".join(f"{float(v):.10g}" for v in np.asarray(values, dtype=float).reshape(-1))
+
+
+def _pose_numbers(T: np.ndarray) -> np.ndarray:
+    """The 7 numbers x, y, z, qw, qx, qy, qz of a pose (quaternion real part first, qw ≥ 0)."""
+    from planner.dualquat import quat_from_matrix
+
+    return np.concatenate([T[:3, 3], quat_from_matrix(T[:3, :3])])
+
+
 def _table(rows: Sequence[Sequence[str]], indent: int = 0) -> str:
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = (" " * indent + "  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows)
@@ -602,6 +694,8 @@ def _print_validation(result: Any, robot: Any) -> None:
     print(f"position error   : {result.position_error:.6g} m{ptol_text}")
     print(f"rotation error   : {result.rotation_error:.6g}{rtol_text}")
     print(f"status           : {result.status} - {_one_line(result.message)}")
+    for line in _path_lines(result):
+        print(line)
     best = result.best_index
     if 0 <= best < result.iterations:
         print(
@@ -613,15 +707,82 @@ def _print_validation(result: Any, robot: Any) -> None:
     print(f"time             : {result.elapsed:.4g} s")
 
 
+def _path_lines(result: Any) -> list[str]:
+    """The screw-path deviation, and one line saying where the plan left the path if it did."""
+    deviation = float(result.path_deviation)
+    if not math.isfinite(deviation):
+        return []
+    tolerance = result.options.get("path_tolerance")
+    if result.mode == "report" or not isinstance(tolerance, (int, float)):
+        return [f"path deviation   : {deviation:.4g} m  (largest distance of the tip from the screw path)"]
+    lines = [
+        f"path deviation   : {deviation:.4g} m  (largest distance of the tip from the screw path; "
+        f"path_tolerance {tolerance:g} m)"
+    ]
+    if deviation > tolerance:
+        extra = result.extra
+        left, back = extra.get("left_path_at"), extra.get("rejoined_path_at")
+        where = f" between steps {left} and {back} (where two passes were joined)" if left is not None else ""
+        lines.append(f"off the path     : the plan left the screw path{where}, by up to {deviation:.4g} m")
+    return lines
+
+
 def _one_line(text: Any) -> str:
     return " ".join(str(text).split())
 
 
+def _bounded(text: str, limit: int = MAX_ERROR_CHARS) -> str:
+    """``text`` on one line, cut to ``limit`` characters (saying how long it was)."""
+    line = _one_line(text)
+    if len(line) <= limit:
+        return line
+    return f"{line[: limit - 40].rstrip()} ... ({len(line)} characters)"
+
+
 def _error(message: str, kind: str = "error") -> None:
-    print(f"{PROG}: {kind}: {_one_line(message)}", file=sys.stderr)
+    print(f"{PROG}: {kind}: {_bounded(message)}", file=sys.stderr)
 
 
 # ---------------------------------------------------------------------------------- entry point
+class _Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that ``finally`` blocks (temp files, the live viewer) run."""
+
+
+def _raise_terminated(signum: int, frame: Any) -> None:
+    raise _Terminated
+
+
+@contextlib.contextmanager
+def _sigterm_unwinds() -> Iterator[None]:
+    """While inside, SIGTERM raises :class:`_Terminated` (main thread only); the old handler comes back after.
+
+    Entered after :func:`_preload`: an exception raised during trimesh's import would be swallowed.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _preload(command: str) -> None:
+    """Import what ``command`` needs now, while Ctrl-C and SIGTERM still exit at once (:mod:`planner._signals`).
+
+    trimesh (imported by yourdfpy, which reads URDFs) catches ``BaseException`` around its
+    optional imports and would swallow a ``KeyboardInterrupt`` (or any exception a signal
+    handler raises) during them.
+    """
+    if command in ("plan", "info", "replay"):
+        import yourdfpy  # noqa: F401
+
+        import planner.io  # noqa: F401
+        import planner.plan  # noqa: F401
+        import planner.robot  # noqa: F401
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``planner`` command.
 
@@ -630,22 +791,21 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     Returns:
         The exit code: 0 success, 1 goal not reached, 2 bad input, 3 internal error,
-        130 interrupted (see the module docstring).
+        130 interrupted, 143 terminated (see the module docstring).
     """
     words = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in words[: words.index("--")] if "--" in words else "--debug" in words
     try:
-        try:
-            args = build_parser().parse_args(join_number_words(words))
-        except SystemExit as stop:  # --help, --version
-            return int(stop.code or 0) if isinstance(stop.code, (int, type(None))) else EXIT_BAD_INPUT
-        logging.basicConfig(level=logging.DEBUG if args.debug else logging.WARNING, format="%(name)s: %(message)s")
-        if not args.debug:  # yourdfpy logs parse errors that the RobotError then reports on one line
-            logging.getLogger("yourdfpy").setLevel(logging.CRITICAL)
-        return int(args.func(args))
+        with warnings.catch_warnings():
+            if not debug:  # (numpy's RuntimeWarnings and the like would come before the one error line)
+                warnings.simplefilter("ignore")
+            return _run(words)
     except KeyboardInterrupt:
         _error("interrupted")
         return EXIT_INTERRUPTED
+    except _Terminated:
+        _error("terminated")
+        return EXIT_TERMINATED
     except BrokenPipeError:  # e.g. `planner robots | head`: the reader left; nothing to say
         with contextlib.suppress(OSError):
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
@@ -663,6 +823,22 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         _error(f"{type(err).__name__}: {err} (a bug; rerun with --debug for the traceback)", kind="internal error")
         return EXIT_INTERNAL
+
+
+def _run(words: list[str]) -> int:
+    """Parse ``words``, import what the command needs, run it; exceptions go to :func:`main`."""
+    try:
+        args = build_parser().parse_args(join_number_words(words))
+    except SystemExit as stop:  # --help, --version
+        return int(stop.code or 0) if isinstance(stop.code, (int, type(None))) else EXIT_BAD_INPUT
+    _preload(args.command)
+    # From here a Ctrl-C is a KeyboardInterrupt and SIGTERM a _Terminated: `finally` blocks clean up.
+    _signals.restore_defaults()
+    logging.basicConfig(level=logging.DEBUG if args.debug else logging.WARNING, format="%(name)s: %(message)s")
+    if not args.debug:  # yourdfpy logs parse errors that the RobotError then reports on one line
+        logging.getLogger("yourdfpy").setLevel(logging.CRITICAL)
+    with _sigterm_unwinds():
+        return int(args.func(args))
 
 
 if __name__ == "__main__":

@@ -571,7 +571,7 @@ def remove_stale_temps(path: str | os.PathLike, prefix: str | None = None) -> li
         return []
     for entry in candidates:
         match = pattern.fullmatch(entry.name)
-        if match and not _process_alive(int(match.group(1))):
+        if match and not process_alive(int(match.group(1))):
             with contextlib.suppress(OSError):
                 os.unlink(entry.path)
                 removed.append(Path(entry.path))
@@ -580,7 +580,7 @@ def remove_stale_temps(path: str | os.PathLike, prefix: str | None = None) -> li
     return removed
 
 
-def _process_alive(pid: int) -> bool:
+def process_alive(pid: int) -> bool:
     """Whether process ``pid`` exists (POSIX; a process of another user counts as alive)."""
     if pid == os.getpid():
         return True

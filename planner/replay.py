@@ -52,7 +52,7 @@ import numpy as np
 import pinocchio as pin
 
 from planner.errors import InvalidOptionError, MissingExtraError, PlannerError
-from planner.io import atomic_write
+from planner.io import atomic_write, process_alive
 from planner.result import Plan
 from planner.robot import frame_id
 
@@ -66,6 +66,7 @@ __all__ = [
     "show",
     "scene_commands",
     "Scene",
+    "remove_stale_workdirs",
 ]
 
 _VIZ_HINT = "pip install 'sclerp-planner[viz]'"
@@ -724,6 +725,52 @@ def save_html(
 # -------------------------------------------------------------------------------- live viewer
 
 
+_WORKDIR_PREFIX = "planner-meshcat-"
+
+
+def remove_stale_workdirs(root: str | os.PathLike | None = None) -> list[Path]:
+    """Remove the ``planner-meshcat-PID-*`` folders of viewers whose process and server are gone.
+
+    A :class:`LiveViewer` removes its folder when it closes, at exit and when the ``planner``
+    command gets SIGTERM; after a SIGKILL it cannot, so each new viewer removes the folders
+    left by earlier ones: those whose owner process PID has ended and whose server (the pid in
+    its ``ready.json``) has too. POSIX only (elsewhere nothing is removed).
+
+    Args:
+        root: the folder to look in (default: the system temp folder).
+
+    Returns:
+        The folders removed.
+    """
+    if os.name != "posix":
+        return []
+    removed = []
+    try:
+        entries = list(os.scandir(root or tempfile.gettempdir()))
+    except OSError:
+        return []
+    for entry in entries:
+        owner, _, rest = entry.name[len(_WORKDIR_PREFIX) :].partition("-")
+        if not (entry.name.startswith(_WORKDIR_PREFIX) and owner.isdigit() and rest and entry.is_dir()):
+            continue
+        if process_alive(int(owner)) or _server_alive(Path(entry.path)):
+            continue
+        shutil.rmtree(entry.path, ignore_errors=True)
+        removed.append(Path(entry.path))
+    if removed:
+        logger.info("removed %d stale MeshCat work folder(s)", len(removed))
+    return removed
+
+
+def _server_alive(workdir: Path) -> bool:
+    """Whether the server whose pid a work folder's ``ready.json`` records still runs."""
+    try:
+        pid = json.loads((workdir / "ready.json").read_text())["pid"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+    return isinstance(pid, int) and process_alive(pid)
+
+
 def _stop_process(proc: subprocess.Popen, workdir: str | None) -> None:
     """Terminate ``proc`` (then kill it), bounded; remove its work folder."""
     try:
@@ -781,7 +828,8 @@ class LiveViewer:
             raise InvalidOptionError(f"timeout = {timeout!r} and start_timeout = {start_timeout!r} must be > 0")
         self.timeout = float(timeout)
         self.log_path = Path(log_path) if log_path is not None else None
-        self._workdir = tempfile.mkdtemp(prefix="planner-meshcat-")
+        remove_stale_workdirs()
+        self._workdir = tempfile.mkdtemp(prefix=f"{_WORKDIR_PREFIX}{os.getpid()}-")
         ready = Path(self._workdir) / "ready.json"
         args = [sys.executable, "-m", "planner.replay", "--ready-file", str(ready), "--parent-pid", str(os.getpid())]
         if port is not None:
