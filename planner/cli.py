@@ -57,7 +57,7 @@ EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143
 
 #: Longest error line printed, characters (a goal file of 10⁶ numbers gives a short line).
-MAX_ERROR_CHARS = 600
+MAX_ERROR_CHARS = 4000
 
 PROG = "planner"
 

@@ -191,14 +191,15 @@ def test_plan_round_trip(baxter, tmp_path, capsys, suffix):
     ],
 )
 def test_negative_first_lists(baxter, tmp_path, capsys, form):
-    goal = nearby_goal(baxter, NEG_Q0)
+    goal = nearby_goal(baxter, NEG_Q0, (0.0, 0.0, 0.0))  # the start pose itself: reached with no step
     assert goal[0, 0] < 0 and NEG_Q0[0] < 0  # both lists start with a minus sign
     out_file = tmp_path / "plan.json"
     code, out, err = run(
         capsys, "plan", "--robot", "baxter", *form(NEG_Q0, goal), "--out", out_file, "--max-iterations", 5
     )
-    assert code in (cli.EXIT_OK, cli.EXIT_NOT_REACHED), err
+    assert code == cli.EXIT_OK, err
     loaded, _ = pio.load_plan(out_file)
+    assert loaded.status == "converged" and loaded.iterations == 0
     np.testing.assert_array_equal(loaded.path[0], NEG_Q0)
     np.testing.assert_allclose(loaded.goal, goal, atol=1e-15)
     assert loaded.options["max_iterations"] == 5
@@ -275,6 +276,8 @@ def test_goal_file_and_seven_number_goal(baxter, tmp_path, capsys):
 
 
 def test_random_q0_is_seeded_and_inside_limits(baxter, tmp_path, capsys):
+    far = np.eye(4)
+    far[:3, 3] = (3.0, 0.0, 0.0)  # 3 m from the base: Baxter's arm links add up to less than 1.5 m
     starts = []
     for seed in (1, 1, 2):
         out_file = tmp_path / f"p{seed}.json"
@@ -288,14 +291,16 @@ def test_random_q0_is_seeded_and_inside_limits(baxter, tmp_path, capsys):
             "--seed",
             seed,
             "--goal",
-            words(nearby_goal(baxter, Q0)),
+            words(far),
             "--max-iterations",
             1,
             "--out",
             out_file,
         )
-        assert code in (0, 1), err
-        starts.append(pio.load_plan(out_file)[0].path[0])
+        assert code == cli.EXIT_NOT_REACHED, err
+        loaded = pio.load_plan(out_file)[0]
+        assert loaded.status == "unreachable" and loaded.iterations == 0
+        starts.append(loaded.path[0])
     np.testing.assert_array_equal(starts[0], starts[1])
     assert not np.array_equal(starts[0], starts[2])
     assert all(baxter.within_limits(q) for q in starts)
@@ -327,7 +332,7 @@ def test_unreachable_goal_exit_1_and_file_records_it(baxter, tmp_path, capsys):
     assert f"status           : {loaded.status}" in out
 
 
-def test_urdf_robot(tmp_path, small_arm_urdf, capsys):
+def test_urdf_robot(tmp_path, small_arm_urdf, capsys, urdf_fk):
     urdf = small_arm_urdf
     robot = Robot.from_urdf(urdf, tip="tool")
     q0 = np.array([0.2, 0.3, 0.05])
@@ -336,13 +341,14 @@ def test_urdf_robot(tmp_path, small_arm_urdf, capsys):
     code, out, err = run(
         capsys, "plan", "--robot", urdf, "--tip", "tool", "--q0", words(q0), "--goal", words(goal), "--out", out_file
     )
-    assert code in (0, 1), err
+    assert code == cli.EXIT_OK, err  # a goal of the arm itself, 0.05 rad and 2 cm of joint motion away
     loaded, spec = pio.load_plan(out_file)
     assert spec["urdf"] == str(urdf.resolve()) and spec["tip"] == "tool" and spec["example"] is None
     np.testing.assert_array_equal(loaded.path[0], q0)
-    np.testing.assert_allclose(
-        robot.fk(loaded.path[-1])[:3, 3] - goal[:3, 3], np.zeros(3), atol=max(loaded.position_error, 1e-12) * 1.0001
-    )
+    # The last configuration reaches the goal by yourdfpy's FK of the URDF (not Pinocchio's, not the plan's errors).
+    final = urdf_fk(urdf, "tool", "base", dict(zip(("j1", "j2", "j3"), loaded.path[-1])))
+    assert np.linalg.norm(final[:3, 3] - goal[:3, 3]) <= loaded.options["position_tolerance"]
+    assert phi(final, goal) <= loaded.options["rotation_tolerance"]
     # A URDF needs --tip: the error names the links.
     code, _, err = run(capsys, "info", "--robot", urdf)
     assert code == 2
@@ -417,7 +423,7 @@ def test_unreadable_urdf(tmp_path, capsys):
 def test_usage_errors(capsys):
     for argv, fragment in [
         ([], "required: COMMAND"),
-        (["plan", "--robot", "baxter"], "one of the arguments --goal --goal-file is required"),
+        (["plan", "--robot", "baxter"], "one of the arguments --goal --goal-file --goal-q is required"),
         (["plan", "--goal", "0,0,0,1,0,0,0"], "--robot"),
         (["fly"], "invalid choice: 'fly'"),
         (["info", "--robot", "baxter", "--nope"], "unrecognized arguments: --nope"),
