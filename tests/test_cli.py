@@ -601,8 +601,7 @@ def test_replay_without_robot_record(baxter, tmp_path, capsys):
 
 
 def test_real_plots_from_replay(saved_plan, tmp_path, capsys):
-    pytest.importorskip("matplotlib")
-    pytest.importorskip("planner.plot")
+    pytest.importorskip("matplotlib", reason="needs the [plot] extra")  # (planner.plot itself must import)
     path, _ = saved_plan
     code, out, err = run(capsys, "replay", path, "--plot", tmp_path / "figs" / "plan.png")
     assert code == 0, err

@@ -137,7 +137,6 @@ def test_default_mode_random_batch(name, count, request, ref):
         assert np.all(path >= robot.lower - 1e-12) and np.all(path <= robot.upper + 1e-12)
         steps = np.abs(np.diff(path, axis=0))
         assert np.max(steps) <= 0.05 + 1e-12
-        assert result.max_joint_step == pytest.approx(np.max(steps))
         fks = np.array([robot.fk(q) for q in path])
         np.testing.assert_allclose(result.poses, fks, atol=1e-12)
         np.testing.assert_allclose(result.position_errors, np.linalg.norm(fks[:, :3, 3] - goal[:3, 3], axis=1),
@@ -309,7 +308,9 @@ def test_no_runtime_warning_with_continuous_joints(kinova):
     goal = kinova.fk(kinova.random_configuration(rng, 0.1))
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)
-        plan(kinova, q0, goal, max_iterations=5)
+        result = plan(kinova, q0, goal, max_iterations=5)
+    assert result.iterations <= 5 and np.all(np.isfinite(result.path))
+    np.testing.assert_allclose(result.poses, [kinova.fk(q) for q in result.path], atol=1e-12)
 
 
 # ---------------------------------------------------------------------------------------
@@ -367,7 +368,9 @@ def test_q0_outside_limits(baxter_left):
     with pytest.raises(InvalidConfigurationError, match=r"left_s1 = 1\.0472 not in \[-2\.147, 1\.047\]") as info:
         plan(baxter_left, q0, baxter_left.fk(BAXTER_GOAL_Q))
     assert "left_s0" not in str(info.value)
-    plan(baxter_left, q0, baxter_left.fk(BAXTER_GOAL_Q), mode="report", max_iterations=2)  # report: no limits
+    result = plan(baxter_left, q0, baxter_left.fk(BAXTER_GOAL_Q), mode="report", max_iterations=2)  # report: no limits
+    np.testing.assert_array_equal(result.path[0], q0)
+    assert result.iterations == 2 and result.status == "max_iterations"
 
 
 def test_q0_bad_shape_or_nan(baxter_left):

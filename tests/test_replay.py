@@ -25,8 +25,9 @@ from planner.plan import plan as make_plan
 from planner.result import Plan
 from planner.robot import Robot
 
-replay = pytest.importorskip("planner.replay")
+# Skip only when the third-party extra is missing; a broken planner.replay must fail, not skip.
 pytest.importorskip("meshcat", reason="the replay tests need the [viz] extra: pip install 'sclerp-planner[viz]'")
+from planner import replay  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))
 import browser  # noqa: E402
@@ -195,11 +196,13 @@ def test_scene_primitives_and_frame_subsampling(two_link, two_link_plan):
 # ------------------------------------------------------------------------------- the HTML file
 
 
-def test_html_file_is_self_contained_and_deduplicated(baxter, baxter_html):
+def test_html_file_is_self_contained_and_deduplicated(baxter, baxter_plan, baxter_html):
     info, seconds = baxter_html
     html = info.path.read_text(encoding="utf-8")
     assert info.size_bytes == os.path.getsize(info.path)
-    assert info.frames > 10 and info.duration == pytest.approx((info.frames - 1) / 30.0)
+    # One frame per plan configuration at 30 frames per second: the plan's own length fixes both.
+    assert info.frames == len(baxter_plan.path) > 10
+    assert info.duration == pytest.approx((len(baxter_plan.path) - 1) / 30.0, rel=1e-12)
     # no external resources: every script is inline, no stylesheet links, no http(s) src/href
     assert re.search(r"<script[^>]*\bsrc=", html) is None
     assert re.search(r"<link\b", html) is None
@@ -453,7 +456,8 @@ def test_live_viewer_survives_browser_disconnects(two_link, two_link_plan):
         with urllib.request.urlopen(viewer.url, timeout=5) as page:
             assert page.status == 200
         assert time.monotonic() - started < 5
-        viewer.display(two_link_plan, two_link)  # still takes commands
+        scene = viewer.display(two_link_plan, two_link)  # still takes commands
+        assert scene.frames == len(two_link_plan.path)
         pid = viewer.pid
     assert _wait_gone(pid, 5.0)
 

@@ -195,7 +195,7 @@ def test_limits_equal_urdf(name, request, urdf_joints):
             assert robot.upper[i] == pytest.approx(joint.limit.upper, abs=1e-12)
 
 
-def test_random_configuration_and_neutral(kinova, panda):
+def test_random_configuration_and_neutral(kinova, panda, urdf_joints):
     rng = np.random.default_rng(18)
     for robot in (kinova, panda):
         qs = np.array([robot.random_configuration(rng, margin=0.1) for _ in range(200)])
@@ -206,7 +206,14 @@ def test_random_configuration_and_neutral(kinova, panda):
         assert all(robot.within_limits(q) for q in qs)
         neutral = robot.neutral()
         assert robot.within_limits(neutral)
-        np.testing.assert_array_equal(neutral, np.clip(0.0, robot.lower, robot.upper))
+        # Zero, or the URDF limit nearest zero when zero is outside the range (limits read by yourdfpy).
+        joints = urdf_joints(robot.urdf_path)
+        for name, value in zip(robot.joint_names, neutral, strict=True):
+            limit = joints[name].limit
+            if joints[name].type == "continuous" or limit.lower <= 0.0 <= limit.upper:
+                assert value == 0.0, name
+            else:
+                assert value == (limit.lower if limit.lower > 0.0 else limit.upper), name
     assert not panda.within_limits(panda.upper + 1e-3)
 
 
