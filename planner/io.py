@@ -877,9 +877,9 @@ def _make_plan(path: Path, arrays: Mapping[str, Any], meta: Mapping[str, Any]) -
     if meta["status"] not in STATUSES:
         raise PlanFileError(f"{where}: status {shorten(meta['status'])} is not one of {', '.join(STATUSES)}")
     a = {name: np.array(value, dtype=float) for name, value in arrays.items()}
-    _check_shapes(where, a, len(meta["joint_names"]))
-    if len(a["path"]) == 0:
+    if a["path"].size == 0:
         raise PlanFileError(f"{where} has no steps (an empty path): a plan has at least its start configuration")
+    _check_shapes(where, a, len(meta["joint_names"]))
     for name in ("path", "poses", "goal"):
         bad = np.argwhere(~np.isfinite(a[name]))
         if len(bad):
