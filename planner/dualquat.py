@@ -24,7 +24,8 @@ several times per iteration of a planning loop, where numpy's per-call overhead 
 4-vectors would dominate. Only numpy is imported (no robot or Pinocchio code).
 
 References:
-    * Report, Section 3 ("reference/report.md"): eq. (1) ScLERP, eq. (9) quaternion metric.
+    * The report, "Design of a motion planning algorithm for robot manipulators" (MEC 529,
+      2020), Section 3: eq. (1) ScLERP, eq. (9) quaternion metric (see ``docs/method.md``).
     * L. Kavan, S. Collins, C. O'Sullivan, J. Žára, "Dual quaternions for rigid
       transformation blending", Technical report TCD-CS-2006-46, Trinity College Dublin,
       2006 (screw parameters, power and ScLERP of unit dual quaternions).

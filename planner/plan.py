@@ -1,13 +1,14 @@
 r"""The planner: move the tip from its pose at q0 to a goal pose along the screw path.
 
-:func:`plan` runs one of two step rules in a bounded loop (``reference/report.md``, Section 3.3):
+:func:`plan` runs one of two step rules in a bounded loop (the report "Design of a motion planning
+algorithm for robot manipulators", MEC 529, 2020, Section 3.3; ``docs/method.md``):
 
 ``mode="report"`` — the report's algorithm, step by step:
     1. g(t) = FK(Θ(t)); γ(t) = [p; Q] and A(t), its unit dual quaternion;
     2. A(t+1) = A(t) ⊗ (A(t)* ⊗ A_goal)^τ (ScLERP, eq. 1), γ(t+1) from A(t+1);
     3. Θ(t+1) = Θ(t) + β B(Θ(t)) (γ(t+1) − γ(t)), B = Jᵀ(JJᵀ)⁻¹J₂ (eqs. 4–7);
     4. stop when position (eq. 8) and rotation (eq. 9) errors are within tolerance.
-    J₁ is used in its spatial form (the printed one is the body-frame map; see NOTES.md).
+    J₁ is used in its spatial form (the printed one is the body-frame map; ``docs/method.md``).
     Joint limits are ignored, as in the report. Defaults τ = 0.5, β = 0.1, 0.01 m.
 
 ``mode="default"`` — the same ScLERP screw path, followed so a robot can run it:

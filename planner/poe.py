@@ -100,7 +100,8 @@ ZERO_AXIS = 1e-12
 
 _S = 1.0 / math.sqrt(2.0)
 #: The report's Baxter (left arm) axes ω₁…ω₇, base frame, θ = 0 (report Section 4), with the
-#: extraction slip of ω₁ corrected to [0, 0, 1] (see ``reference/NOTES.md``). Shape (7, 3).
+#: extraction slip of ω₁ corrected to [0, 0, 1] (with it, FK(π/3) gives the report's printed rotation;
+#: ``tests/test_poe.py``). Shape (7, 3).
 REPORT_BAXTER_AXES: np.ndarray = np.array(
     [[0.0, 0.0, 1.0], [-_S, _S, 0.0], [_S, _S, 0.0], [-_S, _S, 0.0], [_S, _S, 0.0], [-_S, _S, 0.0], [_S, _S, 0.0]]
 )

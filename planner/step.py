@@ -8,7 +8,7 @@ Two rules live here, both without loops over iterations (the loop is in :mod:`pl
             \qquad J_2 = \begin{bmatrix} I & 2\hat p J_1 \\ 0 & 2 J_1 \end{bmatrix}
 
   with :math:`J_1` in its **spatial** form (:func:`spatial_quat_jacobian`): the matrix
-  printed as eq. (2) is the body-frame map (see ``reference/NOTES.md``; checked by finite
+  printed as eq. (2) is the body-frame map (``docs/method.md``, Section 3; checked by finite
   differences in ``tests/test_step.py``).
 
 * :func:`limited_step`, the default rule: damped least squares with damping that grows only
