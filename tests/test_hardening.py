@@ -557,3 +557,44 @@ def test_max_joint_step_of_a_known_path():
     assert result.max_joint_step == pytest.approx(0.3)  # row 0 → 1, joint b
     assert result.iterations == 3
     np.testing.assert_array_equal(result.q_final, [0.15, -0.25])
+
+
+def test_sigterm_of_the_live_viewer_removes_its_server_and_folder(tmp_path, small_arm_urdf):
+    pytest.importorskip("meshcat", reason="the live viewer needs the [viz] extra")
+    import tempfile
+
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    argv = ["plan", "--robot", small_arm_urdf, "--tip", "tool", "--q0", "0.2,0.3,0.05", "--goal-q", "0.25,0.35,0.07"]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "planner.cli", *map(str, argv), "--live", "--live-seconds", "300"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env=env,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        line = ""
+        while "live viewer at" not in line and time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            assert line or proc.poll() is None, proc.stderr.read()
+        folders = list(Path(tempfile.gettempdir()).glob(f"planner-meshcat-{proc.pid}-*"))
+        assert len(folders) == 1, folders
+        server = json.loads((folders[0] / "ready.json").read_text())["pid"]
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=60) == 143
+        assert proc.stderr.read().strip() == "planner: error: terminated"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.stdout.close()
+        proc.stderr.close()
+    assert not folders[0].exists()
+    assert not pio.process_alive(server) or _zombie(server)
+
+
+def _zombie(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z"
+    except OSError:
+        return False
