@@ -296,42 +296,23 @@ def build_parser() -> argparse.ArgumentParser:
     d = PlanOptions()
     opts = p.add_argument_group("planner options (defaults: the planner's, shown here; report mode in brackets)")
     opts.add_argument("--mode", choices=("default", "report"), help="step rule (default: default)")
-    opts.add_argument("--tau", type=_float_value, help=f"report mode: ScLERP fraction per step τ in (0, 1] ({d.tau:g})")
-    opts.add_argument("--beta", type=_float_value, help=f"report mode: joint step gain β in (0, 1] ({d.beta:g})")
-    opts.add_argument(
-        "--position-tolerance",
-        type=_float_value,
-        metavar="M",
-        help=f"position tolerance, m (eq. 8; default {d.position_tolerance:g} [0.01])",
-    )
-    opts.add_argument(
-        "--rotation-tolerance",
-        type=_float_value,
-        metavar="PHI",
-        help=f"rotation tolerance (eq. 9 distance, at most √2; default {d.rotation_tolerance:g} [0.01])",
-    )
-    opts.add_argument(
-        "--max-iterations",
-        type=int,
-        metavar="N",
-        help=f"iteration bound, 1 to {COUNT_RANGES['max_iterations'][1]} (default {d.max_iterations} [2000])",
-    )
     low, high, _ = OPTION_RANGES["max_joint_step"]
-    opts.add_argument(
-        "--max-joint-step",
-        type=_float_value,
-        metavar="RAD",
-        help=f"largest joint move per step, rad or m, {low:g} to {high:.4g} (default {d.max_joint_step:g})",
-    )
-    opts.add_argument(
-        "--path-tolerance",
-        type=_float_value,
-        metavar="M",
-        help=f"how far the tip may stray from the screw path, m; inf: no limit (default {d.path_tolerance:g})",
-    )
-    opts.add_argument(
-        "--max-time", type=_float_value, metavar="S", help="wall-time bound of the plan, s (default: none, inf)"
-    )
+    most = COUNT_RANGES["max_iterations"][1]
+    for flag, kind, metavar, text in (
+        ("--tau", _float_value, None, f"report mode: ScLERP fraction per step τ in (0, 1] ({d.tau:g})"),
+        ("--beta", _float_value, None, f"report mode: joint step gain β in (0, 1] ({d.beta:g})"),
+        ("--position-tolerance", _float_value, "M", f"position tolerance, m (eq. 8; default {d.position_tolerance:g} "
+         "[0.01])"),
+        ("--rotation-tolerance", _float_value, "PHI", "rotation tolerance (eq. 9 distance, at most √2; default "
+         f"{d.rotation_tolerance:g} [0.01])"),
+        ("--max-iterations", int, "N", f"iteration bound, 1 to {most} (default {d.max_iterations} [2000])"),
+        ("--max-joint-step", _float_value, "RAD", f"largest joint move per step, rad or m, {low:g} to {high:.4g} "
+         f"(default {d.max_joint_step:g})"),
+        ("--path-tolerance", _float_value, "M", "how far the tip may stray from the screw path, m; inf: no limit "
+         f"(default {d.path_tolerance:g})"),
+        ("--max-time", _float_value, "S", "wall-time bound of the plan, s (default: none, inf)"),
+    ):
+        opts.add_argument(flag, type=kind, metavar=metavar, help=text)
     _view_arguments(p)
     p.set_defaults(func=_cmd_plan)
 

@@ -35,13 +35,8 @@ BAXTER_Q0 = np.array([0.0, -0.55, 0.0, 0.75, 0.0, 1.26, 0.0])
 
 
 @pytest.fixture(scope="module")
-def baxter() -> Robot:
-    return Robot.from_example("baxter")
-
-
-@pytest.fixture(scope="module")
-def kinova() -> Robot:
-    return Robot.from_example("kinova")
+def baxter(baxter_left: Robot) -> Robot:  # (conftest's, under a shorter name; conftest also gives kinova)
+    return baxter_left
 
 
 def _eq9(T1: np.ndarray, T2: np.ndarray) -> float:
