@@ -581,7 +581,11 @@ def remove_stale_temps(path: str | os.PathLike, prefix: str | None = None) -> li
 
 
 def process_alive(pid: int) -> bool:
-    """Whether process ``pid`` exists (POSIX; a process of another user counts as alive)."""
+    """Whether process ``pid`` runs (POSIX; another user's counts as running, a zombie does not).
+
+    A zombie has exited but is not reaped yet (in a container whose init does not reap,
+    it may stay so): on Linux its ``/proc/PID/stat`` state is ``Z``.
+    """
     if pid == os.getpid():
         return True
     try:
@@ -590,7 +594,11 @@ def process_alive(pid: int) -> bool:
         return False
     except (PermissionError, OverflowError, OSError):
         return True
-    return True
+    try:
+        stat_line = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return True  # (no /proc: assume it runs)
+    return stat_line.rpartition(")")[2].split()[:1] != ["Z"]
 
 
 def _file_mode(path: Path) -> int:

@@ -585,11 +585,4 @@ def test_sigterm_of_the_live_viewer_removes_its_server_and_folder(tmp_path, smal
         proc.stdout.close()
         proc.stderr.close()
     assert not folders[0].exists()
-    assert not pio.process_alive(server) or _zombie(server)
-
-
-def _zombie(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z"
-    except OSError:
-        return False
+    assert not pio.process_alive(server)  # (an unreaped zombie counts as gone)

@@ -361,6 +361,17 @@ def test_live_server_dies_with_its_parent(tmp_path):
         parent.wait(timeout=10)
         parent.stdout.close()
     assert _wait_gone(server_pid, 5.0), f"server {server_pid} outlived its parent"
+    _assert_workdir_cleaned_up_next_time(parent.pid)
+
+
+def _assert_workdir_cleaned_up_next_time(parent_pid: int) -> None:
+    """A killed viewer's ``planner-meshcat-PID-*`` folder is removed by the next viewer's start."""
+    import tempfile
+
+    left = list(Path(tempfile.gettempdir()).glob(f"planner-meshcat-{parent_pid}-*"))
+    assert len(left) == 1, left  # SIGKILL/SIGTERM without a handler: nothing could remove it
+    assert left[0] in replay.remove_stale_workdirs()  # what LiveViewer() does first
+    assert not left[0].exists()
 
 
 # ------------------------------------------------------------------------------- real browser
@@ -479,3 +490,4 @@ def test_sigterm_kills_server_via_parent_watch(tmp_path):
         parent.wait(timeout=10)
         parent.stdout.close()
     assert _wait_gone(server_pid, 5.0)
+    _assert_workdir_cleaned_up_next_time(parent.pid)
