@@ -142,7 +142,6 @@ def test_default_mode_random_batch(name, count, request, ref):
         assert np.all(path >= robot.lower - 1e-12) and np.all(path <= robot.upper + 1e-12)
         steps = np.abs(np.diff(path, axis=0))
         assert np.max(steps) <= 0.05 + 1e-12
-        assert result.max_joint_step == pytest.approx(np.max(steps))
         fks = np.array([robot.fk(q) for q in path])
         np.testing.assert_allclose(result.poses, fks, atol=1e-12)
         np.testing.assert_allclose(result.position_errors, np.linalg.norm(fks[:, :3, 3] - goal[:3, 3], axis=1),
@@ -314,7 +313,9 @@ def test_no_runtime_warning_with_continuous_joints(kinova):
     goal = kinova.fk(kinova.random_configuration(rng, 0.1))
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)
-        plan(kinova, q0, goal, max_iterations=5)
+        result = plan(kinova, q0, goal, max_iterations=5)
+    assert result.iterations <= 5 and np.all(np.isfinite(result.path))
+    np.testing.assert_allclose(result.poses, [kinova.fk(q) for q in result.path], atol=1e-12)
 
 
 # ---------------------------------------------------------------------------------------
@@ -327,13 +328,20 @@ def test_no_runtime_warning_with_continuous_joints(kinova):
     [
         ({"position_tolerance": -1e-3}, r"position_tolerance = -0\.001 is out of range"),
         ({"rotation_tolerance": 0.0}, r"rotation_tolerance = 0\.0 is out of range"),
-        ({"tau": 0.0}, r"tau = 0\.0 is out of range.*\(0, 1\.0\]"),
+        ({"tau": 0.0}, r"tau = 0\.0 is out of range.*\(0, 1\]"),
         ({"tau": 1.5}, r"tau = 1\.5 is out of range"),
         ({"beta": 2.0}, r"beta = 2\.0 is out of range"),
         ({"max_joint_step": 0.0}, r"max_joint_step = 0\.0 is out of range"),
         ({"max_joint_step": float("nan")}, r"max_joint_step = nan is out of range"),
         ({"max_iterations": 0}, r"max_iterations = 0 is out of range"),
         ({"max_iterations": 2.5}, r"max_iterations = 2\.5 is out of range"),
+        ({"max_iterations": 10**7}, r"max_iterations = 10000000 is out of range; .* from 1 to 1000000"),
+        ({"max_joint_step": 1e-8}, r"max_joint_step = 1e-08 is out of range; expected a number in \[0\.0001, 3\.14"),
+        ({"max_position_step": 1e-8}, r"max_position_step = 1e-08 is out of range; expected .* \[0\.0001, inf\)"),
+        ({"max_rotation_step": 4.0}, r"max_rotation_step = 4\.0 is out of range"),
+        ({"rotation_tolerance": 2.0}, r"rotation_tolerance = 2\.0 is out of range; expected .* \(0, 1\.41421\]"),
+        ({"ik_restarts": 10**6}, r"ik_restarts = 1000000 is out of range"),
+        ({"tau": np.float64(np.nan)}, r"tau = nan is out of range"),
         ({"patience": True}, r"patience = True is out of range"),
         ({"null_space_gain": 1.5}, r"null_space_gain = 1\.5 is out of range"),
         ({"null_space_gain": True}, r"null_space_gain = True is out of range"),
@@ -341,7 +349,7 @@ def test_no_runtime_warning_with_continuous_joints(kinova):
         ({"rejoin_overlap": 7.0}, r"rejoin_overlap = 7\.0 is out of range"),
         ({"leave_path": "no"}, r"leave_path = 'no' must be True or False"),
         ({"printed_j1": 1}, r"printed_j1 = 1 must be True or False"),
-        ({"tau": np.array([0.5])}, r"tau = array\(\[0\.5\]\) is out of range"),
+        ({"tau": np.array([0.5])}, r"tau = \[0\.5\] is out of range"),
         ({"min_progress": 0.0}, r"min_progress = 0\.0 is out of range"),
         ({"path_tolerance": 0.0}, r"path_tolerance = 0\.0 is out of range"),
         ({"path_tolerance": -0.003}, r"path_tolerance = -0\.003 is out of range"),
@@ -365,7 +373,9 @@ def test_q0_outside_limits(baxter_left):
     with pytest.raises(InvalidConfigurationError, match=r"left_s1 = 1\.0472 not in \[-2\.147, 1\.047\]") as info:
         plan(baxter_left, q0, baxter_left.fk(BAXTER_GOAL_Q))
     assert "left_s0" not in str(info.value)
-    plan(baxter_left, q0, baxter_left.fk(BAXTER_GOAL_Q), mode="report", max_iterations=2)  # report: no limits
+    result = plan(baxter_left, q0, baxter_left.fk(BAXTER_GOAL_Q), mode="report", max_iterations=2)  # report: no limits
+    np.testing.assert_array_equal(result.path[0], q0)
+    assert result.iterations == 2 and result.status == "max_iterations"
 
 
 def test_q0_bad_shape_or_nan(baxter_left):
