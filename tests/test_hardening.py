@@ -394,6 +394,20 @@ def test_options_that_would_make_a_plan_unbounded_are_refused(baxter, options):
 
 
 # ---------------------------------------------------------------------------------- signals, temp files
+def _wait_until_numpy_is_loaded(pid: int, timeout: float = 60.0) -> None:
+    """Wait until the process has mapped numpy's core library: Python's own start-up (``site``) is over,
+    ``planner`` (whose first import installs the handlers) is being imported. On a loaded machine the
+    interpreter's start-up alone can take most of a second; the delays count from here."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            if "_multiarray_umath" in Path(f"/proc/{pid}/maps").read_text():
+                return
+        except OSError:
+            return  # the process is gone (or there is no /proc): the delays count from the start
+        time.sleep(0.01)
+
+
 def _signal_outcomes(argv, signum, delays):
     """(delay, returncode, stderr) for the command stopped by ``signum`` after each delay (if still running)."""
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
@@ -402,6 +416,7 @@ def _signal_outcomes(argv, signum, delays):
         proc = subprocess.Popen(
             [sys.executable, "-m", "planner.cli", *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env
         )
+        _wait_until_numpy_is_loaded(proc.pid)
         time.sleep(delay)
         running = proc.poll() is None
         if running:
@@ -417,7 +432,7 @@ def _signal_outcomes(argv, signum, delays):
 )
 def test_ctrl_c_and_sigterm_at_any_moment_one_line(signum, code, word):
     argv = ["info", "--robot", "baxter"]  # imports, yourdfpy/trimesh, Baxter's URDF: 1-5 s
-    outcomes = _signal_outcomes(argv, signum, [0.6, 1.0, 1.6, 2.4])
+    outcomes = _signal_outcomes(argv, signum, [0.0, 0.4, 1.0, 1.8])
     assert len(outcomes) >= 2, "the command ended before the signals: nothing was tested"
     for delay, returncode, err in outcomes:
         assert returncode == code, (delay, returncode, err)
