@@ -383,12 +383,12 @@ def _build_robot(args: argparse.Namespace) -> Any:
 def _link_hint(path: str) -> str:
     """``"; links are: ..."`` for a readable URDF, else nothing (the real load reports the error)."""
     try:
-        from planner.robot import _load_urdf
+        from planner.urdf import read_urdf
 
-        urdf = _load_urdf(Path(path))
+        tree = read_urdf(path)
     except PlannerError:
         return ""
-    return "; links are: " + ", ".join(link.name for link in urdf.robot.links)
+    return "; links are: " + ", ".join(tree.links)
 
 
 def _start_configuration(args: argparse.Namespace, robot: Any) -> np.ndarray:

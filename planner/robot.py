@@ -1,9 +1,11 @@
 """A serial chain of a URDF robot, with Pinocchio kinematics.
 
-:class:`Robot` reads a URDF with yourdfpy (to check it, find the chain from ``base`` to
-``tip`` and give clear errors), then builds a Pinocchio model reduced to the planned joints:
-every other joint (Baxter's head, other arm, grippers) is locked at its neutral value or at a
-value the caller gives.
+:class:`Robot` reads and checks a URDF with :func:`planner.urdf.read_urdf` (clear errors with
+the file, line and joint; the chain from ``base`` to ``tip``), then builds a Pinocchio model
+reduced to the planned joints: every other joint (Baxter's head, other arm, grippers) is locked
+at its neutral value or at a value the caller gives. A ``<mimic>`` joint on the chain follows
+its leader (Pinocchio's mimic joints): it is not planned, and the leader's Jacobian column
+carries both motions.
 
 Conventions:
     * ``q`` has one coordinate per planned joint, in ``joint_names`` order: radians for
@@ -18,17 +20,21 @@ Conventions:
 
 from __future__ import annotations
 
+import contextlib
+import difflib
 import logging
 import math
+import numbers
 import os
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+import tempfile
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
 from planner.errors import InvalidConfigurationError, RobotError
+from planner.urdf import MOVABLE_TYPES, UrdfJoint, UrdfTree, read_urdf
 
 logger = logging.getLogger(__name__)
 
@@ -50,8 +56,6 @@ DEFAULT_TIPS: dict[str, str] = {
     "so100": "gripper",
     "so101": "gripper",
 }
-
-_MOVABLE = ("revolute", "continuous", "prismatic")
 
 
 def _example_package():
@@ -81,9 +85,16 @@ def example_urdf_path(name: str) -> tuple[Path, Path]:
         paths are relative to.
     """
     erd = _example_package()
+    if not isinstance(name, str):
+        raise RobotError(f"example robot name must be a str, like 'baxter'; got {name!r}")
     loader = erd.ROBOTS.get(name)
     if loader is None:
-        raise RobotError(f"unknown example robot {name!r}; known robots are: {', '.join(sorted(erd.ROBOTS))}")
+        names = sorted(erd.ROBOTS)
+        examples = ", ".join(n for n in ("baxter", "panda", "ur5", "kinova", "xarm7") if n in erd.ROBOTS)
+        raise RobotError(
+            _not_found(f"unknown example robot {name!r}", name, names)
+            + f" (`planner robots` lists the {len(names)} installed robots; arms include {examples})"
+        )
     subpath = f"{loader.path}/{loader.urdf_subpath}/{loader.urdf_filename}"
     try:
         robots_dir = Path(erd.getModelPath(subpath))
@@ -95,40 +106,226 @@ def example_urdf_path(name: str) -> tuple[Path, Path]:
     return urdf, urdf.parents[len(Path(subpath).parts) + 1]
 
 
-@dataclass(frozen=True)
-class _Chain:
-    links: tuple[str, ...]  # base ... tip link
-    joints: tuple[str, ...]  # movable joints from base to tip
+# ---------------------------------------------------------------------------------------------
+# loading helpers: argument checks, the Pinocchio model, mimic joints, locked values
+# ---------------------------------------------------------------------------------------------
+def _not_found(message: str, name: str, choices: Sequence[str]) -> str:
+    """``message`` plus "; did you mean 'x'?" when some of ``choices`` are close to ``name``."""
+    close = difflib.get_close_matches(name, list(choices), n=3, cutoff=0.6)
+    if not close:
+        return message
+    return f"{message}; did you mean {' or '.join(repr(c) for c in close)}?"
 
 
-def _load_urdf(path: Path):
-    import yourdfpy
+def _names_argument(value, what: str) -> list[str] | None:
+    """A list of names from ``None`` or a sequence of str (a lone str is refused: it is not a list)."""
+    if value is None:
+        return None
+    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
+        raise RobotError(f"{what} must be a list of names, like ['a', 'b']; got {value!r}")
+    bad = [v for v in value if not isinstance(v, str)]
+    if bad:
+        raise RobotError(f"{what} must be names (str); got {bad[0]!r} in {list(value)!r}")
+    return list(value)
 
-    if not path.is_file():
-        raise RobotError(f"URDF file {str(path)!r} does not exist")
+
+def _check_arguments(urdf_path, tip, base, joints, package_dirs, locked, name):
+    """Check the constructor's arguments' types; return (joints, locked values, package dirs)."""
+    if not isinstance(urdf_path, (str, os.PathLike)):
+        raise RobotError(f"the URDF path must be a file name (str or os.PathLike); got {urdf_path!r}")
+    for what, value, optional in (("tip", tip, False), ("base", base, True), ("name", name, True)):
+        if not (isinstance(value, str) and value) and not (optional and value is None):
+            raise RobotError(f"{what} must be a frame name (a non-empty str); got {value!r}")
+    joints = _names_argument(joints, "joints")
+    if package_dirs is None:
+        dirs: list[str] = []
+    elif isinstance(package_dirs, (str, bytes)) or not isinstance(package_dirs, Sequence):
+        raise RobotError(f"package_dirs must be a list of folders; got {package_dirs!r}")
+    else:
+        bad = [d for d in package_dirs if not isinstance(d, (str, os.PathLike))]
+        if bad:
+            raise RobotError(f"package_dirs must be folder names (str or os.PathLike); got {bad[0]!r}")
+        dirs = [str(Path(d)) for d in package_dirs]
+    if locked is None:
+        values: dict[str, float] = {}
+    elif not isinstance(locked, Mapping):
+        raise RobotError(f"locked must be a dict of joint values, like {{'head_pan': 0.3}} (rad or m); got {locked!r}")
+    else:
+        values = {}
+        for key, value in locked.items():
+            if not isinstance(key, str):
+                raise RobotError(f"locked: joint names must be str; got {key!r}")
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+                raise RobotError(f"locked value of joint {key!r} is {value!r}; expected a finite number (rad or m)")
+            values[key] = float(value)
+    return joints, values, dirs
+
+
+def _check_chain_mimics(tree: UrdfTree, followers: Mapping[str, UrdfJoint]) -> None:
+    """A mimic joint on the chain needs a one-coordinate leader that is not a mimic joint itself."""
+    for follower in followers.values():
+        rule = follower.mimic
+        assert rule is not None
+        where = f"{tree.where(follower.line)}: joint {follower.name!r} on the chain"
+        leader = tree.joints.get(rule.joint)
+        if leader is None:
+            raise RobotError(f"{where} mimics joint {rule.joint!r}, which the URDF does not define")
+        if not leader.plannable:
+            kind = "a mimic joint itself" if leader.mimic is not None else f"a {leader.type} joint"
+            raise RobotError(
+                f"{where} mimics joint {rule.joint!r}, which is {kind}; a mimic joint must follow a revolute, "
+                "continuous or prismatic joint"
+            )
+
+
+def _planned_joints(joints, chain_joints, followers, base: str, tip: str) -> list[str]:
+    """The joints to plan, in base-to-tip order: ``joints`` checked against the chain, or the whole chain."""
+    if joints is None:
+        planned = list(chain_joints)
+    else:
+        named_followers = [j for j in joints if j in followers]
+        if named_followers:
+            rule = followers[named_followers[0]].mimic
+            raise RobotError(
+                f"joint {named_followers[0]!r} is a mimic joint (= {rule.multiplier:g} * {rule.joint!r} "
+                f"+ {rule.offset:g}): it moves with {rule.joint!r} and cannot be planned on its own"
+            )
+        off_chain = [j for j in joints if j not in chain_joints]
+        if off_chain:
+            raise RobotError(
+                f"joints {off_chain} are not movable joints on the chain {base!r} → {tip!r}; "
+                f"chain joints are: {', '.join(chain_joints)}"
+            )
+        if len(set(joints)) != len(joints):
+            raise RobotError(f"joints {joints} name a joint twice")
+        planned = [j for j in chain_joints if j in joints]  # base-to-tip order
+    if not planned:
+        raise RobotError(f"no movable joint between {base!r} and {tip!r}")
+    return planned
+
+
+@contextlib.contextmanager
+def _native_stderr() -> Iterator[list[str]]:
+    """Capture what C++ code prints on file descriptor 2 (urdfdom's messages) into the yielded list.
+
+    The list gets the captured text after the block. Without a real descriptor 2 (some embedded
+    interpreters) nothing is captured.
+    """
+    out: list[str] = []
     try:
-        urdf = yourdfpy.URDF.load(str(path), load_meshes=False, build_scene_graph=False, load_collision_meshes=False)
-    except Exception as err:  # yourdfpy/lxml raise many kinds
-        raise RobotError(f"cannot read URDF {str(path)!r}: {err}") from err
-    if not urdf.robot.links:
-        raise RobotError(f"URDF {str(path)!r} has no links")
-    return urdf
+        saved = os.dup(2)
+    except OSError:
+        yield out
+        return
+    with tempfile.TemporaryFile() as sink:
+        os.dup2(sink.fileno(), 2)
+        try:
+            yield out
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            sink.seek(0)
+            out.append(sink.read(100_000).decode(errors="replace"))
 
 
-def _find_chain(urdf, base: str, tip_link: str) -> _Chain:
-    parent_joint = {j.child: j for j in urdf.robot.joints}
-    links = [tip_link]
-    joints: list[str] = []
-    while links[-1] != base:
-        joint = parent_joint.get(links[-1])
-        if joint is None:
-            raise RobotError(f"link {tip_link!r} is not below link {base!r} in the URDF tree")
-        if joint.type in _MOVABLE and joint.mimic is None:
-            joints.append(joint.name)
-        links.append(joint.parent)
-        if len(links) > len(urdf.robot.links):  # a cycle: malformed URDF
-            raise RobotError("the URDF's joints form a cycle")
-    return _Chain(tuple(reversed(links)), tuple(reversed(joints)))
+def _pinocchio_model(path: Path, mimic: bool) -> pin.Model:
+    """The full Pinocchio model of a checked URDF; urdfdom's own messages go into the error, not onto stderr."""
+    with _native_stderr() as printed:
+        try:
+            model = pin.buildModelFromUrdf(str(path), mimic=mimic)
+            error = None
+        except (RuntimeError, ValueError) as err:
+            error = err
+    said = " ".join(" ".join(printed).split())
+    if error is not None:
+        detail = f" (urdfdom: {said[:500]})" if said else ""
+        hint = "; its mimic joints could not be modelled" if mimic else ""
+        raise RobotError(f"Pinocchio cannot build a model from {str(path)!r}{hint}: {error}{detail}") from error
+    if said:
+        logger.debug("Pinocchio's URDF parser printed: %s", said)
+    return model
+
+
+def _mimic_rules(full: pin.Model, tree: UrdfTree) -> dict:
+    """The ``<mimic>`` rule of each mimic joint of a Pinocchio model built with ``mimic=True``, by name."""
+    return {
+        full.names[jid]: tree.joints[full.names[jid]].mimic
+        for jid in range(1, full.njoints)
+        if full.nqs[jid] == 0 and tree.joints[full.names[jid]].mimic is not None
+    }
+
+
+def _locked_configuration(full: pin.Model, values: Mapping[str, float], planned: Sequence[str], mimics) -> np.ndarray:
+    """Pinocchio's neutral configuration of ``full`` with the locked ``values`` set (checked)."""
+    q_ref = pin.neutral(full)
+    names = list(full.names)
+    for jname, value in values.items():
+        if jname not in names:
+            raise RobotError(
+                _not_found(f"locked joint {jname!r} not found", jname, names[1:])
+                + f" (the URDF has {len(names) - 1} movable joints)"
+            )
+        if jname in planned:
+            raise RobotError(f"joint {jname!r} is planned; it cannot also be locked")
+        if jname in mimics:
+            continue  # checked below, once the leaders are set
+        jid = full.getJointId(jname)
+        idx, nqj = full.idx_qs[jid], full.nqs[jid]
+        q_ref[idx : idx + nqj] = _joint_to_pin(value, nqj)
+    for jname, value in values.items():
+        rule = mimics.get(jname)
+        if rule is None:
+            continue
+        rule_text = f"{jname} = {rule.multiplier:g} * {rule.joint} + {rule.offset:g}"
+        if rule.joint in planned:
+            raise RobotError(
+                f"joint {jname!r} is a mimic joint ({rule_text}) of planned joint {rule.joint!r}; it cannot be locked"
+            )
+        expected = _locked_value(full, q_ref, full.getJointId(jname), mimics)
+        if abs(value - expected) > 1e-9 * max(1.0, abs(value)):
+            raise RobotError(
+                f"joint {jname!r} is a mimic joint ({rule_text}): with {rule.joint!r} at "
+                f"{_locked_value(full, q_ref, full.getJointId(rule.joint), mimics):g} it is at {expected:g}, "
+                f"not {value:g}; lock {rule.joint!r} instead"
+            )
+    return q_ref
+
+
+def _locked_value(full: pin.Model, q_ref: np.ndarray, jid: int, mimics) -> float:
+    """The value (rad or m) of joint ``jid`` in ``q_ref``; a mimic joint's from its leader's."""
+    rule = mimics.get(full.names[jid])
+    if rule is not None:
+        leader = full.getJointId(rule.joint)
+        return rule.multiplier * _locked_value(full, q_ref, leader, {}) + rule.offset
+    idx, nqj = full.idx_qs[jid], full.nqs[jid]
+    return _joint_from_pin(q_ref[idx : idx + nqj])
+
+
+def _narrow_to_followers(robot: Robot, tree: UrdfTree, jids: Sequence[int], lower: list, upper: list) -> None:
+    """Shrink each planned joint's limits so that its mimic followers stay within theirs.
+
+    A follower f = m·q + o with limits [f_lo, f_hi] bounds the leader q to [(f_lo − o)/m,
+    (f_hi − o)/m] (swapped for m < 0). The reduced model's limits are set to match.
+    """
+    index = {robot.model.names[jid]: k for k, jid in enumerate(jids)}
+    for follower, (leader, m, o) in robot.mimic_joints.items():
+        joint = tree.joints[follower]
+        k = index.get(leader)
+        if k is None or joint.type == "continuous" or m == 0.0:
+            continue
+        lo, hi = sorted(((joint.lower - o) / m, (joint.upper - o) / m))
+        new_lo, new_hi = max(lower[k], lo), min(upper[k], hi)
+        if new_lo > new_hi:
+            raise RobotError(
+                f"{tree.where(joint.line)}: no value of joint {leader!r} keeps its mimic joint {follower!r} "
+                f"({follower} = {m:g} * {leader} + {o:g}) within [{joint.lower:g}, {joint.upper:g}]"
+            )
+        if (new_lo, new_hi) != (lower[k], upper[k]):
+            logger.info("limits of %r narrowed to [%g, %g] by its mimic joint %r", leader, new_lo, new_hi, follower)
+            lower[k], upper[k] = new_lo, new_hi
+            i = robot.model.idx_qs[jids[k]]
+            robot.model.lowerPositionLimit[i] = new_lo
+            robot.model.upperPositionLimit[i] = new_hi
 
 
 class JointSpace:
@@ -221,83 +418,60 @@ class Robot(JointSpace):
         name: str | None = None,
     ) -> None:
         """Build the chain; see :meth:`from_urdf` for the arguments."""
+        joints, locked_values, dirs = _check_arguments(urdf_path, tip, base, joints, package_dirs, locked, name)
         self.urdf_path = Path(urdf_path).resolve()
-        urdf = _load_urdf(self.urdf_path)
-        self.name = name or urdf.robot.name
-        self.package_dirs = [str(Path(p)) for p in (package_dirs or [])] or [str(self.urdf_path.parent)]
+        tree = read_urdf(self.urdf_path)
+        self.name = name or tree.name
+        self.package_dirs = dirs or [str(self.urdf_path.parent)]
+        robot_text = f"robot {name!r}" if name else f"URDF {str(urdf_path)!r}"
+        frames_hint = f"`planner info --robot {name or str(urdf_path)} --frames` lists them"
 
-        link_names = [link.name for link in urdf.robot.links]
-        joint_by_name = {j.name: j for j in urdf.robot.joints}
-        children = {j.child for j in urdf.robot.joints}
-        roots = [name for name in link_names if name not in children]
-        if len(roots) != 1:
-            raise RobotError(f"URDF {str(self.urdf_path)!r} has {len(roots)} root links {roots}; expected one tree")
-        self.base = base if base is not None else roots[0]
-        if self.base not in link_names:
-            raise RobotError(f"base link {self.base!r} not found; links are: {', '.join(link_names)}")
-
-        # The full Pinocchio model, from the same file.
-        try:
-            full = pin.buildModelFromUrdf(str(self.urdf_path))
-        except (RuntimeError, ValueError) as err:
-            raise RobotError(f"Pinocchio cannot build a model from {str(self.urdf_path)!r}: {err}") from err
-        frame_names = [f.name for f in full.frames]
-        if tip not in frame_names:
-            raise RobotError(f"frame {tip!r} not found; frames are: {', '.join(frame_names[1:])}")
-        self.tip = tip
-        if tip in link_names:
+        self.base = base if base is not None else tree.root
+        if self.base not in tree.link_lines:
+            raise RobotError(
+                _not_found(f"base link {self.base!r} not found in {robot_text}", self.base, tree.links)
+                + f" (its {len(tree.links)} links: {frames_hint})"
+            )
+        if tip in tree.link_lines:
             tip_link = tip
-        elif tip in joint_by_name:
-            tip_link = joint_by_name[tip].child
+        elif tip in tree.joints:
+            tip_link = tree.joints[tip].child
         else:
-            raise RobotError(f"frame {tip!r} is neither a URDF link nor a joint; links are: {', '.join(link_names)}")
-        chain = _find_chain(urdf, self.base, tip_link)
+            raise RobotError(
+                _not_found(f"frame {tip!r} not found in {robot_text}", tip, [*tree.links, *tree.joints])
+                + f" (the frames are its {len(tree.links)} links and {len(tree.joints)} joints: {frames_hint})"
+            )
+        self.tip = tip
+        chain = tree.chain(self.base, tip_link)
+        chain_joints = [j.name for j in chain if j.plannable]
+        followers = {j.name: j for j in chain if j.type in MOVABLE_TYPES and j.mimic is not None}
+        _check_chain_mimics(tree, followers)
 
-        if joints is None:
-            planned = list(chain.joints)
-        else:
-            planned = list(joints)
-            off_chain = [j for j in planned if j not in chain.joints]
-            if off_chain:
-                raise RobotError(
-                    f"joints {off_chain} are not movable joints on the chain {self.base!r} → {tip!r}; "
-                    f"chain joints are: {', '.join(chain.joints)}"
-                )
-            if len(set(planned)) != len(planned):
-                raise RobotError(f"joints {planned} name a joint twice")
-            planned = [j for j in chain.joints if j in planned]  # base-to-tip order
-        if not planned:
-            raise RobotError(f"no movable joint between {self.base!r} and {tip!r}")
+        planned = _planned_joints(joints, chain_joints, followers, self.base, tip)
+        full = _pinocchio_model(self.urdf_path, mimic=bool(followers))
+        mimics = _mimic_rules(full, tree)  # follower name -> its <mimic> (a mimic model only)
 
         # Lock everything else at neutral, or at the value asked for.
-        locked = dict(locked or {})
-        q_ref = pin.neutral(full)
-        full_joint_names = list(full.names)
-        for jname, value in locked.items():
-            if jname not in full_joint_names:
-                raise RobotError(f"locked joint {jname!r} not found; joints are: {', '.join(full_joint_names[1:])}")
-            if jname in planned:
-                raise RobotError(f"joint {jname!r} is planned; it cannot also be locked")
-            jid = full.getJointId(jname)
-            idx, nqj = full.idx_qs[jid], full.nqs[jid]
-            q_ref[idx : idx + nqj] = _joint_to_pin(float(value), nqj)
-        lock_ids = [jid for jid in range(1, full.njoints) if full.names[jid] not in planned]
-        self.locked = {
-            full.names[jid]: _joint_from_pin(q_ref[full.idx_qs[jid] : full.idx_qs[jid] + full.nqs[jid]])
-            for jid in lock_ids
-        }
+        q_ref = _locked_configuration(full, locked_values, planned, mimics)
+        # A follower of a planned joint stays in the model and moves with it; every other joint is locked.
+        kept = set(planned) | {f for f, rule in mimics.items() if rule.joint in planned}
+        lock_ids = [jid for jid in range(1, full.njoints) if full.names[jid] not in kept]
+        self.locked = {full.names[jid]: _locked_value(full, q_ref, jid, mimics) for jid in lock_ids}
         self.full_model = full
         self.full_q_reference = q_ref
         self.model = pin.buildReducedModel(full, lock_ids, q_ref) if lock_ids else full
         self.data = self.model.createData()
+        #: Mimic joints that move with a planned joint: follower name → (leader, multiplier, offset).
+        self.mimic_joints = {f: (r.joint, r.multiplier, r.offset) for f, r in mimics.items() if f in kept}
 
-        self.joint_names = tuple(self.model.names[1:])
-        self.joint_types = tuple(joint_by_name[j].type for j in self.joint_names)
+        jids = [jid for jid in range(1, self.model.njoints) if self.model.nqs[jid] > 0]  # mimic joints have none
+        self.joint_names = tuple(self.model.names[jid] for jid in jids)
+        self.joint_types = tuple(tree.joints[j].type for j in self.joint_names)
         self.n = len(self.joint_names)
-        self._nqs = np.array([self.model.nqs[j] for j in range(1, self.model.njoints)])
-        self._simple = bool(np.all(self._nqs == 1))
+        self._nqs = np.array([self.model.nqs[jid] for jid in jids])
+        self._simple = bool(np.all(self._nqs == 1))  # then q is Pinocchio's q (mimic joints add none)
         lower, upper = [], []
-        for jid, jtype in zip(range(1, self.model.njoints), self.joint_types):
+        for jid, jtype in zip(jids, self.joint_types):
             if jtype == "continuous":
                 lower.append(-np.inf)
                 upper.append(np.inf)
@@ -305,6 +479,7 @@ class Robot(JointSpace):
                 i = self.model.idx_qs[jid]
                 lower.append(self.model.lowerPositionLimit[i])
                 upper.append(self.model.upperPositionLimit[i])
+        _narrow_to_followers(self, tree, jids, lower, upper)
         self.lower = np.array(lower, dtype=float)
         self.upper = np.array(upper, dtype=float)
         self.lower.setflags(write=False)

@@ -356,7 +356,7 @@ def test_urdf_robot(tmp_path, small_arm_urdf, capsys):
 # ------------------------------------------------------------------------------------ bad input
 BAD_INPUTS = [
     (["--robot", "nosuchbot"], ["unknown example robot 'nosuchbot'", "baxter", "panda"]),
-    (["--robot", "baxter", "--tip", "nosuchframe"], ["frame 'nosuchframe' not found", "left_gripper"]),
+    (["--robot", "baxter", "--tip", "nosuchframe"], ["frame 'nosuchframe' not found", "--robot baxter --frames"]),
     (["--robot", "baxter", "--q0", "0.1,-0.2,0.3"], ["--q0: 3 values given", "expected (7,)", "left_s0"]),
     (["--robot", "baxter", "--joints", "left_s0,nosuchjoint"], ["nosuchjoint", "chain joints are"]),
     (["--robot", "baxter", "--tau", "2", "--mode", "report"], ["tau = 2.0 is out of range"]),

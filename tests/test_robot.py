@@ -216,16 +216,20 @@ def test_random_configuration_and_neutral(kinova, panda):
 
 
 def test_unknown_example_robot():
-    with pytest.raises(RobotError, match=r"unknown example robot 'no_such_bot'.*baxter.*panda"):
+    with pytest.raises(RobotError, match=r"unknown example robot 'no_such_bot'.*`planner robots`.*baxter.*panda"):
         Robot.from_example("no_such_bot")
+    with pytest.raises(RobotError, match=r"unknown example robot 'pandaa'; did you mean 'panda'"):
+        Robot.from_example("pandaa")
 
 
 def test_unknown_frame():
-    with pytest.raises(RobotError, match=r"frame 'no_such_frame' not found.*left_gripper") as info:
+    """A typo gets the closest names; no close name gets the count and where to list them, not 114 names."""
+    with pytest.raises(RobotError, match=r"frame 'left_griper' not found.*did you mean 'left_gripper'"):
+        Robot.from_example("baxter", tip="left_griper")
+    with pytest.raises(RobotError, match=r"frame 'no_such_frame' not found.*planner info --robot baxter --frames"):
         Robot.from_example("baxter", tip="no_such_frame")
-    assert "right_gripper" in str(info.value)
-    with pytest.raises(RobotError, match=r"base link 'nowhere' not found.*torso"):
-        Robot.from_example("baxter", base="nowhere")
+    with pytest.raises(RobotError, match=r"base link 'torsoo' not found.*did you mean 'torso'"):
+        Robot.from_example("baxter", base="torsoo")
 
 
 def test_base_not_above_tip():
