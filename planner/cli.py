@@ -297,7 +297,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     # robots
     p = add("robots", "list the example robots", "List the robots of the installed example-robot-data "
-            "package usable as --robot NAME (with their default tip frame).")
+            "package usable as --robot NAME: which are arms, their default tip frame, and for an arm without "
+            "one the link at the end of its longest chain (a --tip to try).")
+    p.add_argument("--arms", action="store_true", help="list only the arms")
     p.set_defaults(func=_cmd_robots)
     return parser
 
@@ -554,11 +556,18 @@ def _link_frames(robot: Any) -> list[str]:
 
 
 def _cmd_robots(args: argparse.Namespace) -> int:
-    from planner.robot import DEFAULT_TIPS, example_names
+    from planner.robot import ARM_MIN_JOINTS, example_robots
 
-    names = example_names()
-    print(f"example robots ({len(names)}); '*' marks those with a default tip (others need --tip):")
-    rows = [(("*" if n in DEFAULT_TIPS else " ") + " " + n, DEFAULT_TIPS.get(n, "")) for n in names]
+    robots = example_robots()
+    arms = [r for r in robots if r.arm]
+    print(
+        f"example robots ({len(robots)}, {len(arms)} arms; arm: a default tip, or a fixed base and a chain of "
+        f">= {ARM_MIN_JOINTS} joints){'' if args.arms else '; --arms lists only the arms'}:"
+    )
+    rows = [("name", "arm", "default tip", "longest chain (a --tip to try)")]
+    for r in arms if args.arms else robots:
+        chain = f"{r.chain_joints} joints to {r.chain_tip}" if r.chain_tip else ("URDF unreadable" if r.problem else "")
+        rows.append((r.name, "arm" if r.arm else "-", r.default_tip or "-", chain))
     print(_table(rows, indent=2))
     return EXIT_OK
 

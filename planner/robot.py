@@ -28,6 +28,7 @@ import numbers
 import os
 import tempfile
 from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +39,18 @@ from planner.urdf import MOVABLE_TYPES, UrdfJoint, UrdfTree, read_urdf
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["Robot", "JointSpace", "example_names", "example_urdf_path", "frame_id", "tip_jacobian", "DEFAULT_TIPS"]
+__all__ = [
+    "Robot",
+    "JointSpace",
+    "ExampleRobot",
+    "example_names",
+    "example_robots",
+    "example_urdf_path",
+    "frame_id",
+    "tip_jacobian",
+    "DEFAULT_TIPS",
+    "ARM_MIN_JOINTS",
+]
 
 #: Tip frames used by :meth:`Robot.from_example` when no ``tip`` is given.
 DEFAULT_TIPS: dict[str, str] = {
@@ -104,6 +116,69 @@ def example_urdf_path(name: str) -> tuple[Path, Path]:
     # Meshes are package://example-robot-data/robots/...: they resolve against <share>/,
     # the folder above example-robot-data/robots/<robot>/<subpath>/.
     return urdf, urdf.parents[len(Path(subpath).parts) + 1]
+
+
+#: A fixed-base robot with a serial chain of at least this many joints counts as an arm.
+ARM_MIN_JOINTS = 5
+
+
+@dataclass(frozen=True)
+class ExampleRobot:
+    """One example-robot-data robot, as ``planner robots`` lists it.
+
+    Attributes:
+        name: the example name (``Robot.from_example(name)``).
+        arm: True for an arm: a robot with a default tip in :data:`DEFAULT_TIPS`, or a fixed-base
+            robot (example-robot-data adds no free-flyer joint) with a serial chain of at least
+            :data:`ARM_MIN_JOINTS` movable joints from the root link to some link.
+        default_tip: the tip ``from_example`` uses without ``tip=``, or None.
+        fixed_base: False for robots that example-robot-data loads on a free-flyer joint (legged,
+            flying, humanoid, floating robots).
+        chain_joints, chain_tip: for an arm without a default tip, its longest serial chain (the
+            number of movable joints and the link at its end: a ``tip=`` to start from); else None.
+        problem: why the URDF could not be read (then ``arm`` is False), or None.
+    """
+
+    name: str
+    arm: bool
+    default_tip: str | None
+    fixed_base: bool
+    chain_joints: int | None = None
+    chain_tip: str | None = None
+    problem: str | None = None
+
+
+def example_robots() -> list[ExampleRobot]:
+    """Every robot of the installed example-robot-data package, sorted by name, with its arm mark.
+
+    Only the fixed-base robots without a default tip have their URDF read (about a third of
+    them), which keeps this fast.
+    """
+    erd = _example_package()
+    out = []
+    for name in sorted(erd.ROBOTS):
+        fixed = not getattr(erd.ROBOTS[name], "free_flyer", False)
+        tip = DEFAULT_TIPS.get(name)
+        if tip is not None or not fixed:
+            out.append(ExampleRobot(name, arm=tip is not None, default_tip=tip, fixed_base=fixed))
+            continue
+        try:
+            chain_tip, joints = read_urdf(example_urdf_path(name)[0]).longest_chain()
+        except RobotError as err:
+            out.append(ExampleRobot(name, arm=False, default_tip=None, fixed_base=fixed, problem=str(err)))
+            continue
+        arm = joints >= ARM_MIN_JOINTS
+        out.append(
+            ExampleRobot(
+                name,
+                arm=arm,
+                default_tip=None,
+                fixed_base=fixed,
+                chain_joints=joints if arm else None,
+                chain_tip=chain_tip if arm else None,
+            )
+        )
+    return out
 
 
 # ---------------------------------------------------------------------------------------------

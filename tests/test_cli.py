@@ -467,8 +467,8 @@ def test_info_lists_joints_limits_frames(baxter, capsys):
 def test_robots_lists_examples(capsys):
     code, out, _ = run(capsys, "robots")
     assert code == 0
-    assert re.search(r"^\s+\* baxter\s+left_gripper$", out, re.MULTILINE)
-    assert re.search(r"^\s+\* panda\s+panda_hand_tcp$", out, re.MULTILINE)
+    assert re.search(r"^\s+baxter\s+arm\s+left_gripper$", out, re.MULTILINE)
+    assert re.search(r"^\s+panda\s+arm\s+panda_hand_tcp$", out, re.MULTILINE)
 
 
 # ------------------------------------------------------------------------------------ replay, visualization
