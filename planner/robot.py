@@ -535,9 +535,16 @@ class Robot(JointSpace):
         self.full_model = full
         self.full_q_reference = q_ref
         self.model = pin.buildReducedModel(full, lock_ids, q_ref) if lock_ids else full
-        self.data = self.model.createData()
         #: Mimic joints that move with a planned joint: follower name → (leader, multiplier, offset).
         self.mimic_joints = {f: (r.joint, r.multiplier, r.offset) for f, r in mimics.items() if f in kept}
+        if self.mimic_joints and self.model is full:  # its limits may be narrowed below: keep full_model's
+            self.model = pin.Model(full)
+        # Pinocchio 4.1 pickles mimic joints into a model that crashes: keep the text to rebuild from.
+        try:
+            self._mimic_urdf = self.urdf_path.read_text(encoding="utf-8") if mimics else None
+        except (OSError, UnicodeError) as err:
+            raise RobotError(f"cannot read URDF {str(self.urdf_path)!r} as UTF-8 text: {err}") from err
+        self.data = self.model.createData()
 
         jids = [jid for jid in range(1, self.model.njoints) if self.model.nqs[jid] > 0]  # mimic joints have none
         self.joint_names = tuple(self.model.names[jid] for jid in jids)
@@ -567,6 +574,32 @@ class Robot(JointSpace):
         # The base is above every planned joint, so its pose is constant.
         self._baseMo = None if oMbase.isIdentity(1e-14) else oMbase.inverse()
         self._baseAdo = None if self._baseMo is None else self._baseMo.action
+
+    def __getstate__(self) -> dict:
+        """Pickled state: the attributes; a robot with mimic joints leaves out its Pinocchio models.
+
+        Pinocchio 4.1 serializes mimic joints into a model whose forward kinematics crashes the
+        process, so such a robot rebuilds its models from the URDF text on unpickling.
+        """
+        state = self.__dict__.copy()
+        if state.get("_mimic_urdf") is not None:
+            full, model = state.pop("full_model"), state.pop("model")
+            del state["data"]
+            kept = set(model.names)
+            state["_pickled_lock_ids"] = [jid for jid in range(1, full.njoints) if full.names[jid] not in kept]
+            state["_pickled_limits"] = (model.lowerPositionLimit.copy(), model.upperPositionLimit.copy())
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        """Restore a pickled robot (see :meth:`__getstate__`)."""
+        lock_ids = state.pop("_pickled_lock_ids", None)
+        limits = state.pop("_pickled_limits", None)
+        if lock_ids is not None and limits is not None:
+            full = pin.buildModelFromXML(state["_mimic_urdf"], mimic=True)
+            model = pin.buildReducedModel(full, lock_ids, state["full_q_reference"]) if lock_ids else pin.Model(full)
+            model.lowerPositionLimit, model.upperPositionLimit = limits
+            state.update(full_model=full, model=model, data=model.createData())
+        self.__dict__.update(state)
 
     # ------------------------------------------------------------------ constructors
     @classmethod

@@ -8,7 +8,8 @@ the line, the joint or link, the bad value and what was expected:
 * the file: exists, is a regular file of at most :data:`MAX_URDF_BYTES`, is UTF-8 (urdfdom reads
   nothing else), is well-formed XML, declares no XML entities, nests at most
   :data:`MAX_XML_DEPTH` deep, is a ``<robot>`` with a name (not an unexpanded xacro file);
-* the size: at most :data:`MAX_URDF_LINKS` links and :data:`MAX_URDF_JOINTS` joints;
+* the size: at most :data:`MAX_URDF_LINKS` links, :data:`MAX_URDF_JOINTS` joints and
+  :data:`MAX_URDF_DOF` degrees of freedom;
 * each link and joint: a unique name; a known joint type; parent and child links that exist;
   ``<origin>`` and ``<axis>`` of three finite numbers, a non-zero axis; ``<limit>`` present for
   revolute and prismatic joints (urdfdom requires it), finite, ``lower <= upper`` and
@@ -18,14 +19,18 @@ the line, the joint or link, the bad value and what was expected:
 * the tree: every link but one (the root) is the child of exactly one joint, and every link
   is reachable from the root (no cycle, no second tree).
 
-Why the caps: Pinocchio's URDF parser takes time that grows faster than linearly with the
-number of links (measured on this project's 2-core VM: a chain of 2,000 links takes 0.7 s, one
-of 4,000 links crashes the process with a stack overflow; 10,000 fixed links take 3.5 s and
-50,000 take 400 s). The largest robot of example-robot-data has 82 links; 1,000 links leave a
-margin of twelve while keeping Pinocchio's worst case (a serial chain) near 0.2 s. Real URDFs
-carry 1–2 kB per link (meshes are separate files), so 1,000 links fit in 2 MB; 10 MB leaves
-room for comments and long inertia blocks. Files beyond the caps are refused at once, without
-being parsed.
+Why the caps (measured on this project's 2-core VM with Pinocchio 4.1): Pinocchio's URDF
+parser takes time that grows faster than linearly with the number of links (a chain of 2,000
+links takes 0.7 s; a chain of 4,000 links, fixed joints or not, crashes the process with a stack
+overflow; 10,000 fixed links take 3.5 s and 50,000 take 400 s), and its ``Data`` holds
+second-order derivative tensors of size nv³ (``model.createData()`` for 100 degrees of freedom
+takes 0.4 s and 60 MB, for 200 2.8 s and 0.5 GB, for 300 7.6 s and 1.7 GB). The largest robots
+of example-robot-data have 130 links (tiago_dual) and 101 degrees of freedom (tiago_dual):
+1,000 links keep Pinocchio's worst case (a chain) near 0.2 s, and 150 degrees of freedom a
+``Data`` near 1 s and 0.3 GB. Real URDFs carry 1–2 kB per link (meshes are separate files), so
+1,000 links fit in 2 MB; 10 MB leaves room for comments and long inertia blocks. A file beyond a
+cap is refused as soon as the cap is passed: a larger file before it is read, the 1,001st link
+or joint as the parser reaches it.
 """
 
 from __future__ import annotations
@@ -43,6 +48,7 @@ from planner.errors import RobotError
 __all__ = [
     "JOINT_TYPES",
     "MAX_URDF_BYTES",
+    "MAX_URDF_DOF",
     "MAX_URDF_JOINTS",
     "MAX_URDF_LINKS",
     "MAX_XML_DEPTH",
@@ -59,6 +65,9 @@ MAX_URDF_BYTES = 10_000_000
 MAX_URDF_LINKS = 1000
 #: The most ``<joint>`` elements a URDF may have.
 MAX_URDF_JOINTS = 1000
+#: The most degrees of freedom the joints of a URDF may add up to (revolute, continuous and
+#: prismatic 1, planar 3, floating 6; mimic joints count as Pinocchio builds them without the rule).
+MAX_URDF_DOF = 150
 #: The deepest XML element nesting accepted (a URDF nests about 6 deep).
 MAX_XML_DEPTH = 64
 
@@ -67,6 +76,7 @@ JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "plan
 #: The one-coordinate joint types a chain may plan.
 MOVABLE_TYPES = ("revolute", "continuous", "prismatic")
 _WITH_AXIS = ("revolute", "continuous", "prismatic", "planar")
+_DOF = {"revolute": 1, "continuous": 1, "prismatic": 1, "planar": 3, "floating": 6, "fixed": 0}
 _NEEDS_LIMIT = ("revolute", "prismatic")
 #: The sub-elements of ``<joint>`` read here (urdfdom reads the first of each, as here).
 _JOINT_PARTS = ("origin", "parent", "child", "axis", "limit", "mimic")
@@ -364,6 +374,13 @@ def _build_tree(robot: _Element, path: Path) -> UrdfTree:
                     el.line, f"joint {joint.name!r} is defined twice (lines {joints[joint.name].line} and {el.line})"
                 )
             joints[joint.name] = joint
+    dof = sum(_DOF[j.type] for j in joints.values())
+    if dof > MAX_URDF_DOF:
+        raise fail(
+            robot.line,
+            f"the joints have {dof} degrees of freedom; the limit is {MAX_URDF_DOF} (planner.urdf.MAX_URDF_DOF: "
+            "Pinocchio's data grows with the cube of it)",
+        )
     _check_references(joints, link_lines, fail)
     root = _check_tree(joints, link_lines, path, fail)
     return UrdfTree(path=path, name=name, links=tuple(link_lines), joints=joints, root=root, link_lines=link_lines)
