@@ -321,6 +321,23 @@ def _pinocchio_model(path: Path, mimic: bool) -> pin.Model:
     return model
 
 
+def _reduced_model(full: pin.Model, lock_ids: Sequence[int], q_ref: np.ndarray, tree: UrdfTree) -> pin.Model:
+    """``pin.buildReducedModel``, its failures as a RobotError that names the likely cause."""
+    try:
+        return pin.buildReducedModel(full, list(lock_ids), q_ref)
+    except (RuntimeError, ValueError) as err:
+        shared = [full.names[jid] for jid in lock_ids if full.names[jid] in tree.link_lines]
+        cause = (
+            f": locked joint {shared[0]!r} has the name of a link too, which Pinocchio 4.1 cannot reduce "
+            "(plan that joint, or rename it in the URDF)"
+            if shared
+            else ""
+        )
+        raise RobotError(
+            f"Pinocchio cannot lock the joints off the chain of {str(tree.path)!r}{cause} ({err})"
+        ) from err
+
+
 def _mimic_rules(full: pin.Model, tree: UrdfTree) -> dict:
     """The ``<mimic>`` rule of each mimic joint of a Pinocchio model built with ``mimic=True``, by name."""
     return {
@@ -534,7 +551,7 @@ class Robot(JointSpace):
         self.locked = {full.names[jid]: _locked_value(full, q_ref, jid, mimics) for jid in lock_ids}
         self.full_model = full
         self.full_q_reference = q_ref
-        self.model = pin.buildReducedModel(full, lock_ids, q_ref) if lock_ids else full
+        self.model = _reduced_model(full, lock_ids, q_ref, tree) if lock_ids else full
         #: Mimic joints that move with a planned joint: follower name → (leader, multiplier, offset).
         self.mimic_joints = {f: (r.joint, r.multiplier, r.offset) for f, r in mimics.items() if f in kept}
         if self.mimic_joints and self.model is full:  # its limits may be narrowed below: keep full_model's
@@ -562,6 +579,9 @@ class Robot(JointSpace):
                 lower.append(self.model.lowerPositionLimit[i])
                 upper.append(self.model.upperPositionLimit[i])
         _narrow_to_followers(self, tree, jids, lower, upper)
+        for jname, lo, hi in zip(self.joint_names, lower, upper):
+            if lo == hi:
+                logger.warning("planned joint %r has no range (lower = upper = %g): it cannot move; lock it", jname, lo)
         self.lower = np.array(lower, dtype=float)
         self.upper = np.array(upper, dtype=float)
         self.lower.setflags(write=False)

@@ -573,6 +573,25 @@ def test_wrong_argument_types_are_robot_errors(kwargs, message):
         Robot.from_urdf(urdf, **kwargs)
 
 
+def test_a_joint_named_like_a_link_is_a_clear_error():
+    """so100's jaw joint and its gripper link are both 'gripper': Pinocchio 4.1 cannot lock that joint."""
+    names = read_urdf(example_urdf_path("so100")[0])
+    assert "gripper" in names.joints and "gripper" in names.link_lines
+    with pytest.raises(RobotError, match=r"locked joint 'gripper' has the name of a link too"):
+        Robot.from_example("so100")
+    robot = Robot.from_example("so100", tip="jaw")  # planning that joint too works
+    assert robot.joint_names[-1] == "gripper"
+
+
+def test_a_planned_joint_without_range_is_warned_about(tmp_path, caplog):
+    path = tmp_path / "arm.urdf"
+    path.write_text(GOOD.replace('lower="-2" upper="2"', 'lower="0.5" upper="0.5"'))
+    with caplog.at_level("WARNING", logger="planner.robot"):
+        robot = Robot.from_urdf(path, tip="l2")
+    assert robot.lower[1] == robot.upper[1] == 0.5
+    assert "planned joint 'j2' has no range (lower = upper = 0.5)" in caplog.text
+
+
 def test_wrong_path_and_package_dirs_types():
     with pytest.raises(RobotError, match=r"URDF path must be a file name .*got None"):
         Robot.from_urdf(None, tip="a")
