@@ -189,7 +189,8 @@ def _not_found(message: str, name: str, choices: Sequence[str]) -> str:
     close = difflib.get_close_matches(name, list(choices), n=3, cutoff=0.6)
     if not close:
         return message
-    return f"{message}; did you mean {' or '.join(repr(c) for c in close)}?"
+    others = f" (or {', '.join(repr(c) for c in close[1:])})" if len(close) > 1 else ""
+    return f"{message}; did you mean {close[0]!r}{others}?"
 
 
 def _names_argument(value, what: str) -> list[str] | None:
@@ -495,8 +496,11 @@ class Robot(JointSpace):
         joint_names: the planned joints, base to tip, as a tuple of n names.
         joint_types: ``"revolute"``, ``"continuous"`` or ``"prismatic"`` for each joint.
         lower, upper: joint limits, shape (n,), rad or m (±inf for continuous joints).
-        locked: the value each locked joint is held at (rad or m), by name.
-        model: the reduced Pinocchio model (planned joints only); ``data`` its workspace.
+        locked: the value each locked joint is held at (rad or m), by name (a locked mimic
+            joint's value follows from its locked leader's).
+        mimic_joints: the mimic joints that move with a planned joint, by name:
+            ``(leader, multiplier, offset)``, value = multiplier · leader + offset (empty for most robots).
+        model: the reduced Pinocchio model (planned joints, and their mimic joints); ``data`` its workspace.
     """
 
     def __init__(

@@ -16,6 +16,9 @@ Commands:
 
 The planner runs as ``python -m planner.cli`` (the console script does the same import), with
 the ``planner`` package that this interpreter imports (set ``PYTHONPATH`` to pick a checkout).
+Bytecode is cached (``PYTHONPYCACHEPREFIX`` in a temporary folder, filled by the warm-up run),
+as an installed package has it, even where the environment sets ``PYTHONDONTWRITEBYTECODE``
+(then every run would compile the planner's modules again: ``--as-is`` measures that).
 
 ``--geometry`` adds what a collision model of Baxter costs to build
 (``pin.buildGeomFromUrdf(robot.full_model, urdf, COLLISION, package_dirs=...)``), measured in
@@ -73,24 +76,33 @@ def commands(out_dir: Path) -> dict[str, list[str]]:
     }
 
 
-def run_once(argv: Sequence[str]) -> float:
+def child_environment(pycache: Path | None) -> dict[str, str]:
+    """The commands' environment: with ``pycache``, bytecode is cached there (as after a pip install)."""
+    env = dict(os.environ)
+    if pycache is not None:
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
+        env["PYTHONPYCACHEPREFIX"] = str(pycache)
+    return env
+
+
+def run_once(argv: Sequence[str], env: dict[str, str]) -> float:
     """Wall time (s) of one whole process; raises if it fails."""
     start = time.perf_counter()
-    proc = subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, timeout=300, check=False)
+    proc = subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, timeout=300, check=False, env=env)
     elapsed = time.perf_counter() - start
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(argv[:4])} ... exited {proc.returncode}: {proc.stderr.decode()[-500:]}")
     return elapsed
 
 
-def time_commands(cmds: dict[str, list[str]], runs: int) -> dict[str, list[float]]:
+def time_commands(cmds: dict[str, list[str]], runs: int, env: dict[str, str]) -> dict[str, list[float]]:
     """Warm-up once each, then ``runs`` round-robin rounds; the wall times by label."""
     for argv in cmds.values():
-        run_once(argv)
+        run_once(argv, env)
     times: dict[str, list[float]] = {label: [] for label in cmds}
     for _ in range(runs):
         for label, argv in cmds.items():
-            times[label].append(run_once(argv))
+            times[label].append(run_once(argv, env))
     return times
 
 
@@ -174,19 +186,34 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--runs", type=int, default=7, help="timed runs of each command (default 7)")
     parser.add_argument("--geometry", action="store_true", help="also measure Baxter's collision model build")
     parser.add_argument("--json", metavar="FILE", help="write the numbers as JSON")
+    parser.add_argument(
+        "--as-is",
+        action="store_true",
+        help="keep this environment's bytecode settings (default: cache bytecode in a temporary folder, as an "
+        "installed package has it, even where PYTHONDONTWRITEBYTECODE is set)",
+    )
     args = parser.parse_args(argv)
     if args.runs < 1:
         parser.error("--runs must be >= 1")
     before = machine()
+    env_no_bytecode = bool(os.environ.get("PYTHONDONTWRITEBYTECODE"))
     with tempfile.TemporaryDirectory() as tmp:
-        times = time_commands(commands(Path(tmp)), args.runs)
+        env = child_environment(None if args.as_is else Path(tmp) / "pycache")
+        times = time_commands(commands(Path(tmp)), args.runs, env)
     after_load = os.getloadavg() if hasattr(os, "getloadavg") else None
     bare = statistics.median(times["bare script"])
     print(
         f"machine: {before['cpu']}, {before['cores']} cores, Python {before['python']}, pinocchio "
         f"{before['pinocchio']}; load average {_load(before['load_average'])} before, {_load(after_load)} after"
     )
-    print(f"wall time of whole processes, warm file cache, {args.runs} runs each (round-robin after one warm-up)\n")
+    cache = (
+        "as this environment has it"
+        + (" (PYTHONDONTWRITEBYTECODE=1: every run compiles the modules without bytecode)" if env_no_bytecode else "")
+        if args.as_is
+        else "cached in a temporary folder (PYTHONPYCACHEPREFIX), as after a pip install"
+    )
+    print(f"wall time of whole processes, warm file cache, {args.runs} runs each (round-robin after one warm-up)")
+    print(f"bytecode: {cache}\n")
     rows = [("command", "median s", "min s", "max s", "median / bare")]
     for label, values in times.items():
         med = statistics.median(values)
@@ -198,7 +225,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             print("  ".join("-" * w for w in widths))
     plan = statistics.median(times["planner plan (README main job)"])
     print(f"\nplanner plan / bare script = {plan / bare:.2f} (target <= 2, stretch <= 1.5)")
-    doc: dict = {"machine": before, "load_average_after": after_load, "runs": args.runs, "times_s": times}
+    doc: dict = {
+        "machine": before,
+        "load_average_after": after_load,
+        "runs": args.runs,
+        "bytecode_cached": not args.as_is,
+        "times_s": times,
+    }
     if args.geometry:
         geo = geometry_cost(args.runs)
         doc["geometry"] = geo
