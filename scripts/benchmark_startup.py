@@ -12,7 +12,9 @@ Commands:
     * ``bare script`` — imports pinocchio and example_robot_data, builds Baxter's model with
       ``pin.buildModelFromUrdf`` and runs one forward kinematics (issue 12's reference);
     * ``planner plan`` — the README's main job (Baxter, left gripper, one goal, ``--out plan.json``);
-    * ``planner --help``, ``planner robots``, ``planner info --robot baxter``.
+    * ``planner --help``, ``planner robots``, ``planner info --robot baxter``;
+    * with ``--baseline DIR``, the main job again with the planner of another checkout
+      (``PYTHONPATH=DIR``), e.g. the code before a change.
 
 The planner runs as ``python -m planner.cli`` (the console script does the same import), with
 the ``planner`` package that this interpreter imports (set ``PYTHONPATH`` to pick a checkout).
@@ -62,18 +64,22 @@ PLAN_ARGS = (
 )
 
 
-def commands(out_dir: Path) -> dict[str, list[str]]:
-    """The commands to time, by label (argv lists)."""
+def commands(out_dir: Path, baseline: Path | None = None) -> dict[str, tuple[list[str], dict[str, str]]]:
+    """The commands to time, by label: (argv, extra environment variables)."""
     py = sys.executable
     planner = [py, "-m", "planner.cli"]
-    return {
-        "python -c pass": [py, "-c", "pass"],
-        "bare script": [py, "-c", BARE_SCRIPT],
-        "planner plan (README main job)": planner + PLAN_ARGS.format(out=out_dir / "plan.json").split(),
-        "planner --help": planner + ["--help"],
-        "planner robots": planner + ["robots"],
-        "planner info --robot baxter": planner + ["info", "--robot", "baxter"],
+    plan = planner + PLAN_ARGS.format(out=out_dir / "plan.json").split()
+    cmds = {
+        "python -c pass": ([py, "-c", "pass"], {}),
+        "bare script": ([py, "-c", BARE_SCRIPT], {}),
+        "planner plan (README main job)": (plan, {}),
+        "planner --help": (planner + ["--help"], {}),
+        "planner robots": (planner + ["robots"], {}),
+        "planner info --robot baxter": (planner + ["info", "--robot", "baxter"], {}),
     }
+    if baseline is not None:
+        cmds[f"planner plan, baseline {baseline}"] = (plan, {"PYTHONPATH": str(baseline)})
+    return cmds
 
 
 def child_environment(pycache: Path | None) -> dict[str, str]:
@@ -95,14 +101,16 @@ def run_once(argv: Sequence[str], env: dict[str, str]) -> float:
     return elapsed
 
 
-def time_commands(cmds: dict[str, list[str]], runs: int, env: dict[str, str]) -> dict[str, list[float]]:
+def time_commands(
+    cmds: dict[str, tuple[list[str], dict[str, str]]], runs: int, env: dict[str, str]
+) -> dict[str, list[float]]:
     """Warm-up once each, then ``runs`` round-robin rounds; the wall times by label."""
-    for argv in cmds.values():
-        run_once(argv, env)
+    for argv, extra in cmds.values():
+        run_once(argv, env | extra)
     times: dict[str, list[float]] = {label: [] for label in cmds}
     for _ in range(runs):
-        for label, argv in cmds.items():
-            times[label].append(run_once(argv, env))
+        for label, (argv, extra) in cmds.items():
+            times[label].append(run_once(argv, env | extra))
     return times
 
 
@@ -187,6 +195,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--geometry", action="store_true", help="also measure Baxter's collision model build")
     parser.add_argument("--json", metavar="FILE", help="write the numbers as JSON")
     parser.add_argument(
+        "--baseline", type=Path, metavar="DIR", help="also time the main job with the planner of this checkout"
+    )
+    parser.add_argument(
         "--as-is",
         action="store_true",
         help="keep this environment's bytecode settings (default: cache bytecode in a temporary folder, as an "
@@ -199,7 +210,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     env_no_bytecode = bool(os.environ.get("PYTHONDONTWRITEBYTECODE"))
     with tempfile.TemporaryDirectory() as tmp:
         env = child_environment(None if args.as_is else Path(tmp) / "pycache")
-        times = time_commands(commands(Path(tmp)), args.runs, env)
+        times = time_commands(commands(Path(tmp), args.baseline), args.runs, env)
     after_load = os.getloadavg() if hasattr(os, "getloadavg") else None
     bare = statistics.median(times["bare script"])
     print(

@@ -701,3 +701,26 @@ def test_loading_a_robot_does_not_import_yourdfpy_or_trimesh():
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "[]"
+
+
+def test_startup_benchmark_table_agrees_with_its_numbers(tmp_path):
+    """One round of scripts/benchmark_startup.py: its printed ratio is the ratio of its own medians."""
+    import json
+    import statistics
+
+    out = tmp_path / "startup.json"
+    script = Path(__file__).resolve().parents[1] / "scripts" / "benchmark_startup.py"
+    proc = subprocess.run(
+        [sys.executable, str(script), "--runs", "1", "--json", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(out.read_text())
+    times = doc["times_s"]
+    assert set(times) >= {"bare script", "planner plan (README main job)", "planner --help", "planner robots"}
+    ratio = statistics.median(times["planner plan (README main job)"]) / statistics.median(times["bare script"])
+    assert f"planner plan / bare script = {ratio:.2f}" in proc.stdout
+    assert doc["bytecode_cached"] is True and "machine: " in proc.stdout
