@@ -91,10 +91,16 @@ def child_environment(pycache: Path | None) -> dict[str, str]:
     return env
 
 
-def run_once(argv: Sequence[str], env: dict[str, str]) -> float:
-    """Wall time (s) of one whole process; raises if it fails."""
+def run_once(argv: Sequence[str], env: dict[str, str], cwd: Path) -> float:
+    """Wall time (s) of one whole process run in ``cwd``; raises if it fails.
+
+    ``cwd`` should hold no ``planner`` package: ``python -m`` puts the working folder first on
+    the path, ahead of ``PYTHONPATH``.
+    """
     start = time.perf_counter()
-    proc = subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, timeout=300, check=False, env=env)
+    proc = subprocess.run(
+        argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, timeout=300, check=False, env=env, cwd=cwd
+    )
     elapsed = time.perf_counter() - start
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(argv[:4])} ... exited {proc.returncode}: {proc.stderr.decode()[-500:]}")
@@ -102,15 +108,15 @@ def run_once(argv: Sequence[str], env: dict[str, str]) -> float:
 
 
 def time_commands(
-    cmds: dict[str, tuple[list[str], dict[str, str]]], runs: int, env: dict[str, str]
+    cmds: dict[str, tuple[list[str], dict[str, str]]], runs: int, env: dict[str, str], cwd: Path
 ) -> dict[str, list[float]]:
     """Warm-up once each, then ``runs`` round-robin rounds; the wall times by label."""
     for argv, extra in cmds.values():
-        run_once(argv, env | extra)
+        run_once(argv, env | extra, cwd)
     times: dict[str, list[float]] = {label: [] for label in cmds}
     for _ in range(runs):
         for label, (argv, extra) in cmds.items():
-            times[label].append(run_once(argv, env | extra))
+            times[label].append(run_once(argv, env | extra, cwd))
     return times
 
 
@@ -179,7 +185,10 @@ def machine() -> dict:
         pass
     import pinocchio as pin
 
+    import planner
+
     return {
+        "planner": str(Path(planner.__file__).parent),
         "cpu": cpu,
         "cores": os.cpu_count(),
         "load_average": os.getloadavg() if hasattr(os, "getloadavg") else None,
@@ -206,11 +215,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.runs < 1:
         parser.error("--runs must be >= 1")
+    if args.baseline is not None:
+        args.baseline = args.baseline.resolve()
     before = machine()
     env_no_bytecode = bool(os.environ.get("PYTHONDONTWRITEBYTECODE"))
     with tempfile.TemporaryDirectory() as tmp:
         env = child_environment(None if args.as_is else Path(tmp) / "pycache")
-        times = time_commands(commands(Path(tmp), args.baseline), args.runs, env)
+        times = time_commands(commands(Path(tmp), args.baseline), args.runs, env, cwd=Path(tmp))
     after_load = os.getloadavg() if hasattr(os, "getloadavg") else None
     bare = statistics.median(times["bare script"])
     print(
@@ -224,7 +235,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         else "cached in a temporary folder (PYTHONPYCACHEPREFIX), as after a pip install"
     )
     print(f"wall time of whole processes, warm file cache, {args.runs} runs each (round-robin after one warm-up)")
-    print(f"bytecode: {cache}\n")
+    print(f"bytecode: {cache}; planner timed: {before['planner']}\n")
     rows = [("command", "median s", "min s", "max s", "median / bare")]
     for label, values in times.items():
         med = statistics.median(values)
