@@ -284,8 +284,10 @@ def _planned_joints(joints, chain_joints, followers, base: str, tip: str) -> lis
 def _native_stderr() -> Iterator[list[str]]:
     """Capture what C++ code prints on file descriptor 2 (urdfdom's messages) into the yielded list.
 
-    The list gets the captured text after the block. Without a real descriptor 2 (some embedded
-    interpreters) nothing is captured.
+    The list gets the captured text after the block. Descriptor 2 is the whole process's: while
+    Pinocchio parses (milliseconds), other threads' native stderr output lands here too (and goes
+    into the error or the debug log). Without a real descriptor 2 (some embedded interpreters)
+    nothing is captured.
     """
     out: list[str] = []
     try:
