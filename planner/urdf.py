@@ -7,7 +7,8 @@ the line, the joint or link, the bad value and what was expected:
 
 * the file: exists, is a regular file of at most :data:`MAX_URDF_BYTES`, is UTF-8 (urdfdom reads
   nothing else), is well-formed XML, declares no XML entities, nests at most
-  :data:`MAX_XML_DEPTH` deep, is a ``<robot>`` with a name (not an unexpanded xacro file);
+  :data:`MAX_XML_DEPTH` deep, has at most :data:`MAX_XML_ELEMENTS` elements, is a ``<robot>``
+  with a name (not an unexpanded xacro file);
 * the size: at most :data:`MAX_URDF_LINKS` links, :data:`MAX_URDF_JOINTS` joints and
   :data:`MAX_URDF_DOF` degrees of freedom;
 * each link and joint: a unique name; a known joint type; parent and child links that exist;
@@ -28,9 +29,10 @@ takes 0.4 s and 60 MB, for 200 2.8 s and 0.5 GB, for 300 7.6 s and 1.7 GB). The 
 of example-robot-data have 130 links (tiago_dual) and 101 degrees of freedom (tiago_dual):
 1,000 links keep Pinocchio's worst case (a chain) near 0.2 s, and 150 degrees of freedom a
 ``Data`` near 1 s and 0.3 GB. Real URDFs carry 1–2 kB per link (meshes are separate files), so
-1,000 links fit in 2 MB; 10 MB leaves room for comments and long inertia blocks. A file beyond a
-cap is refused as soon as the cap is passed: a larger file before it is read, the 1,001st link
-or joint as the parser reaches it.
+1,000 links fit in 2 MB; 10 MB leaves room for comments and long inertia blocks; 200,000 XML
+elements bound the parse of such a file to well under a second. A file beyond a cap is refused as
+soon as the cap is passed: a larger file before it is read, the 1,001st link or joint or the
+200,001st element as the parser reaches it.
 """
 
 from __future__ import annotations
@@ -52,6 +54,7 @@ __all__ = [
     "MAX_URDF_JOINTS",
     "MAX_URDF_LINKS",
     "MAX_XML_DEPTH",
+    "MAX_XML_ELEMENTS",
     "MOVABLE_TYPES",
     "UrdfJoint",
     "UrdfMimic",
@@ -70,6 +73,8 @@ MAX_URDF_JOINTS = 1000
 MAX_URDF_DOF = 150
 #: The deepest XML element nesting accepted (a URDF nests about 6 deep).
 MAX_XML_DEPTH = 64
+#: The most XML elements a URDF may have (example-robot-data's largest, tiago_dual, has 3,851).
+MAX_XML_ELEMENTS = 200_000
 
 #: Joint types of the URDF specification.
 JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
@@ -282,7 +287,7 @@ def _parse_xml(data: bytes, path: Path) -> _Element:
     parser = expat.ParserCreate()
     stack: list[_Element | None] = []  # None for an element that is not kept
     top: list[_Element] = []
-    counts = {"link": 0, "joint": 0}
+    counts = {"link": 0, "joint": 0, "element": 0}
     caps = {"link": MAX_URDF_LINKS, "joint": MAX_URDF_JOINTS}
 
     def line() -> int:
@@ -290,6 +295,9 @@ def _parse_xml(data: bytes, path: Path) -> _Element:
 
     def start(tag: str, attrs: dict[str, str]) -> None:
         depth = len(stack)
+        counts["element"] += 1
+        if counts["element"] > MAX_XML_ELEMENTS:
+            raise _Stop(f"more than {MAX_XML_ELEMENTS} XML elements (planner.urdf.MAX_XML_ELEMENTS)", line())
         if depth > 2:  # inside a part of a link or joint: nothing to keep (most elements of a URDF)
             if depth >= MAX_XML_DEPTH:
                 raise _Stop(f"elements nest more than {MAX_XML_DEPTH} deep (planner.urdf.MAX_XML_DEPTH)", line())
@@ -305,7 +313,7 @@ def _parse_xml(data: bytes, path: Path) -> _Element:
         if depth == 0:
             kept = _Element(tag, attrs, line())
             top.append(kept)
-        elif depth == 1 and parent is not None and tag in counts:
+        elif depth == 1 and parent is not None and tag in caps:
             counts[tag] += 1
             if counts[tag] > caps[tag]:
                 raise _Stop(

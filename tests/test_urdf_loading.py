@@ -724,3 +724,15 @@ def test_startup_benchmark_table_agrees_with_its_numbers(tmp_path):
     ratio = statistics.median(times["planner plan (README main job)"]) / statistics.median(times["bare script"])
     assert f"planner plan / bare script = {ratio:.2f}" in proc.stdout
     assert doc["bytecode_cached"] is True and "machine: " in proc.stdout
+
+
+def test_too_many_xml_elements_are_refused(tmp_path):
+    """A 10 MB file of empty elements inside one link: refused at the element cap, not parsed to the end."""
+    from planner.urdf import MAX_XML_ELEMENTS
+
+    path = tmp_path / "flat.urdf"
+    path.write_text('<robot name="f">\n<link name="a">\n' + "<x/>" * (2 * MAX_XML_ELEMENTS) + "\n</link>\n</robot>\n")
+    start = time.perf_counter()
+    with pytest.raises(RobotError, match=rf"flat.urdf:3: more than {MAX_XML_ELEMENTS} XML elements"):
+        Robot.from_urdf(path, tip="a")
+    assert time.perf_counter() - start < 5.0
