@@ -27,7 +27,6 @@ On a serial chain a point x of a body carried by planned joint k moves with colu
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
