@@ -71,9 +71,7 @@ class CollisionAvoidance:
         self._row_pairs = np.zeros(0, dtype=int)  # the pair of each row of the last rows()
 
     # ---------------------------------------------------------------------------- rows
-    def rows(
-        self, q: np.ndarray, T: np.ndarray, J: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    def rows(self, q: np.ndarray, T: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """The rows ``G Δq ≤ h`` at configuration q (n,), tip pose T (4, 4), tip-point Jacobian J (6, n).
 
         Returns ``(G (m, n), h (m,), push (n,))`` for the m pairs within ``margin + influence``,

@@ -249,16 +249,17 @@ def plan(robot: Kinematics, q0: Any, goal: Any, mode: str = "default", scene: An
         ]
         if outside:
             raise InvalidConfigurationError(f"q0 is outside the joint limits: {'; '.join(outside)}")
-    avoidance = plan_avoidance(
-        robot, q0, scene, opts.self_collision, opts.collision_margin, opts.influence_distance, opts.avoidance_gain
-    )
     started = time.perf_counter()
     beyond = _beyond_reach(robot, q0, goal, opts)
-    if beyond is not None:
-        loop: _Loop = _Loop(robot, q0, goal, opts, avoidance)
+    if beyond is not None:  # (decided before the collision model is even built: no motion, nothing checked)
+        loop: _Loop = _Loop(robot, q0, goal, opts)
         loop.extra.update(beyond[1])
         loop.extra.update(wrapped)
         return loop.result("unreachable", beyond[0], time.perf_counter() - started)
+    avoidance = plan_avoidance(
+        robot, q0, scene, opts.self_collision, opts.collision_margin, opts.influence_distance, opts.avoidance_gain
+    )
+    started = time.perf_counter()  # the loop's time: the collision model is built once per robot, before
     if opts.mode == "default":
         loop = _DefaultLoop(robot, q0, goal, opts, avoidance)
     else:

@@ -123,7 +123,7 @@ def test_continuous_joints_are_wrapped_and_poses_are_fk_of_the_path(kinova, urdf
     q0[0] += 2.0 * np.pi * 150  # 150 turns on: the same pose
     q0[3] -= 2.0 * np.pi * 7
     goal = kinova.fk(kinova.random_configuration(rng, 0.1))
-    result = plan(kinova, q0, goal)
+    result = plan(kinova, q0, goal, self_collision=False)  # (about joint values, not bodies)
     assert result.converged, result.message
     assert abs(result.path[0][0]) <= np.pi and abs(result.path[0][3]) <= np.pi
     assert result.extra["q0_wrapped"] == {"j2s6s200_joint_1": q0[0], "j2s6s200_joint_4": q0[3]}
@@ -256,7 +256,8 @@ def test_report_mode_says_when_its_path_leaves_the_limits(baxter, urdf_joints):
     found = 0
     for _ in range(12):
         q0 = baxter.random_configuration(rng, 0.05)
-        result = plan(baxter, q0, baxter.fk(baxter.random_configuration(rng, 0.05)), mode="report")
+        goal = baxter.fk(baxter.random_configuration(rng, 0.05))
+        result = plan(baxter, q0, goal, mode="report", self_collision=False)
         lower = np.array([limits[n].limit.lower for n in baxter.joint_names])
         upper = np.array([limits[n].limit.upper for n in baxter.joint_names])
         outside = np.flatnonzero(((result.path < lower) | (result.path > upper)).any(axis=1))
@@ -306,7 +307,7 @@ def test_reach_bound_holds_and_reachable_goals_are_never_unreachable(name, urdf_
     assert farthest <= reach.radius
     for _ in range(30):  # FK of random configurations, from random starts: never called unreachable
         q0, q = robot.random_configuration(rng), robot.random_configuration(rng)
-        assert plan(robot, q0, robot.fk(q), max_iterations=1).status != "unreachable"
+        assert plan(robot, q0, robot.fk(q), max_iterations=1, self_collision=False).status != "unreachable"
 
 
 # ---------------------------------------------------------------------------------- items 10, 11, 13

@@ -313,7 +313,7 @@ def test_no_runtime_warning_with_continuous_joints(kinova):
     goal = kinova.fk(kinova.random_configuration(rng, 0.1))
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)
-        result = plan(kinova, q0, goal, max_iterations=5)
+        result = plan(kinova, q0, goal, max_iterations=5, self_collision=False)
     assert result.iterations <= 5 and np.all(np.isfinite(result.path))
     np.testing.assert_allclose(result.poses, [kinova.fk(q) for q in result.path], atol=1e-12)
 

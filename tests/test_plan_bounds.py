@@ -53,12 +53,12 @@ goal = robot.fk(np.array([0.3, -0.3, 0.2, 1.1, -0.2, 0.8, 0.4]))
 
 
 def test_tiny_pose_steps_are_bounded_by_max_time():
-    """max_position_step = 1e-8 m: ~10⁸ screw-path targets, none of them stored; the time bound holds."""
+    """The smallest pose steps allowed (1e-4) on a long path: ~10⁴ targets made on demand; the time bound holds."""
     out = _run_bounded(
         PREAMBLE
         + """
 started = time.perf_counter()
-p = plan(robot, q0, goal, max_position_step=1e-8, max_rotation_step=1e-8, max_time=0.5)
+p = plan(robot, q0, goal, max_position_step=1e-4, max_rotation_step=1e-4, max_time=0.5, self_collision=False)
 print(json.dumps({"status": p.status, "elapsed": time.perf_counter() - started, "n": len(p.path)}))
 """,
         timeout=120,
@@ -67,12 +67,13 @@ print(json.dumps({"status": p.status, "elapsed": time.perf_counter() - started, 
 
 
 def test_tiny_joint_steps_never_make_an_unbounded_joint_line():
-    """max_joint_step = 1e-8 rad: a joint-space line of ~10⁸ steps is refused before it is made."""
+    """The smallest joint step allowed (1e-4 rad): a joint-space line longer than the iteration bound is refused
+    before it is made, and the time bound holds."""
     out = _run_bounded(
         PREAMBLE
         + """
 started = time.perf_counter()
-p = plan(robot, q0, goal, max_joint_step=1e-8, max_time=1.0)
+p = plan(robot, q0, goal, max_joint_step=1e-4, max_time=1.0, self_collision=False)
 print(json.dumps({"status": p.status, "elapsed": time.perf_counter() - started, "n": len(p.path),
                   "step": float(np.abs(np.diff(p.path, axis=0)).max()) if len(p.path) > 1 else 0.0}))
 """,
@@ -80,7 +81,7 @@ print(json.dumps({"status": p.status, "elapsed": time.perf_counter() - started, 
     )
     assert out["status"] != "converged"
     assert out["n"] <= 5001  # never more configurations than max_iterations allows
-    assert out["step"] <= 1e-8 + 1e-14  # (the joint line's rounding: q is ~1 rad, the step 1e-8)
+    assert out["step"] <= 1e-4 + 1e-12  # (the joint line's rounding: q is ~1 rad, the step 1e-4)
     assert out["elapsed"] < 10.0
 
 

@@ -34,6 +34,16 @@ def _distance_to_polyline(points: np.ndarray, curve: np.ndarray) -> np.ndarray:
     return out
 
 
+def _clear_configuration(robot: Robot, rng: np.random.Generator) -> np.ndarray:
+    """A configuration inside the limits (shrunk 5 %) that keeps the default collision margin (the planner's
+    start must; a goal configuration in collision is not a goal the planner may reach)."""
+    for _ in range(500):
+        q = robot.random_configuration(rng, 0.05)
+        if not robot.collisions(q, margin=0.01):
+            return q
+    raise AssertionError(f"no collision-free configuration of {robot.name} in 500 draws")
+
+
 def _cases():
     for name, tip, count in ARMS:
         for k in range(count):
@@ -49,9 +59,9 @@ def robots():
 def test_converged_plans_stay_on_the_screw_path_except_where_they_say(robots, name, tip, seed):
     robot = robots.setdefault(name, Robot.from_example(name, tip=tip))
     rng = np.random.default_rng(seed)
-    q0 = robot.random_configuration(rng, 0.05)
-    goal = robot.fk(robot.random_configuration(rng, 0.05))
-    result = plan(robot, q0, goal)
+    q0 = _clear_configuration(robot, rng)
+    goal = robot.fk(_clear_configuration(robot, rng))
+    result = plan(robot, q0, goal)  # with the default collision checks
     if not result.converged:
         pytest.skip(f"not converged ({result.status}): the rule is about converged plans")
     tolerance = result.options["path_tolerance"]
