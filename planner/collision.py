@@ -290,8 +290,17 @@ class _ChainBounds:
     The radii hold in every configuration, so the bound holds between any two configurations.
     """
 
-    def __init__(self, model: pin.Model, geometries: Sequence[pin.GeometryObject]) -> None:
-        n = model.njoints - 1
+    def __init__(self, model: pin.Model, geometries: Sequence[pin.GeometryObject], n: int) -> None:
+        self.n = n
+        self.joint = np.zeros(0, dtype=int)
+        self.has_prismatic = False
+        self._radii = np.zeros((0, n))
+        if not geometries:  # nothing moves
+            return
+        if model.njoints - 1 != n:
+            raise CollisionError(
+                f"collision bounds need one model joint per planned joint; the model has {model.njoints - 1}, not {n}"
+            )
         for i in range(1, model.njoints):
             if model.parents[i] != i - 1 or model.nvs[i] != 1:
                 raise CollisionError(
@@ -324,7 +333,6 @@ class _ChainBounds:
             a = axes[k - 1]
             self.reach[gi] = np.linalg.norm(c) + radius
             self.own_radius[gi] = np.linalg.norm(c - np.dot(c, a) * a) + radius
-        self.n = n
         self.has_prismatic = bool(self.prismatic.any())
         self._radii = self.radii(self.limit_extent)
 
@@ -362,6 +370,8 @@ def _random_full_configurations(model: pin.Model, rng: np.random.Generator, coun
     out = np.empty((count, model.nq))
     for j in range(1, model.njoints):
         i, nq = model.idx_qs[j], model.nqs[j]
+        if nq == 0:  # a mimic joint: it follows its leader
+            continue
         if nq == 1:
             lo, hi = model.lowerPositionLimit[i], model.upperPositionLimit[i]
             lo, hi = (lo if math.isfinite(lo) else -math.pi), (hi if math.isfinite(hi) else math.pi)
@@ -380,9 +390,9 @@ def _adjacent_links(robot: Robot, geometry_links: set[str], model: pin.Model, gm
     Links without collision geometry are skipped (their parent and children become adjacent,
     as in MoveIt); links on the same joint of the full model are rigidly attached.
     """
-    from planner.robot import _load_urdf
+    from planner.urdf import read_urdf
 
-    parent = {j.child: j.parent for j in _load_urdf(robot.urdf_path).robot.joints}
+    parent = {j.child: j.parent for j in read_urdf(robot.urdf_path).joints.values()}
     adjacent = set()
     for link in geometry_links:
         up = parent.get(link)
@@ -567,7 +577,7 @@ class CollisionModel:
         self.candidate_pairs = candidate_pairs
         self.build_time = build_time
         self.link_names = tuple(_link_of(robot.model, g) for g in geometry_model.geometryObjects)
-        self.bounds = _ChainBounds(robot.model, list(geometry_model.geometryObjects))
+        self.bounds = _ChainBounds(robot.model, list(geometry_model.geometryObjects), robot.n)
         self._checkers: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         self._self_checkers: dict[bool, CollisionChecker] = {}
 
@@ -647,7 +657,18 @@ def build_collision_model(
     start = time.perf_counter()
     full = robot.full_model
     gm_full = _urdf_geometry(robot)
-    lock_ids = [j for j in range(1, full.njoints) if full.names[j] not in robot.joint_names]
+    if gm_full.ngeoms == 0:
+        model = CollisionModel(robot, pin.GeometryModel(), None, "none", (), 0, time.perf_counter() - start, convex)
+        logger.info("collision model of %s: no collision geometry", robot.name)
+        return model
+    followers = [robot.model.names[j] for j in range(1, robot.model.njoints) if robot.model.nqs[j] == 0]
+    if followers:  # mimic joints of a planned joint (they have no coordinate of their own)
+        raise CollisionError(
+            f"collision checking of a chain with mimic joints ({', '.join(followers)}) is not supported yet; "
+            "plan a chain without them, or lock their leader"
+        )
+    kept = set(robot.model.names)
+    lock_ids = [j for j in range(1, full.njoints) if full.names[j] not in kept]
     if lock_ids:
         reduced, gm = pin.buildReducedModel(full, gm_full, lock_ids, robot.full_q_reference)
     else:
@@ -664,9 +685,7 @@ def build_collision_model(
     srdf = getattr(robot, "srdf_path", None)
     srdf_pairs = read_srdf(srdf, (f.name for f in full.frames)) if srdf is not None else []
     disabled: list[DisabledPair] = []
-    if gm.ngeoms == 0:
-        source = "none"
-    elif srdf_pairs:
+    if srdf_pairs:
         source = "srdf"
         pin.removeCollisionPairs(robot.model, gm, str(srdf))
     else:

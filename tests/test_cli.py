@@ -362,7 +362,7 @@ def test_urdf_robot(tmp_path, small_arm_urdf, capsys, urdf_fk):
 # ------------------------------------------------------------------------------------ bad input
 BAD_INPUTS = [
     (["--robot", "nosuchbot"], ["unknown example robot 'nosuchbot'", "baxter", "panda"]),
-    (["--robot", "baxter", "--tip", "nosuchframe"], ["frame 'nosuchframe' not found", "left_gripper"]),
+    (["--robot", "baxter", "--tip", "nosuchframe"], ["frame 'nosuchframe' not found", "--robot baxter --frames"]),
     (["--robot", "baxter", "--q0", "0.1,-0.2,0.3"], ["--q0: 3 values given", "expected (7,)", "left_s0"]),
     (["--robot", "baxter", "--joints", "left_s0,nosuchjoint"], ["nosuchjoint", "chain joints are"]),
     (["--robot", "baxter", "--tau", "2", "--mode", "report"], ["tau = 2.0 is out of range"]),
@@ -473,8 +473,8 @@ def test_info_lists_joints_limits_frames(baxter, capsys):
 def test_robots_lists_examples(capsys):
     code, out, _ = run(capsys, "robots")
     assert code == 0
-    assert re.search(r"^\s+\* baxter\s+left_gripper$", out, re.MULTILINE)
-    assert re.search(r"^\s+\* panda\s+panda_hand_tcp$", out, re.MULTILINE)
+    assert re.search(r"^\s+baxter\s+arm\s+left_gripper$", out, re.MULTILINE)
+    assert re.search(r"^\s+panda\s+arm\s+panda_hand_tcp$", out, re.MULTILINE)
 
 
 # ------------------------------------------------------------------------------------ replay, visualization

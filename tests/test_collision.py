@@ -28,7 +28,7 @@ from planner.collision import (
     read_srdf,
     write_srdf,
 )
-from planner.errors import InvalidOptionError, RobotError, SceneError
+from planner.errors import CollisionError, InvalidOptionError, RobotError, SceneError
 from planner.scene import Scene
 
 # ---------------------------------------------------------------------------------------------
@@ -753,3 +753,19 @@ def test_chained_calls_agree_with_dense_sampling(baxter):
         outcomes[check.clear] += 1
         q = qb
     assert outcomes[True] > 20 and outcomes[False] > 5, outcomes
+
+
+def test_mimic_chains(tmp_path):
+    """urdf/mimic_arm.urdf has no collision geometry: an empty model; with some, a clear error."""
+    path = Path(__file__).resolve().parents[1] / "urdf" / "mimic_arm.urdf"
+    robot = Robot.from_urdf(path, tip="tool")
+    assert robot.mimic_joints  # j3 and j5 move with planned joints
+    assert not robot.collision_model.has_geometry
+    assert robot.clearance(robot.neutral()) == (np.inf, ("", ""))
+    sphere = '<collision><geometry><sphere radius="0.03"/></geometry></collision>'
+    text = path.read_text().replace('<link name="l6"/>', f'<link name="l6">{sphere}</link>')
+    text = text.replace('<link name="base_link"/>', f'<link name="base_link">{sphere}</link>')
+    with_geometry = tmp_path / "mimic_collision.urdf"
+    with_geometry.write_text(text)
+    with pytest.raises(CollisionError, match="mimic joints"):
+        build_collision_model(Robot.from_urdf(with_geometry, tip="tool"))
