@@ -694,7 +694,8 @@ def _print_collision_model(robot: Any) -> None:
 
 
 def _cmd_srdf(args: argparse.Namespace) -> int:
-    from planner.collision import DEFAULT_SAMPLES, REASONS, disabled_pairs, write_srdf
+    from planner.collision import DEFAULT_SAMPLES, disabled_pairs
+    from planner.srdf import REASONS, write_srdf
 
     robot = _load_robot(args)
     samples = args.samples or DEFAULT_SAMPLES

@@ -8,7 +8,7 @@ joint move with it. Pairs that can never change are not checked: geometries fixe
 joint (two fixed bodies, or two bodies rigidly attached), and the pairs the robot's SRDF
 disables (``pin.removeCollisionPairs``). A robot without an SRDF (or whose SRDF disables
 nothing) gets its disabled pairs computed as MoveIt's setup assistant does
-(:func:`disabled_pairs`); :func:`write_srdf` saves them.
+(:func:`disabled_pairs`); :func:`planner.srdf.write_srdf` saves them.
 
 :class:`CollisionChecker` binds the model to a :class:`~planner.scene.Scene` and answers, for
 planned-joint configurations ``q`` (n,) like ``robot.fk`` takes, in the robot's *base* frame
@@ -32,21 +32,19 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 import time
 import weakref
-import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NamedTuple
-from xml.sax.saxutils import quoteattr
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pinocchio as pin
 
-from planner.errors import CollisionError, InvalidOptionError, RobotError, SceneError
+from planner.errors import CollisionError, InvalidOptionError, SceneError
 from planner.scene import Box, Cylinder, Mesh, Obstacle, Scene, Sphere
+from planner.srdf import REASONS, DisabledPair, read_srdf, srdf_text, write_srdf
 
 if TYPE_CHECKING:
     from planner.robot import Robot
@@ -74,18 +72,8 @@ DEFAULT_SAMPLES = 1000
 #: Samples of the "Always" test and the fraction of them in collision it needs (MoveIt's values).
 ALWAYS_SAMPLES = 100
 ALWAYS_FRACTION = 0.95
-#: SRDF ``reason`` values, in the order the tests run.
-REASONS = ("Adjacent", "Default", "Always", "Never")
 #: Slack [m] taken off every computed distance before it certifies anything (GJK's tolerance).
 DISTANCE_SLACK = 1e-6
-
-
-class DisabledPair(NamedTuple):
-    """A link pair whose collisions are not checked, with the SRDF reason (``"Adjacent"``, ...)."""
-
-    link_a: str
-    link_b: str
-    reason: str
 
 
 @dataclass(frozen=True)
@@ -137,77 +125,6 @@ class MotionCheck:
     at: float | None
     queries: int
     reason: str
-
-
-# ---------------------------------------------------------------------------------------------
-# SRDF
-# ---------------------------------------------------------------------------------------------
-def read_srdf(path: str | os.PathLike, links: Iterable[str]) -> list[DisabledPair]:
-    """Read the ``<disable_collisions>`` entries of an SRDF file, checking the link names.
-
-    Args:
-        path: the SRDF file.
-        links: the robot's link names.
-
-    Returns:
-        The disabled pairs (reason ``""`` when the file gives none).
-
-    Raises:
-        RobotError: the file is missing, is not XML with a ``<robot>`` root, an entry lacks
-            ``link1``/``link2``, or names a link the robot does not have.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise RobotError(f"SRDF file {str(path)!r} does not exist")
-    try:
-        root = ET.parse(path).getroot()
-    except (ET.ParseError, OSError) as err:
-        raise RobotError(f"cannot read SRDF {str(path)!r}: {err}") from err
-    if root.tag != "robot":
-        raise RobotError(f"SRDF {str(path)!r} has root element <{root.tag}>; expected <robot>")
-    known = set(links)
-    pairs = []
-    for i, entry in enumerate(root.iter("disable_collisions")):
-        a, b = entry.get("link1"), entry.get("link2")
-        if not a or not b:
-            raise RobotError(f"SRDF {str(path)!r}: <disable_collisions> #{i} needs link1 and link2 attributes")
-        for name in (a, b):
-            if name not in known:
-                raise RobotError(
-                    f"SRDF {str(path)!r}: <disable_collisions> #{i} names link {name!r}, which the URDF does not have"
-                )
-        pairs.append(DisabledPair(a, b, entry.get("reason") or ""))
-    return pairs
-
-
-def srdf_text(robot_name: str, pairs: Iterable[Sequence[str]], comment: str = "") -> str:
-    """SRDF XML text with one ``<disable_collisions link1 link2 reason>`` per pair."""
-    lines = ['<?xml version="1.0" ?>']
-    if comment:
-        lines.append("<!-- " + comment.replace("--", "- -") + " -->")
-    lines.append(f"<robot name={quoteattr(robot_name)}>")
-    for pair in pairs:
-        a, b = pair[0], pair[1]
-        reason = pair[2] if len(pair) > 2 else ""
-        attrs = f"link1={quoteattr(a)} link2={quoteattr(b)}" + (f" reason={quoteattr(reason)}" if reason else "")
-        lines.append(f"    <disable_collisions {attrs} />")
-    lines.append("</robot>")
-    return "\n".join(lines) + "\n"
-
-
-def write_srdf(path: str | os.PathLike, robot_name: str, pairs: Iterable[Sequence[str]], comment: str = "") -> Path:
-    """Write an SRDF holding the disabled pairs (``(link_a, link_b[, reason])``), atomically.
-
-    ``pin.removeCollisionPairs`` and MoveIt read it.
-
-    Returns:
-        The path written.
-    """
-    from planner.io import atomic_write
-
-    text = srdf_text(robot_name, pairs, comment)
-    atomic_write(path, lambda f: f.write(text.encode("utf-8")), what="SRDF file")
-    return Path(path)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -629,7 +629,7 @@ class Robot(JointSpace):
         #: The SRDF whose disabled collision pairs the collision model removes, or None.
         self.srdf_path: Path | None = None
         if srdf is not None:
-            from planner.collision import read_srdf
+            from planner.srdf import read_srdf
 
             if not isinstance(srdf, (str, os.PathLike)):
                 raise RobotError(f"srdf {srdf!r} is not a file name")
