@@ -600,11 +600,12 @@ def build_collision_model(
     gm.addAllCollisionPairs()  # pairs of geometries on different joints only
     candidates = len(gm.collisionPairs)
     srdf = getattr(robot, "srdf_path", None)
-    srdf_pairs = read_srdf(srdf, (f.name for f in full.frames)) if srdf is not None else []
+    # (entries naming links this URDF lacks are skipped, as Pinocchio does)
+    srdf_pairs = read_srdf(srdf, (f.name for f in full.frames), strict=False) if srdf is not None else []
     disabled: list[DisabledPair] = []
     if srdf_pairs:
         source = "srdf"
-        pin.removeCollisionPairs(robot.model, gm, str(srdf))
+        pin.removeCollisionPairsFromXML(robot.model, gm, srdf_text(robot.name, srdf_pairs))
     else:
         if srdf is not None:
             logger.info("SRDF %s disables no pair: computing the disabled pairs", srdf)

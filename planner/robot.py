@@ -535,8 +535,13 @@ class Robot(JointSpace):
         locked: Mapping[str, float] | None = None,
         name: str | None = None,
         srdf: str | os.PathLike | None = None,
+        srdf_strict: bool = True,
     ) -> None:
-        """Build the chain; see :meth:`from_urdf` for the arguments."""
+        """Build the chain; see :meth:`from_urdf` for the arguments.
+
+        ``srdf_strict=False`` skips SRDF entries naming links this URDF lacks (used for the SRDF an
+        example robot ships, which may describe a larger robot); otherwise they are an error.
+        """
         joints, locked_values, dirs = _check_arguments(urdf_path, tip, base, joints, package_dirs, locked, name)
         self.urdf_path = Path(urdf_path).resolve()
         tree = read_urdf(self.urdf_path)
@@ -634,7 +639,7 @@ class Robot(JointSpace):
             if not isinstance(srdf, (str, os.PathLike)):
                 raise RobotError(f"srdf {srdf!r} is not a file name")
             self.srdf_path = Path(srdf).resolve()
-            read_srdf(self.srdf_path, tree.links)
+            read_srdf(self.srdf_path, tree.links, strict=srdf_strict)
         self._collision = None
 
     def __getstate__(self) -> dict:
@@ -721,10 +726,19 @@ class Robot(JointSpace):
             if name not in DEFAULT_TIPS:
                 raise RobotError(f"example robot {name!r} has no default tip frame; name one with tip=")
             tip = DEFAULT_TIPS[name]
+        strict = srdf is not None  # the shipped SRDF may name links of a larger robot (talos_arm: Talos's)
         if srdf is None:
             srdf = example_srdf_path(name)
         return cls(
-            urdf, tip=tip, base=base, joints=joints, package_dirs=[package_dir], locked=locked, name=name, srdf=srdf
+            urdf,
+            tip=tip,
+            base=base,
+            joints=joints,
+            package_dirs=[package_dir],
+            locked=locked,
+            name=name,
+            srdf=srdf,
+            srdf_strict=strict,
         )
 
     # ------------------------------------------------------------------ properties

@@ -31,19 +31,21 @@ class DisabledPair(NamedTuple):
     reason: str
 
 
-def read_srdf(path: str | os.PathLike, links: Iterable[str]) -> list[DisabledPair]:
+def read_srdf(path: str | os.PathLike, links: Iterable[str], strict: bool = True) -> list[DisabledPair]:
     """Read the ``<disable_collisions>`` entries of an SRDF file, checking the link names.
 
     Args:
         path: the SRDF file.
         links: the robot's link names.
+        strict: raise on an entry naming a link the robot does not have; else skip it (an SRDF
+            written for a larger robot, as example-robot-data's ``talos_arm`` uses Talos's).
 
     Returns:
         The disabled pairs (reason ``""`` when the file gives none).
 
     Raises:
         RobotError: the file is missing, is not XML with a ``<robot>`` root, an entry lacks
-            ``link1``/``link2``, or names a link the robot does not have.
+            ``link1``/``link2``, or (``strict``) names a link the robot does not have.
     """
     import xml.etree.ElementTree as ET
 
@@ -62,12 +64,13 @@ def read_srdf(path: str | os.PathLike, links: Iterable[str]) -> list[DisabledPai
         a, b = entry.get("link1"), entry.get("link2")
         if not a or not b:
             raise RobotError(f"SRDF {str(path)!r}: <disable_collisions> #{i} needs link1 and link2 attributes")
-        for name in (a, b):
-            if name not in known:
-                raise RobotError(
-                    f"SRDF {str(path)!r}: <disable_collisions> #{i} names link {name!r}, which the URDF does not have"
-                )
-        pairs.append(DisabledPair(a, b, entry.get("reason") or ""))
+        unknown = [name for name in (a, b) if name not in known]
+        if unknown and strict:
+            raise RobotError(
+                f"SRDF {str(path)!r}: <disable_collisions> #{i} names link {unknown[0]!r}, which the URDF does not have"
+            )
+        if not unknown:
+            pairs.append(DisabledPair(a, b, entry.get("reason") or ""))
     return pairs
 
 

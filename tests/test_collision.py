@@ -769,3 +769,20 @@ def test_mimic_chains(tmp_path):
     with_geometry.write_text(text)
     with pytest.raises(CollisionError, match="mimic joints"):
         build_collision_model(Robot.from_urdf(with_geometry, tip="tool"))
+
+
+def test_shipped_srdf_of_a_larger_robot_is_read_leniently(tmp_path):
+    """talos_arm ships Talos's whole SRDF: entries naming other links are skipped, not an error."""
+    from planner.robot import example_robots
+
+    tip = next(r.chain_tip for r in example_robots() if r.name == "talos_arm")
+    robot = Robot.from_example("talos_arm", tip=tip)
+    srdf_links = {
+        e.get(k) for e in ET.parse(robot.srdf_path).getroot().iter("disable_collisions") for k in ("link1", "link2")
+    }
+    urdf_links = {link.name for link in _urdf(robot).robot.links}
+    assert srdf_links - urdf_links  # the file does name links this URDF lacks
+    kept = read_srdf(robot.srdf_path, urdf_links, strict=False)
+    assert kept and all({a, b} <= urdf_links for a, b, _ in kept)
+    with pytest.raises(RobotError, match="which the URDF does not have"):
+        Robot.from_example("talos_arm", tip=tip, srdf=robot.srdf_path)  # given explicitly: strict
