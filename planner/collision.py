@@ -8,7 +8,7 @@ joint move with it. Pairs that can never change are not checked: geometries fixe
 joint (two fixed bodies, or two bodies rigidly attached), and the pairs the robot's SRDF
 disables (``pin.removeCollisionPairs``). A robot without an SRDF (or whose SRDF disables
 nothing) gets its disabled pairs computed as MoveIt's setup assistant does
-(:func:`disabled_pairs`); :func:`write_srdf` saves them.
+(:func:`disabled_pairs`); :func:`planner.srdf.write_srdf` saves them.
 
 :class:`CollisionChecker` binds the model to a :class:`~planner.scene.Scene` and answers, for
 planned-joint configurations ``q`` (n,) like ``robot.fk`` takes, in the robot's *base* frame
@@ -32,21 +32,19 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 import time
 import weakref
-import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NamedTuple
-from xml.sax.saxutils import quoteattr
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pinocchio as pin
 
-from planner.errors import CollisionError, InvalidOptionError, RobotError, SceneError
+from planner.errors import CollisionError, InvalidOptionError, SceneError
 from planner.scene import Box, Cylinder, Mesh, Obstacle, Scene, Sphere
+from planner.srdf import REASONS, DisabledPair, read_srdf, srdf_text, write_srdf
 
 if TYPE_CHECKING:
     from planner.robot import Robot
@@ -74,18 +72,8 @@ DEFAULT_SAMPLES = 1000
 #: Samples of the "Always" test and the fraction of them in collision it needs (MoveIt's values).
 ALWAYS_SAMPLES = 100
 ALWAYS_FRACTION = 0.95
-#: SRDF ``reason`` values, in the order the tests run.
-REASONS = ("Adjacent", "Default", "Always", "Never")
 #: Slack [m] taken off every computed distance before it certifies anything (GJK's tolerance).
 DISTANCE_SLACK = 1e-6
-
-
-class DisabledPair(NamedTuple):
-    """A link pair whose collisions are not checked, with the SRDF reason (``"Adjacent"``, ...)."""
-
-    link_a: str
-    link_b: str
-    reason: str
 
 
 @dataclass(frozen=True)
@@ -137,77 +125,6 @@ class MotionCheck:
     at: float | None
     queries: int
     reason: str
-
-
-# ---------------------------------------------------------------------------------------------
-# SRDF
-# ---------------------------------------------------------------------------------------------
-def read_srdf(path: str | os.PathLike, links: Iterable[str]) -> list[DisabledPair]:
-    """Read the ``<disable_collisions>`` entries of an SRDF file, checking the link names.
-
-    Args:
-        path: the SRDF file.
-        links: the robot's link names.
-
-    Returns:
-        The disabled pairs (reason ``""`` when the file gives none).
-
-    Raises:
-        RobotError: the file is missing, is not XML with a ``<robot>`` root, an entry lacks
-            ``link1``/``link2``, or names a link the robot does not have.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise RobotError(f"SRDF file {str(path)!r} does not exist")
-    try:
-        root = ET.parse(path).getroot()
-    except (ET.ParseError, OSError) as err:
-        raise RobotError(f"cannot read SRDF {str(path)!r}: {err}") from err
-    if root.tag != "robot":
-        raise RobotError(f"SRDF {str(path)!r} has root element <{root.tag}>; expected <robot>")
-    known = set(links)
-    pairs = []
-    for i, entry in enumerate(root.iter("disable_collisions")):
-        a, b = entry.get("link1"), entry.get("link2")
-        if not a or not b:
-            raise RobotError(f"SRDF {str(path)!r}: <disable_collisions> #{i} needs link1 and link2 attributes")
-        for name in (a, b):
-            if name not in known:
-                raise RobotError(
-                    f"SRDF {str(path)!r}: <disable_collisions> #{i} names link {name!r}, which the URDF does not have"
-                )
-        pairs.append(DisabledPair(a, b, entry.get("reason") or ""))
-    return pairs
-
-
-def srdf_text(robot_name: str, pairs: Iterable[Sequence[str]], comment: str = "") -> str:
-    """SRDF XML text with one ``<disable_collisions link1 link2 reason>`` per pair."""
-    lines = ['<?xml version="1.0" ?>']
-    if comment:
-        lines.append("<!-- " + comment.replace("--", "- -") + " -->")
-    lines.append(f"<robot name={quoteattr(robot_name)}>")
-    for pair in pairs:
-        a, b = pair[0], pair[1]
-        reason = pair[2] if len(pair) > 2 else ""
-        attrs = f"link1={quoteattr(a)} link2={quoteattr(b)}" + (f" reason={quoteattr(reason)}" if reason else "")
-        lines.append(f"    <disable_collisions {attrs} />")
-    lines.append("</robot>")
-    return "\n".join(lines) + "\n"
-
-
-def write_srdf(path: str | os.PathLike, robot_name: str, pairs: Iterable[Sequence[str]], comment: str = "") -> Path:
-    """Write an SRDF holding the disabled pairs (``(link_a, link_b[, reason])``), atomically.
-
-    ``pin.removeCollisionPairs`` and MoveIt read it.
-
-    Returns:
-        The path written.
-    """
-    from planner.io import atomic_write
-
-    text = srdf_text(robot_name, pairs, comment)
-    atomic_write(path, lambda f: f.write(text.encode("utf-8")), what="SRDF file")
-    return Path(path)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -290,8 +207,17 @@ class _ChainBounds:
     The radii hold in every configuration, so the bound holds between any two configurations.
     """
 
-    def __init__(self, model: pin.Model, geometries: Sequence[pin.GeometryObject]) -> None:
-        n = model.njoints - 1
+    def __init__(self, model: pin.Model, geometries: Sequence[pin.GeometryObject], n: int) -> None:
+        self.n = n
+        self.joint = np.zeros(0, dtype=int)
+        self.has_prismatic = False
+        self._radii = np.zeros((0, n))
+        if not geometries:  # nothing moves
+            return
+        if model.njoints - 1 != n:
+            raise CollisionError(
+                f"collision bounds need one model joint per planned joint; the model has {model.njoints - 1}, not {n}"
+            )
         for i in range(1, model.njoints):
             if model.parents[i] != i - 1 or model.nvs[i] != 1:
                 raise CollisionError(
@@ -325,7 +251,6 @@ class _ChainBounds:
             a = axes[k - 1]
             self.reach[gi] = np.linalg.norm(c) + radius
             self.own_radius[gi] = np.linalg.norm(c - np.dot(c, a) * a) + radius
-        self.n = n
         self.has_prismatic = bool(self.prismatic.any())
         self._radii = self.radii(self.limit_extent)
 
@@ -363,6 +288,8 @@ def _random_full_configurations(model: pin.Model, rng: np.random.Generator, coun
     out = np.empty((count, model.nq))
     for j in range(1, model.njoints):
         i, nq = model.idx_qs[j], model.nqs[j]
+        if nq == 0:  # a mimic joint: it follows its leader
+            continue
         if nq == 1:
             lo, hi = model.lowerPositionLimit[i], model.upperPositionLimit[i]
             lo, hi = (lo if math.isfinite(lo) else -math.pi), (hi if math.isfinite(hi) else math.pi)
@@ -381,9 +308,9 @@ def _adjacent_links(robot: Robot, geometry_links: set[str], model: pin.Model, gm
     Links without collision geometry are skipped (their parent and children become adjacent,
     as in MoveIt); links on the same joint of the full model are rigidly attached.
     """
-    from planner.robot import _load_urdf
+    from planner.urdf import read_urdf
 
-    parent = {j.child: j.parent for j in _load_urdf(robot.urdf_path).robot.joints}
+    parent = {j.child: j.parent for j in read_urdf(robot.urdf_path).joints.values()}
     adjacent = set()
     for link in geometry_links:
         up = parent.get(link)
@@ -568,7 +495,7 @@ class CollisionModel:
         self.candidate_pairs = candidate_pairs
         self.build_time = build_time
         self.link_names = tuple(_link_of(robot.model, g) for g in geometry_model.geometryObjects)
-        self.bounds = _ChainBounds(robot.model, list(geometry_model.geometryObjects))
+        self.bounds = _ChainBounds(robot.model, list(geometry_model.geometryObjects), robot.n)
         self._checkers: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         self._self_checkers: dict[bool, CollisionChecker] = {}
 
@@ -648,7 +575,18 @@ def build_collision_model(
     start = time.perf_counter()
     full = robot.full_model
     gm_full = _urdf_geometry(robot)
-    lock_ids = [j for j in range(1, full.njoints) if full.names[j] not in robot.joint_names]
+    if gm_full.ngeoms == 0:
+        model = CollisionModel(robot, pin.GeometryModel(), None, "none", (), 0, time.perf_counter() - start, convex)
+        logger.info("collision model of %s: no collision geometry", robot.name)
+        return model
+    followers = [robot.model.names[j] for j in range(1, robot.model.njoints) if robot.model.nqs[j] == 0]
+    if followers:  # mimic joints of a planned joint (they have no coordinate of their own)
+        raise CollisionError(
+            f"collision checking of a chain with mimic joints ({', '.join(followers)}) is not supported yet; "
+            "plan a chain without them, or lock their leader"
+        )
+    kept = set(robot.model.names)
+    lock_ids = [j for j in range(1, full.njoints) if full.names[j] not in kept]
     if lock_ids:
         reduced, gm = pin.buildReducedModel(full, gm_full, lock_ids, robot.full_q_reference)
     else:
@@ -663,13 +601,12 @@ def build_collision_model(
     gm.addAllCollisionPairs()  # pairs of geometries on different joints only
     candidates = len(gm.collisionPairs)
     srdf = getattr(robot, "srdf_path", None)
-    srdf_pairs = read_srdf(srdf, (f.name for f in full.frames)) if srdf is not None else []
+    # (entries naming links this URDF lacks are skipped, as Pinocchio does)
+    srdf_pairs = read_srdf(srdf, (f.name for f in full.frames), strict=False) if srdf is not None else []
     disabled: list[DisabledPair] = []
-    if gm.ngeoms == 0:
-        source = "none"
-    elif srdf_pairs:
+    if srdf_pairs:
         source = "srdf"
-        pin.removeCollisionPairs(robot.model, gm, str(srdf))
+        pin.removeCollisionPairsFromXML(robot.model, gm, srdf_text(robot.name, srdf_pairs))
     else:
         if srdf is not None:
             logger.info("SRDF %s disables no pair: computing the disabled pairs", srdf)

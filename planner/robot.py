@@ -535,8 +535,13 @@ class Robot(JointSpace):
         locked: Mapping[str, float] | None = None,
         name: str | None = None,
         srdf: str | os.PathLike | None = None,
+        srdf_strict: bool = True,
     ) -> None:
-        """Build the chain; see :meth:`from_urdf` for the arguments."""
+        """Build the chain; see :meth:`from_urdf` for the arguments.
+
+        ``srdf_strict=False`` skips SRDF entries naming links this URDF lacks (used for the SRDF an
+        example robot ships, which may describe a larger robot); otherwise they are an error.
+        """
         joints, locked_values, dirs = _check_arguments(urdf_path, tip, base, joints, package_dirs, locked, name)
         self.urdf_path = Path(urdf_path).resolve()
         tree = read_urdf(self.urdf_path)
@@ -629,14 +634,16 @@ class Robot(JointSpace):
         #: The SRDF whose disabled collision pairs the collision model removes, or None.
         self.srdf_path: Path | None = None
         if srdf is not None:
-            from planner.collision import read_srdf
+            from planner.srdf import read_srdf
 
+            if not isinstance(srdf, (str, os.PathLike)):
+                raise RobotError(f"srdf {srdf!r} is not a file name")
             self.srdf_path = Path(srdf).resolve()
-            read_srdf(self.srdf_path, tree.link_lines)
+            read_srdf(self.srdf_path, tree.links, strict=srdf_strict)
         self._collision = None
 
     def __getstate__(self) -> dict:
-        """Pickled state: the attributes without the collision model (rebuilt on first use).
+        """Pickled state: the attributes, without the collision model (rebuilt on first use).
 
         A robot with mimic joints also leaves out its Pinocchio models.
 
@@ -644,7 +651,7 @@ class Robot(JointSpace):
         process, so such a robot rebuilds its models from the URDF text on unpickling.
         """
         state = self.__dict__.copy()
-        state["_collision"] = None  # (the copy rebuilds its collision model on first use)
+        state["_collision"] = None  # the collision model is rebuilt on first use
         if state.get("_mimic_urdf") is not None:
             full, model = state.pop("full_model"), state.pop("model")
             del state["data"]
@@ -719,10 +726,19 @@ class Robot(JointSpace):
             if name not in DEFAULT_TIPS:
                 raise RobotError(f"example robot {name!r} has no default tip frame; name one with tip=")
             tip = DEFAULT_TIPS[name]
+        strict = srdf is not None  # the shipped SRDF may name links of a larger robot (talos_arm: Talos's)
         if srdf is None:
             srdf = example_srdf_path(name)
         return cls(
-            urdf, tip=tip, base=base, joints=joints, package_dirs=[package_dir], locked=locked, name=name, srdf=srdf
+            urdf,
+            tip=tip,
+            base=base,
+            joints=joints,
+            package_dirs=[package_dir],
+            locked=locked,
+            name=name,
+            srdf=srdf,
+            srdf_strict=strict,
         )
 
     # ------------------------------------------------------------------ properties
@@ -821,6 +837,7 @@ class Robot(JointSpace):
     def clearance(self, q, scene=None) -> tuple[float, tuple[str, str]]:
         """``(distance_m, (body_a, body_b))`` of the closest pair at ``q``; ``(inf, ("", ""))`` without pairs."""
         return self.collision_model.cached_checker(scene).clearance(q)
+
 
     def __repr__(self) -> str:
         """Short description: name, chain and joint count."""

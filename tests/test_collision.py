@@ -28,7 +28,7 @@ from planner.collision import (
     read_srdf,
     write_srdf,
 )
-from planner.errors import InvalidOptionError, RobotError, SceneError
+from planner.errors import CollisionError, InvalidOptionError, RobotError, SceneError
 from planner.scene import Scene
 
 # ---------------------------------------------------------------------------------------------
@@ -753,3 +753,36 @@ def test_chained_calls_agree_with_dense_sampling(baxter):
         outcomes[check.clear] += 1
         q = qb
     assert outcomes[True] > 20 and outcomes[False] > 5, outcomes
+
+
+def test_mimic_chains(tmp_path):
+    """urdf/mimic_arm.urdf has no collision geometry: an empty model; with some, a clear error."""
+    path = Path(__file__).resolve().parents[1] / "urdf" / "mimic_arm.urdf"
+    robot = Robot.from_urdf(path, tip="tool")
+    assert robot.mimic_joints  # j3 and j5 move with planned joints
+    assert not robot.collision_model.has_geometry
+    assert robot.clearance(robot.neutral()) == (np.inf, ("", ""))
+    sphere = '<collision><geometry><sphere radius="0.03"/></geometry></collision>'
+    text = path.read_text().replace('<link name="l6"/>', f'<link name="l6">{sphere}</link>')
+    text = text.replace('<link name="base_link"/>', f'<link name="base_link">{sphere}</link>')
+    with_geometry = tmp_path / "mimic_collision.urdf"
+    with_geometry.write_text(text)
+    with pytest.raises(CollisionError, match="mimic joints"):
+        build_collision_model(Robot.from_urdf(with_geometry, tip="tool"))
+
+
+def test_shipped_srdf_of_a_larger_robot_is_read_leniently(tmp_path):
+    """talos_arm ships Talos's whole SRDF: entries naming other links are skipped, not an error."""
+    from planner.robot import example_robots
+
+    tip = next(r.chain_tip for r in example_robots() if r.name == "talos_arm")
+    robot = Robot.from_example("talos_arm", tip=tip)
+    srdf_links = {
+        e.get(k) for e in ET.parse(robot.srdf_path).getroot().iter("disable_collisions") for k in ("link1", "link2")
+    }
+    urdf_links = {link.name for link in _urdf(robot).robot.links}
+    assert srdf_links - urdf_links  # the file does name links this URDF lacks
+    kept = read_srdf(robot.srdf_path, urdf_links, strict=False)
+    assert kept and all({a, b} <= urdf_links for a, b, _ in kept)
+    with pytest.raises(RobotError, match="which the URDF does not have"):
+        Robot.from_example("talos_arm", tip=tip, srdf=robot.srdf_path)  # given explicitly: strict
