@@ -27,12 +27,15 @@ On a serial chain a point x of a body carried by planned joint k moves with colu
 
 from __future__ import annotations
 
+import logging
 import time
 
 import numpy as np
 
 from planner.collision import CollisionChecker, MotionCheck
-from planner.errors import InvalidConfigurationError, InvalidOptionError
+from planner.errors import CollisionError, InvalidConfigurationError, InvalidOptionError
+
+logger = logging.getLogger(__name__)
 
 __all__ = ["CollisionAvoidance", "SAFETY_BUFFER", "plan_avoidance"]
 
@@ -172,7 +175,9 @@ def plan_avoidance(
 
     Nothing is checked when the robot has no collision geometry (a URDF without
     ``<collision>``, or kinematics without a collision model such as ``PoeRobot``) and no scene
-    is given, or when ``self_collision`` is off and there is no scene.
+    is given, or when ``self_collision`` is off and there is no scene. A collision model that
+    cannot be built for this chain (mimic joints on it) is a warning without a scene, the
+    ``CollisionError`` with one.
 
     Raises:
         InvalidOptionError: a scene is given for a robot without a collision model.
@@ -180,7 +185,13 @@ def plan_avoidance(
     """
     if scene is None and not self_collision:
         return None
-    model = getattr(robot, "collision_model", None)
+    try:
+        model = getattr(robot, "collision_model", None)
+    except CollisionError as err:  # geometry this checker cannot handle (a chain with mimic joints)
+        if scene is not None:
+            raise
+        logger.warning("planning %s without self-collision checks: %s", getattr(robot, "name", "the robot"), err)
+        return None
     if model is None or not model.has_geometry:
         if scene is not None and model is None:
             raise InvalidOptionError(

@@ -312,8 +312,17 @@ def build_parser() -> argparse.ArgumentParser:
         ("--path-tolerance", _float_value, "M", "how far the tip may stray from the screw path, m; inf: no limit "
          f"(default {d.path_tolerance:g})"),
         ("--max-time", _float_value, "S", "wall-time bound of the plan, s (default: none, inf)"),
+        ("--collision-margin", _float_value, "M", "distance every checked pair of bodies keeps, m, at and between "
+         f"the path's configurations (default {d.collision_margin:g})"),
     ):
         opts.add_argument(flag, type=kind, metavar=metavar, help=text)
+    opts.add_argument(
+        "--no-self-collision",
+        dest="self_collision",
+        action="store_false",
+        default=None,
+        help="do not check the robot against itself (default: checked when the URDF has collision geometry)",
+    )
     p.add_argument(
         "--scene",
         metavar="FILE",
@@ -507,7 +516,7 @@ def _goal(args: argparse.Namespace, robot: Any = None) -> np.ndarray:
 
 def _plan_options(args: argparse.Namespace) -> dict[str, Any]:
     names = ("mode", "tau", "beta", "position_tolerance", "rotation_tolerance", "max_iterations", "max_joint_step",
-             "path_tolerance", "max_time")
+             "path_tolerance", "max_time", "collision_margin", "self_collision")
     return {name: getattr(args, name) for name in names if getattr(args, name) is not None}
 
 
@@ -519,12 +528,12 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         pio.check_plan_path(args.out)  # fail before planning
     _check_visualization(args)
     goal = _goal(args) if args.goal_q is None else None  # (a bad goal fails before the robot loads)
-    scene = _scene(args)  # noqa: F841 - TODO(lead): pass scene=scene to plan()
+    scene = _scene(args)
     robot = _load_robot(args)
     q0 = _configuration(args.q0, args.seed, robot, "--q0")
     if goal is None:
         goal = _goal(args, robot)
-    result = run_plan(robot, q0, goal, **_plan_options(args))
+    result = run_plan(robot, q0, goal, scene=scene, **_plan_options(args))
     written = pio.save_plan(result, args.out, robot=robot) if args.out is not None else None
     _print_validation(result, robot)
     if written is not None:
@@ -766,6 +775,15 @@ def _table(rows: Sequence[Sequence[str]], indent: int = 0) -> str:
     return "\n".join(line.rstrip() for line in lines)
 
 
+def _clearance_line(result: Any) -> str:
+    """The smallest distance between checked bodies, or that nothing was checked."""
+    if not getattr(result, "collision_checked", False):
+        return "clearance        : not checked (no collision geometry, or the checks were turned off)"
+    margin = result.options.get("collision_margin")
+    pair = " and ".join(result.closest_pair)
+    return f"clearance        : {result.min_clearance:.4g} m  ({pair}; collision margin {margin:g} m)"
+
+
 def _print_validation(result: Any, robot: Any) -> None:
     """Print the validation as in the report's Section 4.2: desired vs obtained pose, errors, status."""
     desired = np.asarray(result.goal)
@@ -789,6 +807,7 @@ def _print_validation(result: Any, robot: Any) -> None:
     print(f"status           : {result.status} - {_one_line(result.message)}")
     for line in _path_lines(result):
         print(line)
+    print(_clearance_line(result))
     best = result.best_index
     if 0 <= best < result.iterations:
         print(

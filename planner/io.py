@@ -470,6 +470,9 @@ def _plan_meta(plan: Plan) -> dict[str, Any]:
         "progress": _encode_numbers(float(plan.progress)),
         "blocked_joints": list(plan.blocked_joints),
         "best_index": int(plan.best_index),
+        "collision_checked": bool(plan.collision_checked),
+        "min_clearance": _encode_numbers(float(plan.min_clearance)),
+        "closest_pair": list(plan.closest_pair),
         "options": _encode_free(plan.options, "plan options"),
         "extra": _encode_free(plan.extra, "plan extra"),
     }
@@ -870,6 +873,8 @@ _META_TYPES: dict[str, type | tuple[type, ...]] = {
     "joint_names": list,
     "blocked_joints": list,
     "best_index": int,
+    "collision_checked": bool,
+    "closest_pair": list,
     "options": dict,
     "extra": dict,
 }
@@ -878,7 +883,7 @@ _META_TYPES: dict[str, type | tuple[type, ...]] = {
 def _make_plan(path: Path, arrays: Mapping[str, Any], meta: Mapping[str, Any]) -> Plan:
     where = f"plan file {str(path)!r}"
     for name, kind in _META_TYPES.items():
-        if name in meta and (not isinstance(meta[name], kind) or isinstance(meta[name], bool)):
+        if name in meta and (not isinstance(meta[name], kind) or (isinstance(meta[name], bool) and kind is not bool)):
             raise PlanFileError(f"{where}: {name!r} is {shorten(meta[name])}; expected a {_type_name(kind)}")
     if not all(isinstance(j, str) for j in meta["joint_names"]):
         raise PlanFileError(f"{where}: 'joint_names' must be a list of strings; got {shorten(meta['joint_names'])}")
@@ -909,12 +914,15 @@ def _make_plan(path: Path, arrays: Mapping[str, Any], meta: Mapping[str, Any]) -
         progress=float(_decode_numbers(meta.get("progress", "NaN"))),
         blocked_joints=tuple(meta.get("blocked_joints", ())),
         best_index=int(meta.get("best_index", -1)),
+        collision_checked=bool(meta.get("collision_checked", False)),
+        min_clearance=float(_decode_numbers(meta.get("min_clearance", "NaN"))),
+        closest_pair=tuple(str(name) for name in meta.get("closest_pair", ())),
         extra=_decode_free(meta.get("extra", {})),
     )
 
 
 def _type_name(kind: type | tuple[type, ...]) -> str:
-    names = {str: "string", list: "list", int: "whole number", dict: "object (dict)"}
+    names = {str: "string", list: "list", int: "whole number", dict: "object (dict)", bool: "true or false"}
     kinds = kind if isinstance(kind, tuple) else (kind,)
     return " or ".join(names.get(k, k.__name__) for k in kinds)
 

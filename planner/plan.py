@@ -634,13 +634,13 @@ class _DefaultLoop(_Loop):
             self._take(forward)
             self.extra.update(left_path_at=None, joint_line_at=None, rejoined_path_at=None)
             e_p, e_r = goal_errors(forward.poses[-1], self.goal)
-            check = self.extra.get("join_collision")
-            if check is not None:
+            hit = self.extra.get("join_collision")
+            if hit is not None:
                 why = self._blocked_names(forward) or "no progress"
                 return "collision", (
                     f"the screw path was blocked at s = {forward.s[-1]:.2f} ({why}) and the joint-space line that "
                     f"would join it to a backward pass from the goal "
-                    f"brings {check.pair[0]} and {check.pair[1]} within collision_margin = "
+                    f"brings {hit['pair'][0]} and {hit['pair'][1]} within collision_margin = "
                     f"{opts.collision_margin:g} m ({e_p[0]:.4g} m and {e_r[0]:.4g} from the goal)"
                 )
             return "max_iterations", (
@@ -872,7 +872,7 @@ class _DefaultLoop(_Loop):
         if self.avoidance is not None:
             check = self.avoidance.guard(q_from, q_to)
             if not check.clear:
-                self.extra["join_collision"] = check
+                self.extra["join_collision"] = {"pair": list(check.pair), "distance_m": check.min_distance}
                 return False
         first = len(self.path)
         for t in range(1, steps + 1):

@@ -234,3 +234,49 @@ def test_plans_on_random_cases_keep_the_margin(baxter):
         assert reference.path_distance(p.path, spacing=0.01) >= 0.01 - 1e-6, p.message
         checked += 1
     assert checked >= 6
+
+
+def _run_cli(tmp_path, *argv):
+    import subprocess
+
+    return subprocess.run(
+        [sys.executable, "-m", "planner.cli", *argv], capture_output=True, text=True, timeout=300, cwd=tmp_path
+    )
+
+
+def test_cli_scene_end_to_end(tmp_path, baxter):
+    """``planner plan --scene``: a sphere on the tip's path stops the plan (exit 1, status collision, the file
+    says so); the same plan without the scene converges; ``--no-self-collision`` says nothing was checked."""
+    goal = "0.7463,0.6413,-0.0374,0.0443,-0.5984,0.7993,0.0332"
+    q0 = "0,-0.55,0,0.75,0,1.26,0"
+    free = plan(baxter, README_Q0, _readme_goal(), self_collision=False)
+    Scene([Sphere("ball", 0.04, free.poses[len(free.poses) // 2][:3, 3])]).save(tmp_path / "scene.json")
+    base = ["plan", "--robot", "baxter", "--q0", q0, "--goal", goal]
+    blocked = _run_cli(tmp_path, *base, "--scene", "scene.json", "--out", "plan.json")
+    assert blocked.returncode == 1, blocked.stderr
+    assert "collision" in blocked.stdout and "ball" in blocked.stdout
+    assert len(blocked.stderr.strip().splitlines()) == 1
+    from planner.io import load_plan
+
+    saved, _ = load_plan(tmp_path / "plan.json")
+    assert saved.status == "collision"
+    reference = DenseReference(baxter, [Sphere("ball", 0.04, free.poses[len(free.poses) // 2][:3, 3])])
+    assert reference.path_distance(saved.path) >= 0.01 - 1e-6
+    clear = _run_cli(tmp_path, *base)
+    assert clear.returncode == 0 and "clearance        : " in clear.stdout and "not checked" not in clear.stdout
+    unchecked = _run_cli(tmp_path, *base, "--no-self-collision")
+    assert unchecked.returncode == 0 and "clearance        : not checked" in unchecked.stdout
+    (tmp_path / "bad.json").write_text('{"obstacles": [{"type": "cone", "name": "x"}]}')
+    bad = _run_cli(tmp_path, *base, "--scene", "bad.json")
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "cone" in bad.stderr
+
+
+@pytest.mark.parametrize("suffix", [".json", ".csv", ".npz"])
+def test_plan_files_keep_what_was_checked(tmp_path, baxter, suffix):
+    from planner.io import load_plan, save_plan
+
+    p = plan(baxter, README_Q0, _readme_goal())
+    loaded, _ = load_plan(save_plan(p, tmp_path / f"plan{suffix}", robot=baxter))
+    assert loaded.collision_checked and loaded.closest_pair == p.closest_pair
+    assert loaded.min_clearance == pytest.approx(p.min_clearance, abs=1e-12)
+    assert np.isfinite(loaded.min_clearance) and loaded.min_clearance >= 0.01
