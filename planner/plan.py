@@ -41,7 +41,7 @@ from planner.avoidance import CollisionAvoidance, plan_avoidance
 from planner.collision import MotionCheck
 from planner.errors import InvalidConfigurationError, InvalidOptionError, shorten
 from planner.ik import solve_ik, tip_error, tip_kinematics
-from planner.limits import JointLimits
+from planner.position_limits import PositionLimits
 from planner.path import ScrewTargets, beyond_curve, curve_distance, path_deviation, screw_length, screw_positions
 from planner.reach import reach_bound
 from planner.result import Plan
@@ -563,7 +563,7 @@ class _DefaultLoop(_Loop):
     ) -> None:
         super().__init__(robot, q0, goal, opts, avoidance)
         types = getattr(robot, "joint_types", ("revolute",) * robot.nq)
-        self.limits = JointLimits.of(robot.lower, robot.upper, types, opts.null_space_gain, opts.max_joint_step)
+        self.limits = PositionLimits.of(robot.lower, robot.upper, types, opts.null_space_gain, opts.max_joint_step)
         self.lower, self.upper = self.limits.lower, self.limits.upper
         self.unit = "rad" if all(t != "prismatic" for t in types) else "rad or m"  # of joint-space distances
         self.kinematics = tip_kinematics(robot)  # q ↦ (pose, tip-point Jacobian [ṗ; ω])

@@ -101,7 +101,9 @@ def planning_paths(robot: Robot, cases: int, seed: int) -> list[np.ndarray]:
     for _ in range(cases):
         q0 = robot.random_configuration(rng, 0.05)
         goal = robot.fk(robot.random_configuration(rng, 0.05))
-        paths.append(plan(robot, q0, goal).path)
+        # The kinematic path (no collision checks): random starts may be in collision, and the
+        # queries are timed along paths of the kind an unaware planner makes.
+        paths.append(plan(robot, q0, goal, self_collision=False).path)
     return paths
 
 

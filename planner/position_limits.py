@@ -1,4 +1,4 @@
-"""The joint limits as a part of the default step: room to each limit, the pull toward the middle, whole turns.
+"""The joint position limits as a part of the default step: room to each limit, the pull toward the middle, whole turns.
 
 The step itself (:func:`planner.step.limited_step`) clamps a joint at its limit and solves
 again for the others; this module holds what the planning loop needs around that, for one
@@ -8,7 +8,7 @@ robot and one set of options:
 * the null-space velocity that keeps a redundant arm away from its limits, toward the middle
   of each finite range (a gradient of Σ (q_i − q_mid,i)² / half_range_i², Liégeois 1977);
 * the joints whose range spans more than a turn: for a revolute joint q and q ± 2π give the same
-  pose, so a configuration can be moved by whole turns (:meth:`JointLimits.turns`).
+  pose, so a configuration can be moved by whole turns (:meth:`PositionLimits.turns`).
 """
 
 from __future__ import annotations
@@ -19,11 +19,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["JointLimits"]
+__all__ = ["PositionLimits"]
 
 
 @dataclass(frozen=True)
-class JointLimits:
+class PositionLimits:
     """The joint limits of one robot, as the default planning loop uses them.
 
     Attributes:
@@ -48,7 +48,7 @@ class JointLimits:
         joint_types: Sequence[str],
         null_space_gain: float,
         max_joint_step: float,
-    ) -> JointLimits:
+    ) -> PositionLimits:
         """The limits of a robot with these limits (n,) and joint types, and the pull's gain.
 
         The pull is ``q̇₀ = −k (q − q_mid) / half_range²`` per step, k = null_space_gain ·
