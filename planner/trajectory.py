@@ -1,0 +1,938 @@
+r"""Time parameterization: a planned joint path, timed within velocity and acceleration limits.
+
+:func:`time_parameterize` turns a :class:`~planner.result.Plan` or a
+:class:`~planner.task.TaskPlan` into a :class:`Trajectory` — times, positions, velocities and
+accelerations — that moves along the same joint path, starts and ends at rest, and keeps
+|q̇ᵢ| ≤ vᵢ and |q̈ᵢ| ≤ aᵢ (limits from :func:`planner.limits.joint_limits`) everywhere.
+
+How (each step is checked at the end, and tightened in a bounded loop if the check fails):
+
+1. **The geometric path.** A plan is a polyline in joint space (steps ≤ 0.05 rad). Its corners
+   would need infinite acceleration at any non-zero speed, so the path q(s) is a clamped cubic
+   B-spline whose control points are the plan's configurations, with knots from the chord
+   length (de Boor's averaging, so ‖q'(s)‖ ≈ 1 and s is about the joint-space arc length, rad).
+   It is C², starts and ends at the plan's first and last configurations, and, because a
+   B-spline lies in the convex hull of each 4 consecutive control points, it never leaves the
+   box of joint limits. It cuts each corner of the polyline by about (q_{i-1} − 2q_i + q_{i+1})/6.
+   Where that moves the tip more than 0.6 × ``tip_tolerance`` from the planned tip path (a
+   joint-space corner: a plan's reconfiguration joins, or a task's waypoint), the path is
+   split there: the motion **stops** at such a corner and the B-spline of each piece passes
+   through it. With ``stop_at_waypoints=True`` a task also stops at every waypoint; otherwise
+   its waypoints are passed without stopping unless they are corners.
+2. **Time-optimal parameterization** of each piece with toppra (TOPP-RA, Pham & Pham 2018;
+   joint velocity and acceleration constraints, the "interpolation" discretization, ``seidel``
+   solver) on a grid of the B-spline's knots with ``grid_density`` − 1 points between each two,
+   from rest to rest. Between grid points the path acceleration s̈ is constant (toppra's
+   ``ParametrizeConstAccel``): q̇ = q'(s) ṡ, q̈ = q'(s) s̈ + q''(s) ṡ².
+3. **Rest at both ends, continuous acceleration.** The timing law s(t) is averaged over a
+   window of ``ramp_time`` seconds (a moving average in time, which turns every jump of s̈
+   into a ramp of that length and starts and ends the motion with q̇ = q̈ = 0 exactly); this
+   lengthens each piece by ``ramp_time``. If the averaging pushes a limit up by more than
+   0.1 %, the window is halved (down to 1 ms).
+4. **Limits everywhere.** toppra enforces the constraints at its grid points only; between
+   them q'(s), q''(s) vary. Each piece is sampled densely (at least 4 kHz and 8 samples per
+   grid interval), the peak ratios r_v = max |q̇ᵢ|/vᵢ and r_a = max |q̈ᵢ|/aᵢ are measured and the
+   piece's time is stretched uniformly by k = max(1, r_v, √r_a) (× (1 + 1e-4)): q(t/k) has
+   velocities ÷ k and accelerations ÷ k², so the limits then hold with the margin measured.
+5. **Verification** (:func:`verify_trajectory`, run by :func:`time_parameterize` and stored in
+   :attr:`Trajectory.check`): sampled at 1 kHz, |q̇ᵢ| ≤ vᵢ and |q̈ᵢ| ≤ aᵢ with relative slack
+   1e-6, positions inside the limits, q̇ = q̈ = 0 at both ends, and the tip (Pinocchio FK of each
+   sample) within ``tip_tolerance`` (1 mm) of the planned tip path (FK of the plan's joint
+   polyline, each step cut into 4). A tip check that fails splits the path at the nearest
+   configuration and starts again (at most ``max_rounds`` times); then :class:`TimingError`.
+
+The trajectory is exact: :meth:`Trajectory.sample` evaluates q(s(t)) at any time. Its arrays
+hold samples at ``rate_hz``. A trajectory read back from a file has only its samples;
+``sample`` then interpolates them with quintic polynomials through positions, velocities and
+accelerations (what ros2_control's joint trajectory controller does with such points).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from planner.errors import InvalidOptionError, PlannerError
+from planner.limits import JointLimits, joint_limits
+from planner.result import Plan
+
+logger = logging.getLogger(__name__)
+
+__all__ = [
+    "CHECK_RATE",
+    "LIMIT_SLACK",
+    "TIP_TOLERANCE",
+    "Trajectory",
+    "TrajectoryCheck",
+    "TimingError",
+    "time_parameterize",
+    "verify_trajectory",
+    "check_limits",
+    "reference_duration",
+    "tip_positions",
+    "sample_times",
+]
+
+#: Rate (Hz) at which the verification samples a trajectory.
+CHECK_RATE = 1000.0
+#: Relative slack of the velocity and acceleration checks: |q̇ᵢ| ≤ vᵢ (1 + LIMIT_SLACK).
+LIMIT_SLACK = 1e-6
+#: Largest distance (m) of the timed tip from the planned tip path.
+TIP_TOLERANCE = 1e-3
+#: Share of ``tip_tolerance`` a corner may cut before the path is split (and stops) there.
+CORNER_SHARE = 0.6
+#: Position slack of the joint-limit check, rad or m (round-off of the B-spline's convex combinations).
+POSITION_SLACK = 1e-9
+#: Fewest toppra grid points per piece (short pieces get a denser grid: toppra is conservative by O(Δs)).
+MIN_GRID_POINTS = 400
+_MIN_RAMP = 1e-3  # s: the smallest averaging window tried
+_RAMP_GROWTH = 1e-3  # the averaging may raise a peak ratio by this share before the window is halved
+_STRETCH_MARGIN = 1e-4  # k is raised by this share above the measured ratios (dense sampling misses a little)
+
+
+class TimingError(PlannerError):
+    """A time parameterization cannot be found, or its result does not pass the verification."""
+
+
+# ---------------------------------------------------------------------------------------- values
+
+
+@dataclass(frozen=True)
+class TrajectoryCheck:
+    """What :func:`verify_trajectory` measured on a trajectory (a value; ``passed`` says if it holds).
+
+    Attributes:
+        rate_hz: the sampling rate of the check, Hz.
+        samples: number of samples checked.
+        peak_velocity_ratio: max over joints and samples of |q̇ᵢ| / vᵢ.
+        peak_acceleration_ratio: max over joints and samples of |q̈ᵢ| / aᵢ.
+        velocity_ratios: the per-joint peaks of |q̇ᵢ| / vᵢ, shape (n,).
+        acceleration_ratios: the per-joint peaks of |q̈ᵢ| / aᵢ, shape (n,).
+        position_margin: smallest distance of a sample to a position limit, rad or m
+            (negative: outside the limits).
+        end_speed: largest |q̇ᵢ| / vᵢ and |q̈ᵢ| / aᵢ at the first and last sample.
+        tip_deviation: largest distance of a sample's tip from the planned tip path, m (nan if
+            not checked).
+        tip_tolerance: the bound on ``tip_deviation``, m.
+        passed: every condition holds (ratios ≤ 1 + :data:`LIMIT_SLACK`, margin ≥ −1e-9,
+            end_speed ≤ 1e-9, tip_deviation ≤ tip_tolerance).
+        message: a sentence: what holds, or what does not and where.
+    """
+
+    rate_hz: float
+    samples: int
+    peak_velocity_ratio: float
+    peak_acceleration_ratio: float
+    velocity_ratios: np.ndarray
+    acceleration_ratios: np.ndarray
+    position_margin: float
+    end_speed: float
+    tip_deviation: float
+    tip_tolerance: float
+    passed: bool
+    message: str
+    worst_tip_time: float = math.nan
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A timed joint trajectory: samples of positions, velocities and accelerations.
+
+    Attributes:
+        times: sample times from 0 to :attr:`duration`, shape (k,), s.
+        positions: q at each time, shape (k, n), rad or m.
+        velocities: q̇, shape (k, n), rad/s or m/s.
+        accelerations: q̈, shape (k, n), rad/s² or m/s².
+        joint_names: the n joints.
+        limits: the :class:`~planner.limits.JointLimits` it was timed with (None if unknown,
+            e.g. read from a ROS JSON file).
+        check: the verification of :func:`verify_trajectory` (None if not run).
+        stops: times (s) at which the motion comes to rest inside the trajectory (corners and,
+            with ``stop_at_waypoints``, a task's waypoints); the two ends are not listed.
+        info: how it was computed: ``pieces``, ``grid_points``, ``ramp_time`` (s, per piece),
+            ``stretch`` (per piece), ``solve_time`` (toppra, s), ``elapsed`` (s), ``corners``
+            (indices into the plan's path where it stops), ``rounds``.
+    """
+
+    times: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray
+    accelerations: np.ndarray
+    joint_names: tuple[str, ...]
+    limits: JointLimits | None = None
+    check: TrajectoryCheck | None = None
+    stops: tuple[float, ...] = ()
+    info: dict[str, Any] = field(default_factory=dict)
+    _evaluate: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]] | None = field(
+        default=None, repr=False, compare=False
+    )
+    _pieces: tuple[Any, ...] = field(default=(), repr=False, compare=False)
+
+    @property
+    def duration(self) -> float:
+        """Length of the trajectory, s."""
+        return float(self.times[-1]) if len(self.times) else 0.0
+
+    @property
+    def exact(self) -> bool:
+        """True when :meth:`sample` evaluates the time parameterization itself (not an interpolation)."""
+        return self._evaluate is not None
+
+    def sample(self, t: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Positions, velocities and accelerations at time(s) ``t``.
+
+        Args:
+            t: a time or an array of k times, s; clipped to [0, duration].
+
+        Returns:
+            ``(q, q̇, q̈)``: each (n,) for a scalar ``t``, (k, n) for an array. Exact for a
+            trajectory from :func:`time_parameterize`; for one read from a file, quintic
+            Hermite interpolation of the samples (positions, velocities and accelerations
+            matched at each sample time).
+        """
+        scalar = np.ndim(t) == 0
+        ts = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), 0.0, self.duration)
+        if self._evaluate is not None:
+            q, qd, qdd = self._evaluate(ts)
+        else:
+            q, qd, qdd = _quintic_hermite(self.times, self.positions, self.velocities, self.accelerations, ts)
+        return (q[0], qd[0], qdd[0]) if scalar else (q, qd, qdd)
+
+    def resample(self, rate_hz: float) -> Trajectory:
+        """The same trajectory with samples at ``rate_hz`` (and at its end time).
+
+        Its :attr:`check` has the limit conditions measured again (on its own samples at
+        :data:`CHECK_RATE`, through :meth:`sample`) and keeps this trajectory's tip deviation.
+        """
+        times = sample_times(self.duration, rate_hz)
+        q, qd, qdd = self.sample(times)
+        out = replace(self, times=times, positions=q, velocities=qd, accelerations=qdd)
+        if self.check is not None and self.limits is not None:
+            limit_check = check_limits(out, self.limits)
+            tip = self.check.tip_deviation
+            out = replace(out, check=_combine(limit_check, tip, self.check.tip_tolerance, self.check.worst_tip_time))
+        return out
+
+    def peak_ratios(self) -> tuple[float, float]:
+        """(max |q̇ᵢ|/vᵢ, max |q̈ᵢ|/aᵢ) over the stored samples (nan without limits)."""
+        if self.limits is None:
+            return math.nan, math.nan
+        return (
+            float(np.max(np.abs(self.velocities) / self.limits.velocity)),
+            float(np.max(np.abs(self.accelerations) / self.limits.acceleration)),
+        )
+
+
+def sample_times(duration: float, rate_hz: float) -> np.ndarray:
+    """0, 1/rate, 2/rate, ... and ``duration`` itself (not repeated), s.
+
+    Raises:
+        InvalidOptionError: ``rate_hz`` is not a positive finite number.
+    """
+    if (
+        isinstance(rate_hz, bool)
+        or not isinstance(rate_hz, (int, float))
+        or not (math.isfinite(rate_hz) and rate_hz > 0)
+    ):
+        raise InvalidOptionError(f"rate_hz = {rate_hz!r} must be a positive number of samples per second")
+    count = int(math.floor(duration * rate_hz + 1e-9))
+    times = np.arange(count + 1) / rate_hz
+    if duration - times[-1] > 1e-12:
+        times = np.append(times, duration)
+    else:
+        times[-1] = duration
+    return times
+
+
+# --------------------------------------------------------------------------- the geometric path
+
+
+class _BSplinePath:
+    """q(s): a clamped cubic B-spline whose control points are joint configurations (toppra's path API)."""
+
+    def __init__(self, points: np.ndarray) -> None:
+        from scipy.interpolate import BSpline
+
+        self.points = points
+        chord = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+        m = len(points)
+        degree = min(3, m - 1)
+        inner = [float(np.mean(chord[j + 1 : j + degree + 1])) for j in range(m - degree - 1)]
+        knots = np.concatenate([[chord[0]] * (degree + 1), inner, [chord[-1]] * (degree + 1)])
+        self.spline = BSpline(knots, points, degree)
+        self.derivatives = [self.spline] + [self.spline.derivative(k) for k in (1, 2)]
+        self.knots = np.unique(knots)
+        #: Greville abscissa of each control point: where the curve is closest to "being at" it.
+        self.greville = np.array([np.mean(knots[i + 1 : i + degree + 1]) for i in range(m)]) if degree else chord
+
+    def __call__(self, s: Any, order: int = 0) -> np.ndarray:
+        return self.derivatives[order](s)
+
+    @property
+    def dof(self) -> int:
+        return self.points.shape[1]
+
+    @property
+    def path_interval(self) -> np.ndarray:
+        return np.array([self.knots[0], self.knots[-1]])
+
+    @property
+    def length(self) -> float:
+        return float(self.knots[-1])
+
+    def span_of(self, s: np.ndarray) -> np.ndarray:
+        """Index of the first control point that shapes the curve at each s (its knot span)."""
+        spans = np.clip(np.searchsorted(self.knots, s, side="right") - 1, 0, len(self.knots) - 2)
+        return spans
+
+
+# ------------------------------------------------------------------------------ the timing law
+
+
+@dataclass
+class _Timing:
+    """s(t) of one piece: toppra's grid and ṡ there, constant s̈ between, averaged over ``ramp``, stretched by k.
+
+    t ∈ [0, (t_N + ramp) k] maps to the raw law at τ = t/k − ramp/2, averaged over [τ − ramp/2, τ + ramp/2].
+    """
+
+    grid: np.ndarray  # (N+1,) s at the grid points
+    sd: np.ndarray  # (N+1,) ṡ at the grid points
+    ramp: float = 0.0
+    stretch: float = 1.0
+
+    def __post_init__(self) -> None:
+        ds = np.diff(self.grid)
+        speed = self.sd[:-1] + self.sd[1:]
+        self.dt = 2.0 * ds / np.where(speed > 0, speed, np.inf)
+        if np.any(speed <= 0):
+            raise TimingError("toppra's profile stops inside a piece (ṡ = 0 at two neighbouring grid points)")
+        self.t = np.concatenate([[0.0], np.cumsum(self.dt)])
+        self.sdd = (self.sd[1:] ** 2 - self.sd[:-1] ** 2) / (2.0 * ds)
+        dt = self.dt
+        self.S = np.concatenate(
+            [[0.0], np.cumsum(self.grid[:-1] * dt + 0.5 * self.sd[:-1] * dt**2 + self.sdd * dt**3 / 6)]
+        )
+
+    @property
+    def raw_duration(self) -> float:
+        return float(self.t[-1])
+
+    @property
+    def duration(self) -> float:
+        return (self.raw_duration + self.ramp) * self.stretch
+
+    def _raw(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(s, ṡ, s̈, ∫s) of the unaveraged law at times tau (0 before the start, at rest at the end after it)."""
+        T, L = self.raw_duration, float(self.grid[-1])
+        i = np.clip(np.searchsorted(self.t, tau, side="right") - 1, 0, len(self.dt) - 1)
+        x = np.clip(tau, 0.0, T) - self.t[i]
+        s = self.grid[i] + self.sd[i] * x + 0.5 * self.sdd[i] * x * x
+        v = self.sd[i] + self.sdd[i] * x
+        a = np.where((tau >= 0.0) & (tau < T), self.sdd[i], 0.0)
+        integral = self.S[i] + self.grid[i] * x + 0.5 * self.sd[i] * x * x + self.sdd[i] * x**3 / 6
+        before, after = tau < 0.0, tau > T
+        s = np.where(before, 0.0, s)
+        v = np.where(before | after, 0.0, v)
+        integral = np.where(before, 0.0, np.where(after, self.S[-1] + L * (tau - T), integral))
+        return s, v, a, integral
+
+    def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(s, ṡ, s̈) at piece times t (s)."""
+        k = self.stretch
+        tau = np.asarray(t, dtype=float) / k
+        if self.ramp <= 0.0:
+            s, v, a, _ = self._raw(tau)
+        else:
+            h = self.ramp
+            s1, v1, _, i1 = self._raw(tau)
+            s0, v0, _, i0 = self._raw(tau - h)
+            s, v, a = (i1 - i0) / h, (s1 - s0) / h, (v1 - v0) / h
+        return s, v / k, a / (k * k)
+
+    def check_times(self, rate: float) -> np.ndarray:
+        """Dense times for measuring peaks: ≥ ``rate`` Hz and 8 per grid interval, and the breakpoints."""
+        T = self.duration
+        count = max(int(math.ceil(T * rate)), 8 * len(self.dt), 16)
+        breaks = (np.concatenate([self.t, self.t + self.ramp]) if self.ramp > 0 else self.t) * self.stretch
+        return np.unique(np.clip(np.concatenate([np.linspace(0.0, T, count + 1), breaks]), 0.0, T))
+
+
+@dataclass
+class _Piece:
+    """One rest-to-rest part of a trajectory: its path, its timing law, where it starts in time and in the plan."""
+
+    path: _BSplinePath
+    timing: _Timing
+    first: int  # index into the (deduplicated) plan path of its first configuration
+    last: int
+    start_time: float = 0.0
+
+    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(s, q, q̇, q̈) at piece times t."""
+        s, sd, sdd = self.timing(t)
+        s = np.clip(s, 0.0, self.path.length)
+        d1 = self.path(s, 1)
+        return s, self.path(s, 0), d1 * sd[:, None], d1 * sdd[:, None] + self.path(s, 2) * (sd * sd)[:, None]
+
+
+def _evaluator(pieces: Sequence[_Piece]) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    starts = np.array([p.start_time for p in pieces])
+
+    def evaluate(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        t = np.asarray(t, dtype=float)
+        which = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(pieces) - 1)
+        n = pieces[0].path.dof
+        q, qd, qdd = np.empty((len(t), n)), np.empty((len(t), n)), np.empty((len(t), n))
+        for j, piece in enumerate(pieces):
+            mask = which == j
+            if np.any(mask):
+                _, q[mask], qd[mask], qdd[mask] = piece.evaluate(t[mask] - piece.start_time)
+        return q, qd, qdd
+
+    return evaluate
+
+
+# ----------------------------------------------------------------------------------- toppra
+
+
+def _toppra():
+    """Import toppra (slow: it imports scipy and matplotlib) with its INFO chatter kept quiet."""
+    import toppra
+    import toppra.algorithm
+    import toppra.constraint
+
+    logging.getLogger("toppra").setLevel(max(logging.WARNING, logging.getLogger(__name__).getEffectiveLevel()))
+    return toppra
+
+
+def _grid(path: _BSplinePath, density: int, at_least: int = 0) -> np.ndarray:
+    """The knots with ``density`` − 1 points between each two (more, evenly, for at least ``at_least`` points)."""
+    knots = path.knots
+    density = max(density, math.ceil(at_least / max(len(knots) - 1, 1)))
+    parts = [knots] + [knots[:-1] + np.diff(knots) * (j / density) for j in range(1, density)]
+    return np.unique(np.concatenate(parts))
+
+
+def _constraints(limits: JointLimits) -> list[Any]:
+    """The joint velocity and acceleration constraints ("interpolation" discretization) for ``limits``."""
+    toppra = _toppra()
+    v, a = np.asarray(limits.velocity), np.asarray(limits.acceleration)
+    return [
+        toppra.constraint.JointVelocityConstraint(np.column_stack([-v, v])),
+        toppra.constraint.JointAccelerationConstraint(
+            np.column_stack([-a, a]), discretization_scheme=toppra.constraint.DiscretizationType.Interpolation
+        ),
+    ]
+
+
+def _solve(path: _BSplinePath, constraints: list[Any], grid: np.ndarray) -> np.ndarray:
+    """ṡ at the grid points of the time-optimal rest-to-rest law (toppra), (N+1,)."""
+    toppra = _toppra()
+    algorithm = toppra.algorithm.TOPPRA(constraints, path, gridpoints=grid, solver_wrapper="seidel")
+    _, sd, _ = algorithm.compute_parameterization(0.0, 0.0)
+    if sd is None or not np.all(np.isfinite(sd)):
+        raise TimingError(
+            f"toppra found no time parameterization of a path piece of {path.length:.4g} rad on {len(grid)} grid "
+            f"points ({algorithm.problem_data.return_code})"
+        )
+    return np.asarray(sd, dtype=float)
+
+
+def _peaks(piece: _Piece, limits: JointLimits, rate: float) -> tuple[float, float]:
+    """(max |q̇|/v, max |q̈|/a) of a piece, sampled densely (:meth:`_Timing.check_times`)."""
+    _, _, qd, qdd = piece.evaluate(piece.timing.check_times(rate))
+    return float(np.max(np.abs(qd) / limits.velocity)), float(np.max(np.abs(qdd) / limits.acceleration))
+
+
+def _time_piece(
+    path: _BSplinePath, limits: JointLimits, constraints: list[Any], density: int, ramp: float, rate: float
+) -> _Timing:
+    """The timing law of one piece (steps 2–4 of the module docstring)."""
+    grid = _grid(path, density, MIN_GRID_POINTS)
+    try:
+        sd = _solve(path, constraints, grid)
+    except TimingError:  # a badly conditioned grid: once more on a finer one
+        grid = _grid(path, 2 * density, 2 * MIN_GRID_POINTS)
+        sd = _solve(path, constraints, grid)
+    piece = _Piece(path, _Timing(grid, sd), 0, 0)
+    rv0, ra0 = _peaks(piece, limits, rate)
+    window = ramp
+    while window > 0.0:
+        piece.timing = _Timing(grid, sd, ramp=window)
+        rv, ra = _peaks(piece, limits, rate)
+        if max(rv / max(rv0, 1e-300), math.sqrt(ra / max(ra0, 1e-300))) <= 1.0 + _RAMP_GROWTH or window <= _MIN_RAMP:
+            break
+        window = max(window / 2.0, _MIN_RAMP)
+    else:
+        rv, ra = rv0, ra0
+    piece.timing.stretch = max(1.0, rv, math.sqrt(ra)) * (1.0 + _STRETCH_MARGIN)
+    return piece.timing
+
+
+# ------------------------------------------------------------------------------ path pieces
+
+
+def tip_positions(robot: Any, configs: np.ndarray) -> np.ndarray:
+    """Tip positions FK(q)[:3, 3] of many configurations (k, n), base frame, (k, 3), m.
+
+    The same as ``robot.fk`` row by row, with Pinocchio called directly (no per-call checks);
+    the base frame's constant offset is taken from one ``robot.fk`` call.
+    """
+    configs = np.asarray(configs, dtype=float)
+    if not all(hasattr(robot, a) for a in ("model", "tip_frame_id", "to_pinocchio")) or len(configs) == 0:
+        return np.array([robot.fk(q)[:3, 3] for q in configs]).reshape(-1, 3)
+    import pinocchio as pin
+
+    model, data, frame = robot.model, robot.model.createData(), robot.tip_frame_id
+    out = np.empty((len(configs), 3))
+    for k, q in enumerate(configs):
+        pin.forwardKinematics(model, data, robot.to_pinocchio(q))
+        out[k] = pin.updateFramePlacement(model, data, frame).translation
+    pin.forwardKinematics(model, data, robot.to_pinocchio(configs[0]))
+    offset = robot.fk(configs[0]) @ np.linalg.inv(pin.updateFramePlacement(model, data, frame).homogeneous)
+    return out @ offset[:3, :3].T + offset[:3, 3]
+
+
+def _planned_tip_curve(robot: Any, path: np.ndarray, cuts: int = 4) -> np.ndarray:
+    """Tip positions along the plan's joint polyline, each step cut into ``cuts``, ((m·cuts)+1, 3), m."""
+    frac = np.arange(cuts) / cuts
+    configs = (path[:-1, None, :] + frac[None, :, None] * np.diff(path, axis=0)[:, None, :]).reshape(-1, path.shape[1])
+    return tip_positions(robot, np.vstack([configs, path[-1:]]))
+
+
+def _distances_to_curve(points: np.ndarray, curve: np.ndarray, first: np.ndarray, width: int) -> np.ndarray:
+    """Distance of each point to the polyline ``curve``, over segments first[i] .. first[i] + width − 1, m."""
+    count = len(curve) - 1
+    idx = np.clip(first[:, None] + np.arange(width)[None, :], 0, count - 1)
+    a, b = curve[idx], curve[idx + 1]
+    ab = b - a
+    rel = points[:, None, :] - a
+    length2 = np.einsum("kij,kij->ki", ab, ab)
+    u = np.clip(np.einsum("kij,kij->ki", rel, ab) / np.where(length2 > 0, length2, 1.0), 0.0, 1.0)
+    gap = rel - u[..., None] * ab
+    return np.sqrt(np.einsum("kij,kij->ki", gap, gap)).min(axis=1)
+
+
+_CUTS = 4  # each plan step is cut into this many chords for the planned tip curve
+_WINDOW_STEPS = 6  # plan steps around a sample's knot span searched for the nearest planned tip
+
+
+def _tip_distances(robot: Any, curve: np.ndarray, configs: np.ndarray, near_step: np.ndarray) -> np.ndarray:
+    """Distance of FK(configs) to the planned tip curve, searching the steps near ``near_step``, m."""
+    tips = tip_positions(robot, configs)
+    first = (near_step - _WINDOW_STEPS // 2) * _CUTS
+    return _distances_to_curve(tips, curve, first, _WINDOW_STEPS * _CUTS)
+
+
+def _corners(robot: Any, path: np.ndarray, curve: np.ndarray, splits: list[int], limit: float) -> list[int]:
+    """Configurations where a piece's B-spline cuts the corner farther than ``limit`` from the planned tip path."""
+    found = []
+    for a, b in zip(splits[:-1], splits[1:]):
+        if b - a < 3:
+            continue
+        spline = _BSplinePath(path[a : b + 1])
+        configs = spline(spline.greville[1:-1])
+        dist = _tip_distances(robot, curve, configs, np.arange(a + 1, b))
+        found.extend(int(a + 1 + i) for i in np.flatnonzero(dist > limit))
+    return found
+
+
+# ----------------------------------------------------------------------------- the checks
+
+
+def check_limits(traj: Trajectory, limits: JointLimits, rate_hz: float = CHECK_RATE) -> TrajectoryCheck:
+    """The limit part of the verification: sampled at ``rate_hz`` through :meth:`Trajectory.sample`.
+
+    Returns:
+        A :class:`TrajectoryCheck` with ``tip_deviation`` nan (see :func:`verify_trajectory`).
+    """
+    times = sample_times(traj.duration, rate_hz)
+    q, qd, qdd = traj.sample(times)
+    v_ratio = np.max(np.abs(qd), axis=0) / limits.velocity
+    a_ratio = np.max(np.abs(qdd), axis=0) / limits.acceleration
+    margin = float(np.min(np.minimum(q - limits.lower, limits.upper - q)))
+    ends = np.vstack([np.abs(qd[[0, -1]]) / limits.velocity, np.abs(qdd[[0, -1]]) / limits.acceleration])
+    rv, ra, end = float(np.max(v_ratio)), float(np.max(a_ratio)), float(np.max(ends))
+    problems = []
+    if rv > 1.0 + LIMIT_SLACK:
+        j = int(np.argmax(v_ratio))
+        problems.append(f"|q̇| reaches {rv:.6g} × the velocity limit ({traj.joint_names[j]})")
+    if ra > 1.0 + LIMIT_SLACK:
+        j = int(np.argmax(a_ratio))
+        problems.append(f"|q̈| reaches {ra:.6g} × the acceleration limit ({traj.joint_names[j]})")
+    if margin < -POSITION_SLACK:
+        problems.append(f"a position is {-margin:.3g} outside the joint limits")
+    if end > 1e-9:
+        problems.append(f"not at rest at an end (|q̇|/v or |q̈|/a = {end:.3g})")
+    passed = not problems
+    message = (
+        f"within the limits at {len(times)} samples ({rate_hz:g} Hz): peak |q̇|/v {rv:.4f}, peak |q̈|/a {ra:.4f}, "
+        "at rest at both ends"
+        if passed
+        else "; ".join(problems) + f" (sampled at {rate_hz:g} Hz)"
+    )
+    return TrajectoryCheck(
+        rate_hz=float(rate_hz),
+        samples=len(times),
+        peak_velocity_ratio=rv,
+        peak_acceleration_ratio=ra,
+        velocity_ratios=v_ratio,
+        acceleration_ratios=a_ratio,
+        position_margin=margin,
+        end_speed=end,
+        tip_deviation=math.nan,
+        tip_tolerance=math.nan,
+        passed=passed,
+        message=message,
+    )
+
+
+def _combine(limit: TrajectoryCheck, tip: float, tolerance: float, worst_time: float) -> TrajectoryCheck:
+    ok = limit.passed and tip <= tolerance
+    words = [limit.message] if limit.passed or not math.isnan(tip) else [limit.message]
+    if math.isfinite(tip):
+        if tip <= tolerance:
+            words.append(f"tip within {tip * 1e3:.3f} mm of the planned tip path (tolerance {tolerance * 1e3:g} mm)")
+        else:
+            words.append(
+                f"the tip strays {tip * 1e3:.3f} mm from the planned tip path at t = {worst_time:.3f} s "
+                f"(tolerance {tolerance * 1e3:g} mm)"
+            )
+    return replace(
+        limit,
+        tip_deviation=tip,
+        tip_tolerance=tolerance,
+        passed=ok,
+        message="; ".join(words),
+        worst_tip_time=worst_time,
+    )
+
+
+def verify_trajectory(
+    traj: Trajectory,
+    robot: Any,
+    plan: Plan | Any,
+    limits: JointLimits | None = None,
+    rate_hz: float = CHECK_RATE,
+    tip_tolerance: float = TIP_TOLERANCE,
+) -> TrajectoryCheck:
+    """Check a trajectory against its limits and the planned motion, sampled at ``rate_hz``.
+
+    Conditions: |q̇ᵢ| ≤ vᵢ and |q̈ᵢ| ≤ aᵢ at every sample (relative slack :data:`LIMIT_SLACK`),
+    positions inside the joint limits, q̇ = q̈ = 0 at both ends, and every sample's tip
+    (``robot.fk``) within ``tip_tolerance`` of the planned tip path: the polyline through FK of
+    the plan's joint path with each step cut into 4 (searched near the sample's place on the path).
+
+    Args:
+        traj: the trajectory.
+        robot: the :class:`planner.Robot` (FK of the samples and of the plan).
+        plan: the :class:`~planner.result.Plan` or :class:`~planner.task.TaskPlan` it times.
+        limits: the limits to check against (default ``traj.limits``).
+        rate_hz: sampling rate, Hz.
+        tip_tolerance: bound on the tip's distance from the planned tip path, m.
+
+    Returns:
+        A :class:`TrajectoryCheck` (``passed`` says whether every condition holds).
+    """
+    limits = limits if limits is not None else traj.limits
+    if limits is None:
+        raise InvalidOptionError("verify_trajectory needs limits: the trajectory records none")
+    limit_check = check_limits(traj, limits, rate_hz)
+    path = _deduplicated(np.asarray(plan.path, dtype=float))
+    curve = _planned_tip_curve(robot, path, _CUTS)
+    times = sample_times(traj.duration, rate_hz)
+    q, _, _ = traj.sample(times)
+    near = _nearest_steps(traj, times, path, q)
+    dist = _tip_distances(robot, curve, q, near)
+    worst = int(np.argmax(dist))
+    return _combine(limit_check, float(dist[worst]), tip_tolerance, float(times[worst]))
+
+
+def _nearest_steps(traj: Trajectory, times: np.ndarray, path: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """For each sample, a plan step near it (from the B-spline's knot span, or the nearest configuration)."""
+    if traj._pieces:
+        out = np.empty(len(times), dtype=int)
+        starts = np.array([p.start_time for p in traj._pieces])
+        which = np.clip(np.searchsorted(starts, times, side="right") - 1, 0, len(traj._pieces) - 1)
+        for j, piece in enumerate(traj._pieces):
+            mask = which == j
+            if np.any(mask):
+                s, _, _ = piece.timing(times[mask] - piece.start_time)
+                out[mask] = piece.first + piece.path.span_of(s) + 1
+        return out
+    # no pieces (a trajectory from a file): nearest configuration, in joint space, chunk by chunk
+    out = np.empty(len(q), dtype=int)
+    for lo in range(0, len(q), 512):
+        chunk = q[lo : lo + 512]
+        out[lo : lo + 512] = np.argmin(((chunk[:, None, :] - path[None]) ** 2).sum(axis=2), axis=1)
+    return out
+
+
+# --------------------------------------------------------------------------------- the API
+
+
+def _deduplicated(path: np.ndarray) -> np.ndarray:
+    keep = np.concatenate([[True], np.max(np.abs(np.diff(path, axis=0)), axis=1) > 1e-12])
+    return path[keep]
+
+
+def _waypoint_indices(plan: Any, path: np.ndarray) -> list[int]:
+    """Indices into the deduplicated path of a task's waypoints between segments."""
+    starts = getattr(plan, "segment_starts", None)
+    if starts is None and isinstance(getattr(plan, "extra", None), dict):
+        starts = (plan.extra.get("task") or {}).get("segment_starts")
+    if not starts:
+        return []
+    full = np.asarray(plan.path, dtype=float)
+    keep = np.concatenate([[True], np.max(np.abs(np.diff(full, axis=0)), axis=1) > 1e-12])
+    position = np.cumsum(keep) - 1
+    return sorted({int(position[i]) for i in starts[1:] if 0 < position[i] < len(path) - 1})
+
+
+def _check_inputs(plan: Any, robot: Any) -> np.ndarray:
+    path = getattr(plan, "path", None)
+    if path is None or getattr(plan, "joint_names", None) is None:
+        raise InvalidOptionError(f"time_parameterize needs a planner Plan or TaskPlan; got {type(plan).__name__}")
+    if tuple(plan.joint_names) != tuple(robot.joint_names):
+        raise InvalidOptionError(
+            f"the plan's joints {list(plan.joint_names)} are not the robot's planned joints {list(robot.joint_names)}"
+        )
+    path = np.asarray(path, dtype=float)
+    if path.ndim != 2 or path.shape[1] != len(robot.joint_names) or not np.all(np.isfinite(path)):
+        raise InvalidOptionError(f"the plan's path has shape {path.shape} or non-finite values; expected (m+1, n)")
+    return path
+
+
+def _positive(value: Any, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
+        raise InvalidOptionError(f"{name} = {value!r} must be a positive number")
+    return float(value)
+
+
+def time_parameterize(
+    plan_or_task: Plan | Any,
+    robot: Any,
+    max_velocity: Any = None,
+    max_acceleration: Any = None,
+    velocity_scale: float = 1.0,
+    acceleration_scale: float = 1.0,
+    stop_at_waypoints: bool = False,
+    *,
+    joint_limits_yaml: Any = None,
+    limits: JointLimits | None = None,
+    rate_hz: float = CHECK_RATE,
+    ramp_time: float = 0.02,
+    grid_density: int = 8,
+    tip_tolerance: float = TIP_TOLERANCE,
+    max_rounds: int = 4,
+) -> Trajectory:
+    """Time a planned joint path within velocity and acceleration limits (see the module docstring).
+
+    Args:
+        plan_or_task: a :class:`~planner.result.Plan` or :class:`~planner.task.TaskPlan` (or a
+            Plan saved from a task, whose ``extra["task"]`` gives the waypoints).
+        robot: the :class:`planner.Robot` it was planned for (limits, FK for the check).
+        max_velocity: one number or one per joint, rad/s or m/s (default: the URDF's).
+        max_acceleration: one number or one per joint, rad/s² or m/s² (default: the yaml
+            file's, else :data:`planner.limits.DEFAULT_ACCELERATION`, which the result's
+            ``limits`` reports as ``"default"``).
+        velocity_scale: factor in (0, 1] on the velocity limits.
+        acceleration_scale: factor in (0, 1] on the acceleration limits.
+        stop_at_waypoints: come to rest at each waypoint of a task.
+        joint_limits_yaml: a MoveIt ``joint_limits.yaml`` (:func:`planner.limits.read_joint_limits_yaml`).
+        limits: ready-made limits (then the five limit arguments above must be left out).
+        rate_hz: rate of the stored samples, Hz (:meth:`Trajectory.resample` changes it).
+        ramp_time: window (s, ≥ 1 ms) of the moving average of the timing law: the time over
+            which each jump of the path acceleration is spread, and over which the motion
+            starts and stops (halved, down to 1 ms, where it raises a limit by more than 0.1 %).
+        grid_density: toppra grid points per knot interval of the path spline (≥ 1).
+        tip_tolerance: largest distance (m) of the timed tip from the planned tip path.
+        max_rounds: bound on the rounds that split the path where the tip check fails.
+
+    Returns:
+        The :class:`Trajectory`, with its :attr:`~Trajectory.check` passed.
+
+    Raises:
+        InvalidOptionError: bad limits, scales or options, or a plan for other joints.
+        PlanFileError: a malformed joint_limits.yaml.
+        TimingError: toppra finds no parameterization, or the verification still fails after
+            ``max_rounds`` rounds (the message says which condition and by how much).
+    """
+    started = time.perf_counter()
+    path_full = _check_inputs(plan_or_task, robot)
+    if limits is None:
+        limits = joint_limits(
+            robot, max_velocity, max_acceleration, yaml_path=joint_limits_yaml,
+            velocity_scale=velocity_scale, acceleration_scale=acceleration_scale,
+        )  # fmt: skip
+    elif not (max_velocity is None and max_acceleration is None and joint_limits_yaml is None):
+        raise InvalidOptionError("pass either limits= or max_velocity / max_acceleration / joint_limits_yaml, not both")
+    if isinstance(grid_density, bool) or not isinstance(grid_density, int) or grid_density < 1:
+        raise InvalidOptionError(f"grid_density = {grid_density!r} must be a whole number >= 1")
+    if isinstance(max_rounds, bool) or not isinstance(max_rounds, int) or max_rounds < 1:
+        raise InvalidOptionError(f"max_rounds = {max_rounds!r} must be a whole number >= 1")
+    if isinstance(ramp_time, bool) or not isinstance(ramp_time, (int, float)) or not _MIN_RAMP <= ramp_time < math.inf:
+        raise InvalidOptionError(f"ramp_time = {ramp_time!r} must be a number of seconds >= {_MIN_RAMP:g}")
+    tip_tolerance = _positive(tip_tolerance, "tip_tolerance")
+    sample_times(0.0, rate_hz)  # validates rate_hz
+    path = _deduplicated(path_full)
+    if len(path) < 2:  # nothing moves: a trajectory at rest
+        return _at_rest(path[0], limits, plan_or_task, started)
+
+    curve = _planned_tip_curve(robot, path, _CUTS)
+    splits = sorted({0, len(path) - 1, *(_waypoint_indices(plan_or_task, path) if stop_at_waypoints else [])})
+    splits = sorted(set(splits) | set(_corners(robot, path, curve, splits, CORNER_SHARE * tip_tolerance)))
+    rate = max(2.0 * CHECK_RATE, rate_hz)
+    constraints = _constraints(limits)
+    solve_time = 0.0
+    traj: Trajectory | None = None
+    pieces: list[_Piece] = []
+    for round_ in range(1, max_rounds + 1):
+        if not pieces:  # (re)time every piece
+            pieces = []
+            for a, b in zip(splits[:-1], splits[1:]):
+                spline = _BSplinePath(path[a : b + 1])
+                tick = time.perf_counter()
+                timing = _time_piece(spline, limits, constraints, grid_density, float(ramp_time), rate)
+                solve_time += time.perf_counter() - tick
+                pieces.append(_Piece(spline, timing, a, b))
+        traj = _assemble(pieces, limits, tuple(robot.joint_names), rate_hz, round_)
+        check = verify_trajectory(traj, robot, _PathOnly(path), limits, CHECK_RATE, tip_tolerance)
+        traj = replace(traj, check=check)
+        if check.passed:
+            break
+        if check.tip_deviation > tip_tolerance:  # the spline cuts a corner: split the path there
+            worst = _split_point(traj, check.worst_tip_time, splits, len(path))
+            if worst is None:
+                break
+            splits, pieces = sorted(set(splits) | {worst}), []
+        elif check.position_margin >= -POSITION_SLACK and check.end_speed <= 1e-9:
+            # a peak between the dense samples the stretch was measured on: stretch by what the check saw
+            factor = max(1.0, check.peak_velocity_ratio, math.sqrt(check.peak_acceleration_ratio)) * (
+                1 + _STRETCH_MARGIN
+            )
+            for piece in pieces:
+                piece.timing.stretch *= factor
+        else:
+            break
+    assert traj is not None and traj.check is not None
+    traj.info.update(solve_time=solve_time, elapsed=time.perf_counter() - started)
+    if not traj.check.passed:
+        raise TimingError(f"the timed trajectory does not pass its verification: {traj.check.message}")
+    logger.info("timed %d steps in %.3f s: %s", len(path) - 1, traj.info["elapsed"], traj.check.message)
+    return traj
+
+
+def _assemble(
+    pieces: list[_Piece], limits: JointLimits, names: tuple[str, ...], rate_hz: float, round_: int
+) -> Trajectory:
+    """The trajectory of ``pieces`` one after the other, sampled at ``rate_hz``."""
+    clock = 0.0
+    for piece in pieces:
+        piece.start_time = clock
+        clock += piece.timing.duration
+    evaluate = _evaluator(pieces)
+    times = sample_times(clock, rate_hz)
+    q, qd, qdd = evaluate(times)
+    return Trajectory(
+        times=times,
+        positions=q,
+        velocities=qd,
+        accelerations=qdd,
+        joint_names=names,
+        limits=limits,
+        stops=tuple(p.start_time for p in pieces[1:]),
+        info={
+            "pieces": len(pieces),
+            "corners": [p.first for p in pieces[1:]],
+            "grid_points": sum(len(p.timing.grid) for p in pieces),
+            "ramp_time": [p.timing.ramp for p in pieces],
+            "stretch": [p.timing.stretch for p in pieces],
+            "rounds": round_,
+        },
+        _evaluate=evaluate,
+        _pieces=tuple(pieces),
+    )
+
+
+@dataclass(frozen=True)
+class _PathOnly:
+    path: np.ndarray
+
+
+def _split_point(traj: Trajectory, when: float, splits: list[int], count: int) -> int | None:
+    """The plan configuration nearest the worst tip sample, if it is not a split already."""
+    for piece in traj._pieces:
+        if piece.start_time <= when <= piece.start_time + piece.timing.duration:
+            s, _, _ = piece.timing(np.array([when - piece.start_time]))
+            index = piece.first + int(np.argmin(np.abs(piece.path.greville - s[0])))
+            index = min(max(index, 1), count - 2)
+            return None if index in splits else index
+    return None
+
+
+def _at_rest(q: np.ndarray, limits: JointLimits, plan: Any, started: float) -> Trajectory:
+    zeros = np.zeros((1, len(q)))
+    traj = Trajectory(
+        times=np.zeros(1),
+        positions=q[None, :].copy(),
+        velocities=zeros,
+        accelerations=zeros.copy(),
+        joint_names=tuple(limits.joint_names),
+        limits=limits,
+        info={"pieces": 0, "elapsed": time.perf_counter() - started},
+    )
+    return replace(traj, check=_combine(check_limits(traj, limits), 0.0, TIP_TOLERANCE, 0.0))
+
+
+def reference_duration(traj: Trajectory, limits: JointLimits | None = None, density: int = 64) -> float:
+    """The time-optimal duration along ``traj``'s path pieces: toppra on a grid ``density`` per knot interval.
+
+    No averaging and no stretch: the duration of toppra's own solution on the fine grid (its
+    limits hold at the grid points only). The benchmark compares :attr:`Trajectory.duration`
+    with it.
+
+    Raises:
+        InvalidOptionError: the trajectory has no path pieces (it was read from a file).
+    """
+    if not traj._pieces:
+        raise InvalidOptionError("reference_duration needs a trajectory from time_parameterize (with its path pieces)")
+    constraints = _constraints(limits if limits is not None else traj.limits)
+    total = 0.0
+    for piece in traj._pieces:
+        grid = _grid(piece.path, density)
+        total += _Timing(grid, _solve(piece.path, constraints, grid)).raw_duration
+    return total
+
+
+# --------------------------------------------------------------------------- interpolation
+
+
+def _quintic_hermite(
+    times: np.ndarray, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, t: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Quintic Hermite interpolation: on each interval, the quintic matching q, q̇, q̈ at both ends."""
+    if len(times) == 1:
+        return np.repeat(q, len(t), axis=0), np.repeat(qd, len(t), axis=0), np.repeat(qdd, len(t), axis=0)
+    i = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)
+    h = (times[i + 1] - times[i])[:, None]
+    x = ((t - times[i])[:, None]) / np.where(h > 0, h, 1.0)
+    p0, v0, a0 = q[i], qd[i] * h, qdd[i] * h * h
+    p1, v1, a1 = q[i + 1], qd[i + 1] * h, qdd[i + 1] * h * h
+    # coefficients of p(x) = c0 + c1 x + ... + c5 x^5 on x ∈ [0, 1]
+    c3 = 10 * (p1 - p0) - 6 * v0 - 4 * v1 - 1.5 * a0 + 0.5 * a1
+    c4 = -15 * (p1 - p0) + 8 * v0 + 7 * v1 + 1.5 * a0 - a1
+    c5 = 6 * (p1 - p0) - 3 * (v0 + v1) - 0.5 * (a0 - a1)
+    c2 = 0.5 * a0
+    pos = p0 + x * (v0 + x * (c2 + x * (c3 + x * (c4 + x * c5))))
+    vel = v0 + x * (2 * c2 + x * (3 * c3 + x * (4 * c4 + x * 5 * c5)))
+    acc = 2 * c2 + x * (6 * c3 + x * (12 * c4 + x * 20 * c5))
+    safe = np.where(h > 0, h, 1.0)
+    return pos, vel / safe, acc / (safe * safe)
