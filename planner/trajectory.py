@@ -14,15 +14,19 @@ How (each step is checked at the end, and tightened in a bounded loop if the che
    It is C², starts and ends at the plan's first and last configurations, and, because a
    B-spline lies in the convex hull of each 4 consecutive control points, it never leaves the
    box of joint limits. It cuts each corner of the polyline by about (q_{i-1} − 2q_i + q_{i+1})/6.
-   Where that moves the tip more than 0.6 × ``tip_tolerance`` from the planned tip path (a
-   joint-space corner: a plan's reconfiguration joins, or a task's waypoint), the path is
-   split there: the motion **stops** at such a corner and the B-spline of each piece passes
-   through it. With ``stop_at_waypoints=True`` a task also stops at every waypoint; otherwise
-   its waypoints are passed without stopping unless they are corners.
+   Where that puts the tip more than 0.6 × ``tip_tolerance`` from the planned tip path (a
+   joint-space corner: a plan's reconfiguration joins, a task's waypoint), or leaves a planned
+   configuration's tip that far from the spline's (a reversal), the corner is **refined**:
+   control points are added on the two neighbouring steps at 1/k of their length from it
+   (k = 2 … 16), so the spline hugs the corner and the motion **slows** through it. Where even
+   k = 16 is not enough the path is split there and the motion **stops** at that corner, each
+   piece's B-spline passing through it. With ``stop_at_waypoints=True`` a task also stops at
+   every waypoint; otherwise its waypoints are passed through (slowly where they are corners).
 2. **Time-optimal parameterization** of each piece with toppra (TOPP-RA, Pham & Pham 2018;
    joint velocity and acceleration constraints, the "interpolation" discretization, ``seidel``
    solver) on a grid of the B-spline's knots with ``grid_density`` − 1 points between each two,
-   from rest to rest. Between grid points the path acceleration s̈ is constant (toppra's
+   from rest to rest (at least :data:`MIN_GRID_POINTS` points per piece: toppra's
+   discretization is conservative by O(Δs)). Between grid points the path acceleration s̈ is constant (toppra's
    ``ParametrizeConstAccel``): q̇ = q'(s) ṡ, q̈ = q'(s) s̈ + q''(s) ṡ².
 3. **Rest at both ends, continuous acceleration.** The timing law s(t) is averaged over a
    window of ``ramp_time`` seconds (a moving average in time, which turns every jump of s̈
@@ -30,7 +34,7 @@ How (each step is checked at the end, and tightened in a bounded loop if the che
    lengthens each piece by ``ramp_time``. If the averaging pushes a limit up by more than
    0.1 %, the window is halved (down to 1 ms).
 4. **Limits everywhere.** toppra enforces the constraints at its grid points only; between
-   them q'(s), q''(s) vary. Each piece is sampled densely (at least 4 kHz and 8 samples per
+   them q'(s), q''(s) vary. Each piece is sampled densely (at least 2 kHz and 8 samples per
    grid interval), the peak ratios r_v = max |q̇ᵢ|/vᵢ and r_a = max |q̈ᵢ|/aᵢ are measured and the
    piece's time is stretched uniformly by k = max(1, r_v, √r_a) (× (1 + 1e-4)): q(t/k) has
    velocities ÷ k and accelerations ÷ k², so the limits then hold with the margin measured.
@@ -38,8 +42,11 @@ How (each step is checked at the end, and tightened in a bounded loop if the che
    :attr:`Trajectory.check`): sampled at 1 kHz, |q̇ᵢ| ≤ vᵢ and |q̈ᵢ| ≤ aᵢ with relative slack
    1e-6, positions inside the limits, q̇ = q̈ = 0 at both ends, and the tip (Pinocchio FK of each
    sample) within ``tip_tolerance`` (1 mm) of the planned tip path (FK of the plan's joint
-   polyline, each step cut into 4). A tip check that fails splits the path at the nearest
-   configuration and starts again (at most ``max_rounds`` times); then :class:`TimingError`.
+   polyline, each step cut into 4), and back, each planned configuration's tip within it of
+   the timed tip path. A tip check that fails refines (or splits) the path at the nearest
+   configuration and starts again (at most ``max_rounds`` times); a limit check that fails
+   by a peak between the dense samples stretches by what it measured. Then, if it still
+   fails, :class:`TimingError`.
 
 The trajectory is exact: :meth:`Trajectory.sample` evaluates q(s(t)) at any time. Its arrays
 hold samples at ``rate_hz``. A trajectory read back from a file has only its samples;
@@ -253,20 +260,29 @@ def sample_times(duration: float, rate_hz: float) -> np.ndarray:
 # --------------------------------------------------------------------------- the geometric path
 
 
+def _zero_curve(n: int) -> Callable[[Any], np.ndarray]:
+    """A derivative of order above the spline's degree: zero, shaped like the spline's values."""
+    return lambda s: np.zeros(np.shape(s) + (n,))
+
+
 class _BSplinePath:
     """q(s): a clamped cubic B-spline whose control points are joint configurations (toppra's path API)."""
 
-    def __init__(self, points: np.ndarray) -> None:
+    def __init__(self, points: np.ndarray, origin: np.ndarray | None = None) -> None:
         from scipy.interpolate import BSpline
 
         self.points = points
+        #: index of the plan step (its first configuration) each control point lies on
+        self.origin = np.arange(len(points)) if origin is None else np.asarray(origin, dtype=int)
         chord = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
         m = len(points)
         degree = min(3, m - 1)
         inner = [float(np.mean(chord[j + 1 : j + degree + 1])) for j in range(m - degree - 1)]
         knots = np.concatenate([[chord[0]] * (degree + 1), inner, [chord[-1]] * (degree + 1)])
         self.spline = BSpline(knots, points, degree)
-        self.derivatives = [self.spline] + [self.spline.derivative(k) for k in (1, 2)]
+        self.derivatives = [self.spline] + [
+            self.spline.derivative(k) if k <= degree else _zero_curve(points.shape[1]) for k in (1, 2)
+        ]
         self.knots = np.unique(knots)
         #: Greville abscissa of each control point: where the curve is closest to "being at" it.
         self.greville = np.array([np.mean(knots[i + 1 : i + degree + 1]) for i in range(m)]) if degree else chord
@@ -286,10 +302,38 @@ class _BSplinePath:
     def length(self) -> float:
         return float(self.knots[-1])
 
-    def span_of(self, s: np.ndarray) -> np.ndarray:
-        """Index of the first control point that shapes the curve at each s (its knot span)."""
+    def plan_step_at(self, s: np.ndarray) -> np.ndarray:
+        """A plan step near the curve at each s: that of the second of the 4 control points shaping it."""
         spans = np.clip(np.searchsorted(self.knots, s, side="right") - 1, 0, len(self.knots) - 2)
-        return spans
+        return self.origin[np.minimum(spans + 1, len(self.origin) - 1)]
+
+
+def _control_points(path: np.ndarray, first: int, last: int, refine: dict[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Control points of the piece path[first..last], with corners refined, and each one's plan step.
+
+    At a configuration i with ``refine[i] = k``, a point is added on each neighbouring step
+    at 1/k of the step from i: the B-spline then cuts that corner about k times less (and the
+    motion slows through it instead of stopping).
+    """
+    points, origin = [], []
+    for i in range(first, last):
+        step = path[i + 1] - path[i]
+        cuts = []
+        if i in refine and i != first:
+            cuts.append(1.0 / refine[i])
+        if i + 1 in refine and i + 1 != last:
+            cuts.append(1.0 - 1.0 / refine[i + 1])
+        points.append(path[i])
+        origin.append(i)
+        previous = 0.0
+        for f in sorted(cuts):
+            if f > previous + 1e-9 and f < 1.0 - 1e-9:
+                points.append(path[i] + f * step)
+                origin.append(i)
+                previous = f
+    points.append(path[last])
+    origin.append(last)
+    return np.array(points), np.array(origin)
 
 
 # ------------------------------------------------------------------------------ the timing law
@@ -531,17 +575,58 @@ def _tip_distances(robot: Any, curve: np.ndarray, configs: np.ndarray, near_step
     return _distances_to_curve(tips, curve, first, _WINDOW_STEPS * _CUTS)
 
 
-def _corners(robot: Any, path: np.ndarray, curve: np.ndarray, splits: list[int], limit: float) -> list[int]:
-    """Configurations where a piece's B-spline cuts the corner farther than ``limit`` from the planned tip path."""
-    found = []
+def _corner_cuts(
+    robot: Any, path: np.ndarray, curve: np.ndarray, splits: list[int], refine: dict[int, int]
+) -> dict[int, float]:
+    """How far (m) each piece's B-spline strays from the planned tip path around each inner configuration.
+
+    Both ways: the spline's tip at the configuration's Greville abscissa (where the curve is
+    nearest to being at it) from the planned tip path, and the configuration's own tip from
+    the spline's tip curve around there (a reversal, where the curve turns back early, shows
+    in the second only).
+    """
+    cuts: dict[int, float] = {}
     for a, b in zip(splits[:-1], splits[1:]):
-        if b - a < 3:
+        if b - a < 2:
             continue
-        spline = _BSplinePath(path[a : b + 1])
-        configs = spline(spline.greville[1:-1])
-        dist = _tip_distances(robot, curve, configs, np.arange(a + 1, b))
-        found.extend(int(a + 1 + i) for i in np.flatnonzero(dist > limit))
-    return found
+        points, origin = _control_points(path, a, b, refine)
+        spline = _BSplinePath(points, origin)
+        at = np.flatnonzero(np.concatenate([[False], np.diff(origin) > 0]) & (origin < b))  # path[a+1 .. b-1]
+        # the spline's tip curve through its Greville points and the midpoints between them
+        params = np.empty(2 * len(spline.greville) - 1)
+        params[0::2], params[1::2] = spline.greville, 0.5 * (spline.greville[:-1] + spline.greville[1:])
+        spline_tips = tip_positions(robot, spline(params))
+        away = _tip_distances(robot, curve, spline(spline.greville[at]), origin[at])
+        missed = _distances_to_curve(tip_positions(robot, path[origin[at]]), spline_tips, 2 * (at - 1), 4)
+        cuts.update({int(origin[j]): float(max(d, e)) for j, d, e in zip(at, away, missed)})
+    return cuts
+
+
+#: Largest corner refinement (1/k of the neighbouring steps) before the motion stops at a corner instead.
+MAX_REFINE = 16
+
+
+def _shape_corners(
+    robot: Any, path: np.ndarray, curve: np.ndarray, splits: list[int], limit: float
+) -> tuple[list[int], dict[int, int]]:
+    """Refine the corners the B-spline cuts by more than ``limit``; split (stop) where refining is not enough.
+
+    Bounded: each round at least doubles a corner's refinement, up to :data:`MAX_REFINE`.
+    """
+    refine: dict[int, int] = {}
+    splits = list(splits)
+    for _ in range(2 + int(math.log2(MAX_REFINE))):
+        bad = {i: d for i, d in _corner_cuts(robot, path, curve, splits, refine).items() if d > limit}
+        if not bad:
+            break
+        for i, d in bad.items():
+            k = refine.get(i, 1)
+            if k >= MAX_REFINE:
+                refine.pop(i)
+                splits = sorted(set(splits) | {i})
+            else:
+                refine[i] = min(MAX_REFINE, max(2 * k, math.ceil(k * d / (0.5 * limit))))
+    return splits, refine
 
 
 # ----------------------------------------------------------------------------- the checks
@@ -650,9 +735,35 @@ def verify_trajectory(
     times = sample_times(traj.duration, rate_hz)
     q, _, _ = traj.sample(times)
     near = _nearest_steps(traj, times, path, q)
-    dist = _tip_distances(robot, curve, q, near)
+    tips = tip_positions(robot, q)
+    dist = _distances_to_curve(tips, curve, (near - _WINDOW_STEPS // 2) * _CUTS, _WINDOW_STEPS * _CUTS)
     worst = int(np.argmax(dist))
+    # and back: every planned configuration's tip near the timed tip curve (nothing skipped)
+    missed, where = _missed_configurations(curve[::_CUTS], tips, near)
+    if missed > dist[worst]:
+        return _combine(limit_check, missed, tip_tolerance, float(times[where]))
     return _combine(limit_check, float(dist[worst]), tip_tolerance, float(times[worst]))
+
+
+def _missed_configurations(planned: np.ndarray, tips: np.ndarray, near: np.ndarray) -> tuple[float, int]:
+    """Largest distance of a planned configuration's tip from the timed tip polyline, and a sample near it.
+
+    ``near[k]`` is the plan step of sample k; configuration i is compared with the samples whose
+    step is within 3 of i (all samples when ``near`` does not increase along the trajectory).
+    """
+    monotone = bool(np.all(np.diff(near) >= 0))
+    worst, where = 0.0, 0
+    for i, point in enumerate(planned):
+        lo, hi = (np.searchsorted(near, i - 3), np.searchsorted(near, i + 4)) if monotone else (0, len(tips))
+        lo, hi = max(0, min(lo, len(tips) - 2)), max(min(hi, len(tips)), lo + 2)
+        a, b = tips[lo : hi - 1], tips[lo + 1 : hi]
+        ab, ap = b - a, point - a
+        u = np.clip(np.einsum("ij,ij->i", ap, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300), 0.0, 1.0)
+        gap = np.linalg.norm(ap - u[:, None] * ab, axis=1)
+        j = int(np.argmin(gap))
+        if gap[j] > worst:
+            worst, where = float(gap[j]), lo + j
+    return worst, where
 
 
 def _nearest_steps(traj: Trajectory, times: np.ndarray, path: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -665,7 +776,7 @@ def _nearest_steps(traj: Trajectory, times: np.ndarray, path: np.ndarray, q: np.
             mask = which == j
             if np.any(mask):
                 s, _, _ = piece.timing(times[mask] - piece.start_time)
-                out[mask] = piece.first + piece.path.span_of(s) + 1
+                out[mask] = piece.path.plan_step_at(s)
         return out
     # no pieces (a trajectory from a file): nearest configuration, in joint space, chunk by chunk
     out = np.empty(len(q), dtype=int)
@@ -788,7 +899,7 @@ def time_parameterize(
 
     curve = _planned_tip_curve(robot, path, _CUTS)
     splits = sorted({0, len(path) - 1, *(_waypoint_indices(plan_or_task, path) if stop_at_waypoints else [])})
-    splits = sorted(set(splits) | set(_corners(robot, path, curve, splits, CORNER_SHARE * tip_tolerance)))
+    splits, refine = _shape_corners(robot, path, curve, splits, CORNER_SHARE * tip_tolerance)
     rate = max(2.0 * CHECK_RATE, rate_hz)
     constraints = _constraints(limits)
     solve_time = 0.0
@@ -798,21 +909,26 @@ def time_parameterize(
         if not pieces:  # (re)time every piece
             pieces = []
             for a, b in zip(splits[:-1], splits[1:]):
-                spline = _BSplinePath(path[a : b + 1])
+                spline = _BSplinePath(*_control_points(path, a, b, refine))
                 tick = time.perf_counter()
                 timing = _time_piece(spline, limits, constraints, grid_density, float(ramp_time), rate)
                 solve_time += time.perf_counter() - tick
                 pieces.append(_Piece(spline, timing, a, b))
-        traj = _assemble(pieces, limits, tuple(robot.joint_names), rate_hz, round_)
+        traj = _assemble(pieces, limits, tuple(robot.joint_names), rate_hz, round_, refine)
         check = verify_trajectory(traj, robot, _PathOnly(path), limits, CHECK_RATE, tip_tolerance)
         traj = replace(traj, check=check)
         if check.passed:
             break
-        if check.tip_deviation > tip_tolerance:  # the spline cuts a corner: split the path there
+        if check.tip_deviation > tip_tolerance:  # the spline cuts a corner: refine it, or split the path there
             worst = _split_point(traj, check.worst_tip_time, splits, len(path))
             if worst is None:
                 break
-            splits, pieces = sorted(set(splits) | {worst}), []
+            if refine.get(worst, 1) < MAX_REFINE:
+                refine[worst] = min(MAX_REFINE, 2 * refine.get(worst, 1))
+            else:
+                refine.pop(worst, None)
+                splits = sorted(set(splits) | {worst})
+            pieces = []
         elif check.position_margin >= -POSITION_SLACK and check.end_speed <= 1e-9:
             # a peak between the dense samples the stretch was measured on: stretch by what the check saw
             factor = max(1.0, check.peak_velocity_ratio, math.sqrt(check.peak_acceleration_ratio)) * (
@@ -831,7 +947,7 @@ def time_parameterize(
 
 
 def _assemble(
-    pieces: list[_Piece], limits: JointLimits, names: tuple[str, ...], rate_hz: float, round_: int
+    pieces: list[_Piece], limits: JointLimits, names: tuple[str, ...], rate_hz: float, round_: int, refine: dict
 ) -> Trajectory:
     """The trajectory of ``pieces`` one after the other, sampled at ``rate_hz``."""
     clock = 0.0
@@ -852,6 +968,7 @@ def _assemble(
         info={
             "pieces": len(pieces),
             "corners": [p.first for p in pieces[1:]],
+            "refined": dict(refine),
             "grid_points": sum(len(p.timing.grid) for p in pieces),
             "ramp_time": [p.timing.ramp for p in pieces],
             "stretch": [p.timing.stretch for p in pieces],
@@ -872,7 +989,7 @@ def _split_point(traj: Trajectory, when: float, splits: list[int], count: int) -
     for piece in traj._pieces:
         if piece.start_time <= when <= piece.start_time + piece.timing.duration:
             s, _, _ = piece.timing(np.array([when - piece.start_time]))
-            index = piece.first + int(np.argmin(np.abs(piece.path.greville - s[0])))
+            index = int(piece.path.origin[int(np.argmin(np.abs(piece.path.greville - s[0])))])
             index = min(max(index, 1), count - 2)
             return None if index in splits else index
     return None
