@@ -302,27 +302,32 @@ class _BSplinePath:
     def length(self) -> float:
         return float(self.knots[-1])
 
-    def plan_step_at(self, s: np.ndarray) -> np.ndarray:
-        """A plan step near the curve at each s: that of the second of the 4 control points shaping it."""
+    def steps_at(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The plan steps (first, last) the curve at each s lies near: those of the control points shaping it."""
         spans = np.clip(np.searchsorted(self.knots, s, side="right") - 1, 0, len(self.knots) - 2)
-        return self.origin[np.minimum(spans + 1, len(self.origin) - 1)]
+        m = len(self.origin)
+        return self.origin[np.maximum(spans - 1, 0)], self.origin[np.minimum(spans + 4, m - 1)]
 
 
-def _control_points(path: np.ndarray, first: int, last: int, refine: dict[int, int]) -> tuple[np.ndarray, np.ndarray]:
+def _control_points(
+    path: np.ndarray, first: int, last: int, refine: dict[int, int], keep: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Control points of the piece path[first..last], with corners refined, and each one's plan step.
 
-    At a configuration i with ``refine[i] = k``, a point is added on each neighbouring step
-    at 1/k of the step from i: the B-spline then cuts that corner about k times less (and the
-    motion slows through it instead of stopping).
+    The configurations ``keep`` marks are used (``first`` and ``last`` always). At a
+    configuration i with ``refine[i] = k``, a point is added on each neighbouring step at 1/k
+    of the step from i: the B-spline then cuts that corner about k times less (and the motion
+    slows through it instead of stopping).
     """
+    used = [i for i in range(first, last + 1) if keep[i] or i in (first, last)]
     points, origin = [], []
-    for i in range(first, last):
-        step = path[i + 1] - path[i]
+    for i, j in zip(used[:-1], used[1:]):
+        step = path[j] - path[i]
         cuts = []
         if i in refine and i != first:
             cuts.append(1.0 / refine[i])
-        if i + 1 in refine and i + 1 != last:
-            cuts.append(1.0 - 1.0 / refine[i + 1])
+        if j in refine and j != last:
+            cuts.append(1.0 - 1.0 / refine[j])
         points.append(path[i])
         origin.append(i)
         previous = 0.0
@@ -401,11 +406,14 @@ class _Timing:
         return s, v / k, a / (k * k)
 
     def check_times(self, rate: float) -> np.ndarray:
-        """Dense times for measuring peaks: ≥ ``rate`` Hz and 8 per grid interval, and the breakpoints."""
+        """Dense times for measuring peaks: ``rate`` Hz, and 8 in each grid interval (also shifted by the ramp)."""
         T = self.duration
-        count = max(int(math.ceil(T * rate)), 8 * len(self.dt), 16)
-        breaks = (np.concatenate([self.t, self.t + self.ramp]) if self.ramp > 0 else self.t) * self.stretch
-        return np.unique(np.clip(np.concatenate([np.linspace(0.0, T, count + 1), breaks]), 0.0, T))
+        inside = (self.t[:-1, None] + self.dt[:, None] * (np.arange(8) / 8.0)[None, :]).ravel()
+        inside = np.concatenate([inside, [self.raw_duration]])
+        if self.ramp > 0:
+            inside = np.concatenate([inside, inside + self.ramp])
+        uniform = np.linspace(0.0, T, max(int(math.ceil(T * rate)), 16) + 1)
+        return np.unique(np.clip(np.concatenate([uniform, inside * self.stretch]), 0.0, T))
 
 
 @dataclass
@@ -553,6 +561,7 @@ def _planned_tip_curve(robot: Any, path: np.ndarray, cuts: int = 4) -> np.ndarra
 
 def _distances_to_curve(points: np.ndarray, curve: np.ndarray, first: np.ndarray, width: int) -> np.ndarray:
     """Distance of each point to the polyline ``curve``, over segments first[i] .. first[i] + width − 1, m."""
+    width = int(max(1, min(width, len(curve) - 1)))
     count = len(curve) - 1
     idx = np.clip(first[:, None] + np.arange(width)[None, :], 0, count - 1)
     a, b = curve[idx], curve[idx + 1]
@@ -565,18 +574,22 @@ def _distances_to_curve(points: np.ndarray, curve: np.ndarray, first: np.ndarray
 
 
 _CUTS = 4  # each plan step is cut into this many chords for the planned tip curve
-_WINDOW_STEPS = 6  # plan steps around a sample's knot span searched for the nearest planned tip
+_MARGIN_STEPS = 2  # plan steps searched on each side of a sample's window
 
 
-def _tip_distances(robot: Any, curve: np.ndarray, configs: np.ndarray, near_step: np.ndarray) -> np.ndarray:
-    """Distance of FK(configs) to the planned tip curve, searching the steps near ``near_step``, m."""
-    tips = tip_positions(robot, configs)
-    first = (near_step - _WINDOW_STEPS // 2) * _CUTS
-    return _distances_to_curve(tips, curve, first, _WINDOW_STEPS * _CUTS)
+def _near_curve(points: np.ndarray, curve: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Distance of each point to the planned tip curve over the plan steps lo[i] .. hi[i] (and a margin), m."""
+    lo, hi = np.asarray(lo) - _MARGIN_STEPS, np.asarray(hi) + _MARGIN_STEPS
+    out = np.empty(len(points))
+    for k in range(0, len(points), 256):  # chunks of neighbouring samples share a window width
+        part = slice(k, k + 256)
+        width = int(np.max(hi[part] - lo[part])) + 1
+        out[part] = _distances_to_curve(points[part], curve, lo[part] * _CUTS, width * _CUTS)
+    return out
 
 
 def _corner_cuts(
-    robot: Any, path: np.ndarray, curve: np.ndarray, splits: list[int], refine: dict[int, int]
+    robot: Any, path: np.ndarray, curve: np.ndarray, splits: list[int], refine: dict[int, int], keep: np.ndarray
 ) -> dict[int, float]:
     """How far (m) each piece's B-spline strays from the planned tip path around each inner configuration.
 
@@ -589,14 +602,15 @@ def _corner_cuts(
     for a, b in zip(splits[:-1], splits[1:]):
         if b - a < 2:
             continue
-        points, origin = _control_points(path, a, b, refine)
+        points, origin = _control_points(path, a, b, refine, keep)
         spline = _BSplinePath(points, origin)
-        at = np.flatnonzero(np.concatenate([[False], np.diff(origin) > 0]) & (origin < b))  # path[a+1 .. b-1]
+        at = np.flatnonzero(np.concatenate([[False], np.diff(origin) > 0]) & (origin < b))  # the inner vertices
         # the spline's tip curve through its Greville points and the midpoints between them
         params = np.empty(2 * len(spline.greville) - 1)
         params[0::2], params[1::2] = spline.greville, 0.5 * (spline.greville[:-1] + spline.greville[1:])
         spline_tips = tip_positions(robot, spline(params))
-        away = _tip_distances(robot, curve, spline(spline.greville[at]), origin[at])
+        lo, hi = origin[np.maximum(at - 2, 0)], origin[np.minimum(at + 2, len(origin) - 1)]
+        away = _near_curve(tip_positions(robot, spline(spline.greville[at])), curve, lo, hi)
         missed = _distances_to_curve(tip_positions(robot, path[origin[at]]), spline_tips, 2 * (at - 1), 4)
         cuts.update({int(origin[j]): float(max(d, e)) for j, d, e in zip(at, away, missed)})
     return cuts
@@ -607,7 +621,7 @@ MAX_REFINE = 16
 
 
 def _shape_corners(
-    robot: Any, path: np.ndarray, curve: np.ndarray, splits: list[int], limit: float
+    robot: Any, path: np.ndarray, curve: np.ndarray, splits: list[int], limit: float, keep: np.ndarray
 ) -> tuple[list[int], dict[int, int]]:
     """Refine the corners the B-spline cuts by more than ``limit``; split (stop) where refining is not enough.
 
@@ -616,7 +630,7 @@ def _shape_corners(
     refine: dict[int, int] = {}
     splits = list(splits)
     for _ in range(2 + int(math.log2(MAX_REFINE))):
-        bad = {i: d for i, d in _corner_cuts(robot, path, curve, splits, refine).items() if d > limit}
+        bad = {i: d for i, d in _corner_cuts(robot, path, curve, splits, refine, keep).items() if d > limit}
         if not bad:
             break
         for i, d in bad.items():
@@ -734,27 +748,33 @@ def verify_trajectory(
     curve = _planned_tip_curve(robot, path, _CUTS)
     times = sample_times(traj.duration, rate_hz)
     q, _, _ = traj.sample(times)
-    near = _nearest_steps(traj, times, path, q)
+    lo, hi = _nearest_steps(traj, times, path, q)
     tips = tip_positions(robot, q)
-    dist = _distances_to_curve(tips, curve, (near - _WINDOW_STEPS // 2) * _CUTS, _WINDOW_STEPS * _CUTS)
+    dist = _near_curve(tips, curve, lo, hi)
     worst = int(np.argmax(dist))
     # and back: every planned configuration's tip near the timed tip curve (nothing skipped)
-    missed, where = _missed_configurations(curve[::_CUTS], tips, near)
+    missed, where = _missed_configurations(curve[::_CUTS], tips, lo, hi)
     if missed > dist[worst]:
         return _combine(limit_check, missed, tip_tolerance, float(times[where]))
     return _combine(limit_check, float(dist[worst]), tip_tolerance, float(times[worst]))
 
 
-def _missed_configurations(planned: np.ndarray, tips: np.ndarray, near: np.ndarray) -> tuple[float, int]:
+def _missed_configurations(
+    planned: np.ndarray, tips: np.ndarray, first: np.ndarray, last: np.ndarray
+) -> tuple[float, int]:
     """Largest distance of a planned configuration's tip from the timed tip polyline, and a sample near it.
 
-    ``near[k]`` is the plan step of sample k; configuration i is compared with the samples whose
-    step is within 3 of i (all samples when ``near`` does not increase along the trajectory).
+    Sample k lies near the plan steps first[k] .. last[k]; configuration i is compared with the
+    samples whose steps come within 2 of i (all samples when the steps do not increase along
+    the trajectory).
     """
-    monotone = bool(np.all(np.diff(near) >= 0))
+    monotone = bool(np.all(np.diff(first) >= 0) and np.all(np.diff(last) >= 0))
     worst, where = 0.0, 0
     for i, point in enumerate(planned):
-        lo, hi = (np.searchsorted(near, i - 3), np.searchsorted(near, i + 4)) if monotone else (0, len(tips))
+        if monotone:
+            lo, hi = int(np.searchsorted(last, i - 2)), int(np.searchsorted(first, i + 3))
+        else:
+            lo, hi = 0, len(tips)
         lo, hi = max(0, min(lo, len(tips) - 2)), max(min(hi, len(tips)), lo + 2)
         a, b = tips[lo : hi - 1], tips[lo + 1 : hi]
         ab, ap = b - a, point - a
@@ -766,30 +786,60 @@ def _missed_configurations(planned: np.ndarray, tips: np.ndarray, near: np.ndarr
     return worst, where
 
 
-def _nearest_steps(traj: Trajectory, times: np.ndarray, path: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """For each sample, a plan step near it (from the B-spline's knot span, or the nearest configuration)."""
+def _nearest_steps(
+    traj: Trajectory, times: np.ndarray, path: np.ndarray, q: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """For each sample, the plan steps (first, last) it lies near.
+
+    From the B-spline's control points shaping it; for a trajectory read from a file (no
+    pieces), the 3 steps on each side of the nearest configuration in joint space.
+    """
     if traj._pieces:
-        out = np.empty(len(times), dtype=int)
+        first, last = np.empty(len(times), dtype=int), np.empty(len(times), dtype=int)
         starts = np.array([p.start_time for p in traj._pieces])
         which = np.clip(np.searchsorted(starts, times, side="right") - 1, 0, len(traj._pieces) - 1)
         for j, piece in enumerate(traj._pieces):
             mask = which == j
             if np.any(mask):
                 s, _, _ = piece.timing(times[mask] - piece.start_time)
-                out[mask] = piece.path.plan_step_at(s)
-        return out
-    # no pieces (a trajectory from a file): nearest configuration, in joint space, chunk by chunk
+                first[mask], last[mask] = piece.path.steps_at(s)
+        return first, last
     out = np.empty(len(q), dtype=int)
-    for lo in range(0, len(q), 512):
+    for lo in range(0, len(q), 512):  # chunk by chunk
         chunk = q[lo : lo + 512]
         out[lo : lo + 512] = np.argmin(((chunk[:, None, :] - path[None]) ** 2).sum(axis=2), axis=1)
-    return out
+    return out - 3, out + 3
 
 
 # --------------------------------------------------------------------------------- the API
 
 
+#: Control points closer than this share of the median plan step (max over joints) to the
+#: previous one are left out of the B-spline (the planned tip path keeps them): knot spans much
+#: shorter than their neighbours make q''(s) huge there, and the motion crawl, for nothing.
+THIN_SHARE = 0.05
+
+
+def _thinned(path: np.ndarray) -> np.ndarray:
+    """Which configurations of ``path`` are control points (a boolean mask; the first and last always)."""
+    steps = np.max(np.abs(np.diff(path, axis=0)), axis=1)
+    threshold = THIN_SHARE * float(np.median(steps)) if len(steps) else 0.0
+    keep = np.zeros(len(path), dtype=bool)
+    keep[0] = True
+    last = path[0]
+    for i in range(1, len(path)):
+        if np.max(np.abs(path[i] - last)) >= threshold:
+            keep[i], last = True, path[i]
+    if len(path) > 1 and not keep[-1]:  # end at the plan's end: it replaces the last one kept
+        kept = np.flatnonzero(keep)
+        if len(kept) > 1:
+            keep[kept[-1]] = False
+        keep[-1] = True
+    return keep
+
+
 def _deduplicated(path: np.ndarray) -> np.ndarray:
+    """``path`` without repeated configurations (consecutive ones equal to 1e-12)."""
     keep = np.concatenate([[True], np.max(np.abs(np.diff(path, axis=0)), axis=1) > 1e-12])
     return path[keep]
 
@@ -898,8 +948,11 @@ def time_parameterize(
         return _at_rest(path[0], limits, plan_or_task, started)
 
     curve = _planned_tip_curve(robot, path, _CUTS)
-    splits = sorted({0, len(path) - 1, *(_waypoint_indices(plan_or_task, path) if stop_at_waypoints else [])})
-    splits, refine = _shape_corners(robot, path, curve, splits, CORNER_SHARE * tip_tolerance)
+    keep = _thinned(path)
+    waypoints = _waypoint_indices(plan_or_task, path)
+    keep[waypoints] = True
+    splits = sorted({0, len(path) - 1, *(waypoints if stop_at_waypoints else [])})
+    splits, refine = _shape_corners(robot, path, curve, splits, CORNER_SHARE * tip_tolerance, keep)
     rate = max(2.0 * CHECK_RATE, rate_hz)
     constraints = _constraints(limits)
     solve_time = 0.0
@@ -909,7 +962,7 @@ def time_parameterize(
         if not pieces:  # (re)time every piece
             pieces = []
             for a, b in zip(splits[:-1], splits[1:]):
-                spline = _BSplinePath(*_control_points(path, a, b, refine))
+                spline = _BSplinePath(*_control_points(path, a, b, refine, keep))
                 tick = time.perf_counter()
                 timing = _time_piece(spline, limits, constraints, grid_density, float(ramp_time), rate)
                 solve_time += time.perf_counter() - tick
