@@ -19,8 +19,15 @@ Two ways to show it:
   exit, or by itself within a second when its parent process dies.
 
 Frames: MeshCat's world is the full Pinocchio model's world frame. Plan poses are in the
-robot's base frame and are drawn at ``oMbase @ pose``. MeshCat keys are time in frames; the
-animation runs at ``fps`` frames per second, one frame per plan configuration.
+robot's base frame and are drawn at ``oMbase @ pose``.
+
+Speed: the animation has ``fps`` frames per second of motion. A timed trajectory
+(``trajectory=``, from :func:`planner.time_parameterize`) plays at its own, real speed. An
+untimed plan is played at a speed a person can follow: the fastest-moving joint turns at
+:data:`UNTIMED_JOINT_SPEED` (0.5 rad/s, linear in joint space between configurations), and
+the whole motion lasts at least :data:`MIN_UNTIMED_DURATION` (2 s). The HTML page shows the
+start pose when it opens and starts playing half a second after the robot is drawn (it does
+not play while the meshes load, so it never opens on the last frame).
 
 Needs the ``[viz]`` extra (``pip install 'sclerp-planner[viz]'``, which brings meshcat);
 this module imports meshcat only inside the functions that need it.
@@ -72,6 +79,11 @@ _VIZ_HINT = "pip install 'sclerp-planner[viz]'"
 _ROOT = "/planner"
 _UUID_NS = uuid.UUID("5b0c3f7e-6a51-4c1e-9d7a-2f1c8e0b9a44")
 
+#: Speed (rad/s, or m/s) of the fastest-moving joint when an untimed plan is replayed.
+UNTIMED_JOINT_SPEED = 0.5
+#: Shortest replay of an untimed plan, s.
+MIN_UNTIMED_DURATION = 2.0
+
 #: Colours (0xRRGGBB) of the overlay lines.
 PATH_COLOR = 0xFF7F0E  # orange: the planned tip path
 SCREW_COLOR = 0x2CA02C  # green: the ideal ScLERP screw path
@@ -116,6 +128,8 @@ class Scene:
         fps: frames per second of the animation.
         mesh_uses: number of geometries that reference a mesh.
         camera: ``(position, target)`` in MeshCat's world frame (z up), m.
+        duration: animation length, s.
+        timed: True when the frames follow a timed trajectory (real speed).
     """
 
     commands: list[dict[str, Any]]
@@ -124,11 +138,8 @@ class Scene:
     fps: float
     mesh_uses: int = 0
     camera: tuple[list[float], list[float]] = field(default_factory=lambda: ([2.0, 1.5, 1.2], [0.0, 0.0, 0.5]))
-
-    @property
-    def duration(self) -> float:
-        """Animation length, s."""
-        return max(self.frames - 1, 0) / self.fps
+    duration: float = 0.0
+    timed: bool = False
 
 
 # ---------------------------------------------------------------------------------- the scene
@@ -352,10 +363,54 @@ def _quat_xyzw(R: np.ndarray) -> list[float]:
     return [float(q.x), float(q.y), float(q.z), float(q.w)]
 
 
-def _frame_indices(count: int, max_frames: int | None) -> np.ndarray:
-    if max_frames is None or count <= max_frames:
-        return np.arange(count)
-    return np.unique(np.round(np.linspace(0, count - 1, max_frames)).astype(int))
+def untimed_times(path: np.ndarray) -> np.ndarray:
+    """Replay times (s) of an untimed plan's configurations (k,).
+
+    The fastest-moving joint at :data:`UNTIMED_JOINT_SPEED` between configurations, the whole
+    stretched to at least :data:`MIN_UNTIMED_DURATION`.
+    """
+    path = np.asarray(path, dtype=float)
+    steps = np.max(np.abs(np.diff(path, axis=0)), axis=1) if len(path) > 1 else np.zeros(0)
+    times = np.concatenate([[0.0], np.cumsum(steps)]) / UNTIMED_JOINT_SPEED
+    if len(times) > 1 and times[-1] < MIN_UNTIMED_DURATION:
+        if times[-1] > 0:
+            return times * (MIN_UNTIMED_DURATION / times[-1])
+        return np.linspace(0.0, MIN_UNTIMED_DURATION, len(times))
+    return times
+
+
+def _frames(plan: Plan, trajectory: Any, fps: float, max_frames: int | None) -> tuple[np.ndarray, np.ndarray, float]:
+    """(frame times (s), planned-joint configurations (k, n), animation fps) of a replay."""
+    if trajectory is not None:
+        duration = float(trajectory.duration)
+    else:
+        times = untimed_times(plan.path)
+        duration = float(times[-1])
+    if max_frames is not None and duration * fps + 1 > max_frames:
+        fps = (max_frames - 1) / duration  # fewer frames, same real speed
+    count = int(np.floor(duration * fps + 1e-9))
+    frame_times = np.arange(count + 1) / fps
+    if duration - frame_times[-1] > 1e-9:
+        frame_times = np.append(frame_times, duration)
+    if trajectory is not None:
+        configs = trajectory.sample(frame_times)[0]
+    elif len(plan.path) == 1:
+        configs = np.repeat(np.asarray(plan.path, dtype=float), len(frame_times), axis=0)
+    else:  # linear in joint space between the plan's configurations
+        path = np.asarray(plan.path, dtype=float)
+        configs = np.column_stack([np.interp(frame_times, times, path[:, j]) for j in range(path.shape[1])])
+    return frame_times, np.atleast_2d(configs), float(fps)
+
+
+def _check_trajectory(plan: Plan, trajectory: Any) -> None:
+    if trajectory is None:
+        return
+    if not hasattr(trajectory, "sample") or not hasattr(trajectory, "duration"):
+        raise InvalidOptionError(f"trajectory must be a planner Trajectory, got {type(trajectory).__name__}")
+    if tuple(trajectory.joint_names) != tuple(plan.joint_names):
+        raise InvalidOptionError(
+            f"the trajectory's joints {list(trajectory.joint_names)} are not the plan's {list(plan.joint_names)}"
+        )
 
 
 def scene_commands(
@@ -367,17 +422,20 @@ def scene_commands(
     triad_scale: float = 0.1,
     autoplay: bool = True,
     screw_samples: int = 101,
+    trajectory: Any = None,
 ) -> Scene:
     """Build the MeshCat commands that draw and animate ``plan`` on ``robot``.
 
     Args:
         plan: the plan to replay (joint path ``plan.path``, shape (m+1, n)).
         robot: the :class:`planner.Robot` it was planned for (its URDF gives the visuals).
-        fps: animation frames per second; one frame per configuration.
-        max_frames: at most this many frames (evenly subsampled, first and last kept); None for all.
+        fps: animation frames per second of motion.
+        max_frames: at most this many frames (fewer frames per second, same speed); None for all.
         triad_scale: length of the start, goal and tip triad axes, m.
         autoplay: start playing when the scene is loaded.
         screw_samples: points on the ideal screw path line.
+        trajectory: a :class:`~planner.trajectory.Trajectory` of the plan: the replay follows its
+            timing (real speed). None: the untimed speed (module docstring).
 
     Returns:
         A :class:`Scene`.
@@ -387,6 +445,7 @@ def scene_commands(
         ReplayError: the URDF's visual geometry cannot be loaded.
     """
     _check_inputs(plan, robot, fps)
+    _check_trajectory(plan, trajectory)
     if max_frames is not None and (not isinstance(max_frames, int) or max_frames < 2):
         raise InvalidOptionError(f"max_frames = {max_frames!r} must be an integer >= 2 or None")
     from planner.path import screw_path
@@ -394,18 +453,20 @@ def scene_commands(
     model = robot.full_model
     data = model.createData()
     visual = _visual_model(robot)
-    indices = _frame_indices(len(plan.path), max_frames)
-    configs = [robot.full_configuration(plan.path[i]) for i in indices]
+    frame_times, frame_q, fps = _frames(plan, trajectory, float(fps), max_frames)
+    configs = [robot.full_configuration(q) for q in frame_q]
 
-    # Joint placements oMi (world frame) for every frame.
+    # Joint placements oMi and the tip's pose (world frame) for every frame.
     joints_used = sorted({g.parentJoint for g in visual.geometryObjects})
     placements = np.empty((len(configs), len(joints_used), 4, 4))
-    base_id = frame_id(model, robot.base)
+    tip_frames = np.empty((len(configs), 4, 4))
+    base_id, tip_id = frame_id(model, robot.base), frame_id(model, robot.tip)
     oMbase = None
     for k, q in enumerate(configs):
         pin.forwardKinematics(model, data, q)
         for j, jid in enumerate(joints_used):
             placements[k, j] = data.oMi[jid].homogeneous
+        tip_frames[k] = pin.updateFramePlacement(model, data, tip_id).homogeneous
         if oMbase is None:
             pin.updateFramePlacements(model, data)
             oMbase = data.oMf[base_id].homogeneous.copy()
@@ -429,12 +490,17 @@ def scene_commands(
     # Tip path, screw path, triads.
     tip_world = np.einsum("ij,kjl->kil", oMbase, np.asarray(plan.poses, dtype=float))
     goal_world = oMbase @ np.asarray(plan.goal, dtype=float)
-    screw_world = np.einsum("ij,kjl->kil", oMbase, screw_path(plan.poses[0], plan.goal, screw_samples))
+    legs = _screw_legs(plan)
+    screw = np.vstack([screw_path(a, b, screw_samples) for a, b in legs])
+    screw_world = np.einsum("ij,kjl->kil", oMbase, screw)
     commands.append(_line_command(f"{_ROOT}/tip_path", tip_world[:, :3, 3], PATH_COLOR))
     commands.append(_line_command(f"{_ROOT}/screw_path", screw_world[:, :3, 3], SCREW_COLOR))
-    for name, T in (("start", tip_world[0]), ("goal", goal_world), ("tip", tip_world[indices[0]])):
+    for name, T in (("start", tip_world[0]), ("goal", goal_world), ("tip", tip_frames[0])):
         commands.append(_triad_command(f"{_ROOT}/{name}", triad_scale * (0.6 if name == "tip" else 1.0)))
         commands.append(_set_transform(f"{_ROOT}/{name}", T))
+    for k, (_, waypoint) in enumerate(legs[:-1]):  # a task's intermediate waypoints
+        commands.append(_triad_command(f"{_ROOT}/waypoint_{k}", 0.7 * triad_scale))
+        commands.append(_set_transform(f"{_ROOT}/waypoint_{k}", oMbase @ waypoint))
 
     # Camera: look at the middle of the tip path from the front-left, far enough to see the arm.
     pts = np.vstack([tip_world[:, :3, 3], goal_world[None, :3, 3]] + [placements[0, j, None, :3, 3] for j in moving])
@@ -452,14 +518,15 @@ def scene_commands(
         }
     )
 
-    # Animation: the moving joint nodes and the tip triad, one key per frame.
-    if len(indices) > 1:
+    # Animation: the moving joint nodes and the tip triad, one key per frame (key times in frames).
+    if len(frame_times) > 1:
         anims = []
         tracks_of: list[tuple[str, np.ndarray]] = [(node_of[joints_used[j]], placements[:, j]) for j in moving]
-        tracks_of.append((f"{_ROOT}/tip", tip_world[indices]))
+        tracks_of.append((f"{_ROOT}/tip", tip_frames))
+        keys = [round(float(t) * fps, 6) for t in frame_times]
         for path, Ts in tracks_of:
-            pos = [{"time": k, "value": [round(float(v), 6) for v in T[:3, 3]]} for k, T in enumerate(Ts)]
-            rot = [{"time": k, "value": [round(v, 7) for v in _quat_xyzw(T[:3, :3])]} for k, T in enumerate(Ts)]
+            pos = [{"time": k, "value": [round(float(v), 6) for v in T[:3, 3]]} for k, T in zip(keys, Ts)]
+            rot = [{"time": k, "value": [round(v, 7) for v in _quat_xyzw(T[:3, :3])]} for k, T in zip(keys, Ts)]
             anims.append(
                 {
                     "path": path,
@@ -478,17 +545,30 @@ def scene_commands(
                 "type": "set_animation",
                 "path": "",
                 "animations": anims,
-                "options": {"play": bool(autoplay), "repetitions": 1},
+                "options": {"play": False, "repetitions": 1},  # the page (or show()) starts it
             }
         )
     return Scene(
         commands=commands,
         meshes=meshes,
-        frames=len(indices),
+        frames=len(frame_times),
         fps=float(fps),
         mesh_uses=int(mesh_uses),
         camera=(position.tolist(), target.tolist()),
+        duration=float(frame_times[-1]),
+        timed=trajectory is not None,
     )
+
+
+def _screw_legs(plan: Plan) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(start, goal) poses of each screw segment: one for a plan, one per waypoint for a task's plan."""
+    poses = np.asarray(plan.poses, dtype=float)
+    task = plan.extra.get("task") if isinstance(plan.extra, dict) else None
+    if isinstance(task, dict) and task.get("waypoints") is not None and task.get("segment_starts"):
+        waypoints = np.asarray(task["waypoints"], dtype=float).reshape(-1, 4, 4)
+        starts = [int(i) for i in task["segment_starts"]]
+        return [(poses[min(i, len(poses) - 1)], waypoints[k]) for k, i in enumerate(starts) if k < len(waypoints)]
+    return [(poses[0], np.asarray(plan.goal, dtype=float))]
 
 
 # ---------------------------------------------------------------------------------- HTML file
@@ -514,6 +594,7 @@ body {{ margin: 0; font-family: sans-serif; }}
 <div id="planner-info">
 <b>{title}</b><br>
 <span class="k">status</span> {status} &middot; <span class="k">iterations</span> {iterations}
+&middot; <span class="k">motion</span> {speed}
 &middot; <span class="k">final error</span> {pos_err:.3g} m, &phi; {rot_err:.3g}<br>
 <span class="path">&mdash;</span> planned tip path &nbsp; <span class="screw">&mdash;</span> ideal screw path
 &nbsp; triads: start, goal, tip (x red, y green, z blue)<br>
@@ -537,7 +618,8 @@ _LOADER_JS = r"""
 (function () {
   "use strict";
   var state = window.plannerReplay = {ready: false, error: null, frames: %(frames)d, fps: %(fps)s,
-                                      duration: %(duration)s, loadSeconds: null};
+                                      duration: %(duration)s, timed: %(timed)s, loadSeconds: null,
+                                      playing: false};
   var t0 = performance.now();
   function fail(err) {
     state.error = String((err && err.stack) || err);
@@ -586,7 +668,15 @@ _LOADER_JS = r"""
     viewer.set_dirty();
     state.loadSeconds = (performance.now() - t0) / 1000;
     document.getElementById("planner-status").textContent = "";
+    // Show the start pose, and play only once the robot has been drawn: a clock started while
+    // the meshes load would jump to the end at the first frame.
+    viewer.animator.reset();
     state.ready = true;
+    if (%(autoplay)s) {
+      requestAnimationFrame(function () { requestAnimationFrame(function () {
+        setTimeout(function () { viewer.animator.reset(); viewer.animator.play(); state.playing = true; }, 500);
+      }); });
+    }
   }
   main().catch(fail);
 })();
@@ -636,6 +726,7 @@ def save_html(
     max_frames: int | None = 3000,
     autoplay: bool = True,
     title: str | None = None,
+    trajectory: Any = None,
 ) -> ReplayFile:
     """Write a self-contained HTML replay of ``plan`` (opens offline from ``file://``).
 
@@ -651,8 +742,11 @@ def save_html(
         compress: gzip the embedded meshes (about 3.5x smaller for DAE); the browser
             decompresses them with ``DecompressionStream``. False embeds plain text.
         max_frames: at most this many frames (evenly subsampled), None for all.
-        autoplay: start playing when the page has loaded.
+        autoplay: start playing half a second after the robot is drawn (the page opens on
+            the start pose either way).
         title: page title; default names the robot, status and iterations.
+        trajectory: the plan's :class:`~planner.trajectory.Trajectory`: play at its real speed
+            (default: the untimed replay speed, see the module docstring).
 
     Returns:
         A :class:`ReplayFile` with the size written (also logged at INFO).
@@ -667,7 +761,7 @@ def save_html(
     target = Path(path)
     check_html_path(target)
     started = time.perf_counter()
-    scene = scene_commands(plan, robot, fps=fps, max_frames=max_frames, autoplay=autoplay)
+    scene = scene_commands(plan, robot, fps=fps, max_frames=max_frames, autoplay=autoplay, trajectory=trajectory)
     viewer_js = (dist / "main.min.js").read_text(encoding="utf-8")
     if "</script" in viewer_js.lower():  # pragma: no cover - meshcat's bundle has none
         raise ReplayError("meshcat's main.min.js contains '</script' and cannot be inlined")
@@ -684,6 +778,11 @@ def save_html(
         screw_color=SCREW_COLOR,
         status=_html.escape(plan.status),
         iterations=plan.iterations,
+        speed=_html.escape(
+            f"{scene.duration:.2f} s, real speed (timed trajectory)"
+            if scene.timed
+            else f"{scene.duration:.2f} s, untimed (fastest joint at {UNTIMED_JOINT_SPEED:g} rad/s)"
+        ),
         pos_err=plan.position_error,
         rot_err=plan.rotation_error,
         viewer_js=viewer_js,
@@ -694,6 +793,8 @@ def save_html(
             "frames": scene.frames,
             "fps": json.dumps(scene.fps),
             "duration": json.dumps(scene.duration),
+            "timed": json.dumps(scene.timed),
+            "autoplay": json.dumps(bool(autoplay)),
             "camera": json.dumps(scene.camera),
         },
     )
@@ -861,10 +962,18 @@ class LiveViewer:
         """Ask the server for its URL (a bounded round trip); returns it."""
         return self._request([b"url"]).decode()
 
-    def display(self, plan: Plan, robot: Any, *, fps: float = 30.0, max_frames: int | None = 3000) -> Scene:
-        """Replace the scene with a replay of ``plan`` on ``robot``; returns the scene sent."""
-        scene = scene_commands(plan, robot, fps=fps, max_frames=max_frames)
+    def display(
+        self, plan: Plan, robot: Any, *, fps: float = 30.0, max_frames: int | None = 3000, trajectory: Any = None
+    ) -> Scene:
+        """Replace the scene with a replay of ``plan`` on ``robot`` (at ``trajectory``'s speed); returns it.
+
+        The animation starts playing once the scene is sent (a browser that connects later
+        gets it from the server's state, at the start).
+        """
+        scene = scene_commands(plan, robot, fps=fps, max_frames=max_frames, trajectory=trajectory)
         for cmd in scene.commands:
+            if cmd["type"] == "set_animation":
+                cmd = {**cmd, "options": {**cmd["options"], "play": True}}
             self.send(cmd, scene.meshes)
         return scene
 
@@ -928,6 +1037,7 @@ def show(
     port: int | None = None,
     log_path: str | os.PathLike | None = None,
     max_frames: int | None = 3000,
+    trajectory: Any = None,
 ) -> LiveViewer:
     """Replay ``plan`` in a live MeshCat viewer (server on 127.0.0.1) and return the viewer.
 
@@ -944,16 +1054,18 @@ def show(
         port: web port for a new server (default: first free from 7000).
         log_path: file for the server's output (default ``/dev/null``).
         max_frames: at most this many animation frames.
+        trajectory: the plan's :class:`~planner.trajectory.Trajectory`, to play at real speed.
 
     Raises:
         MissingExtraError: meshcat is not installed.
         ReplayError: the server cannot be started or does not answer.
     """
     _check_inputs(plan, robot, fps)
+    _check_trajectory(plan, trajectory)
     own = viewer is None
     viewer = viewer or LiveViewer(port=port, log_path=log_path)
     try:
-        viewer.display(plan, robot, fps=fps, max_frames=max_frames)
+        viewer.display(plan, robot, fps=fps, max_frames=max_frames, trajectory=trajectory)
     except BaseException:
         if own:
             viewer.close()

@@ -18,8 +18,8 @@ How (each step is checked at the end, and tightened in a bounded loop if the che
    joint-space corner: a plan's reconfiguration joins, a task's waypoint), or leaves a planned
    configuration's tip that far from the spline's (a reversal), the corner is **refined**:
    control points are added on the two neighbouring steps at 1/k of their length from it
-   (k = 2 … 16), so the spline hugs the corner and the motion **slows** through it. Where even
-   k = 16 is not enough the path is split there and the motion **stops** at that corner, each
+   (k = 2 … 4), so the spline hugs the corner and the motion **slows** through it. Where even
+   k = 4 is not enough the path is split there and the motion **stops** at that corner, each
    piece's B-spline passing through it. With ``stop_at_waypoints=True`` a task also stops at
    every waypoint; otherwise its waypoints are passed through (slowly where they are corners).
 2. **Time-optimal parameterization** of each piece with toppra (TOPP-RA, Pham & Pham 2018;
@@ -310,35 +310,47 @@ class _BSplinePath:
 
 
 def _control_points(
-    path: np.ndarray, first: int, last: int, refine: dict[int, int], keep: np.ndarray
+    path: np.ndarray, first: int, last: int, refine: dict[int, int], spacing: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Control points of the piece path[first..last], with corners refined, and each one's plan step.
+    """Control points of the piece path[first..last], and the plan step each one lies on.
 
-    The configurations ``keep`` marks are used (``first`` and ``last`` always). At a
-    configuration i with ``refine[i] = k``, a point is added on each neighbouring step at 1/k
-    of the step from i: the B-spline then cuts that corner about k times less (and the motion
-    slows through it instead of stopping).
+    Points evenly spaced along the plan's polyline, ``spacing`` apart (rad or m, Euclidean in
+    joint space; about the plan's median step), the ends included: a B-spline with evenly
+    spaced knots, whose curvature the plan's uneven steps (small ones where it converges or
+    reconfigures) do not make spiky. Every point is on the polyline, so inside the joint
+    limits. At a configuration i with ``refine[i] = k``, i itself and points at spacing / k on
+    each side of it replace the even points nearer than 1.5 × spacing / k: the B-spline then
+    cuts that corner about k times less (and the motion slows through it instead of stopping).
     """
-    used = [i for i in range(first, last + 1) if keep[i] or i in (first, last)]
-    points, origin = [], []
-    for i, j in zip(used[:-1], used[1:]):
-        step = path[j] - path[i]
-        cuts = []
-        if i in refine and i != first:
-            cuts.append(1.0 / refine[i])
-        if j in refine and j != last:
-            cuts.append(1.0 - 1.0 / refine[j])
-        points.append(path[i])
-        origin.append(i)
-        previous = 0.0
-        for f in sorted(cuts):
-            if f > previous + 1e-9 and f < 1.0 - 1e-9:
-                points.append(path[i] + f * step)
-                origin.append(i)
-                previous = f
-    points.append(path[last])
-    origin.append(last)
-    return np.array(points), np.array(origin)
+    piece = path[first : last + 1]
+    chord = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(piece, axis=0), axis=1))])
+    length = float(chord[-1])
+    count = max(1, int(math.ceil(length / spacing - 1e-9)))
+    u = np.linspace(0.0, length, count + 1)
+    for i, k in refine.items():
+        if first < i < last:
+            c, h = float(chord[i - first]), spacing / k
+            u = u[np.abs(u - c) >= 1.5 * h]
+            u = np.concatenate([u, [c - h, c, c + h]])
+    u = np.unique(np.clip(u, 0.0, length))
+    segment = np.clip(np.searchsorted(chord, u, side="right") - 1, 0, len(piece) - 2)
+    span = np.where(chord[segment + 1] > chord[segment], chord[segment + 1] - chord[segment], 1.0)
+    frac = (u - chord[segment]) / span
+    points = piece[segment] + frac[:, None] * (piece[segment + 1] - piece[segment])
+    return points, first + segment
+
+
+def _vertex_parameters(path: np.ndarray, first: int, last: int, spline: _BSplinePath, points: np.ndarray) -> np.ndarray:
+    """The spline parameter nearest to each configuration path[first..last] (by arc length along the polyline).
+
+    A control point's spline parameter is its Greville abscissa; between control points the
+    arc length along the polyline is mapped linearly.
+    """
+    piece = path[first : last + 1]
+    chord = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(piece, axis=0), axis=1))])
+    segment = spline.origin - first  # arc length of each control point along the polyline (they lie on it)
+    on_line = chord[segment] + np.linalg.norm(points - piece[segment], axis=1)
+    return np.interp(chord, on_line, spline.greville)
 
 
 # ------------------------------------------------------------------------------ the timing law
@@ -498,8 +510,18 @@ def _solve(path: _BSplinePath, constraints: list[Any], grid: np.ndarray) -> np.n
 
 
 def _peaks(piece: _Piece, limits: JointLimits, rate: float) -> tuple[float, float]:
-    """(max |q̇|/v, max |q̈|/a) of a piece, sampled densely (:meth:`_Timing.check_times`)."""
-    _, _, qd, qdd = piece.evaluate(piece.timing.check_times(rate))
+    """(max |q̇|/v, max |q̈|/a) of a piece, sampled densely (:meth:`_Timing.check_times`).
+
+    Also at the times the path parameter crosses the spline's knots, where the third
+    derivative of q(s) jumps and |q̈| can peak in a kink (found by interpolating the dense
+    samples' s, which increases with t).
+    """
+    times = piece.timing.check_times(rate)
+    s, _, qd, qdd = piece.evaluate(times)
+    order = np.concatenate([[True], np.diff(s) > 0])
+    at_knots = np.interp(piece.path.knots, s[order], times[order])
+    _, _, qd_k, qdd_k = piece.evaluate(at_knots)
+    qd, qdd = np.vstack([qd, qd_k]), np.vstack([qdd, qdd_k])
     return float(np.max(np.abs(qd) / limits.velocity)), float(np.max(np.abs(qdd) / limits.acceleration))
 
 
@@ -589,39 +611,45 @@ def _near_curve(points: np.ndarray, curve: np.ndarray, lo: np.ndarray, hi: np.nd
 
 
 def _corner_cuts(
-    robot: Any, path: np.ndarray, curve: np.ndarray, splits: list[int], refine: dict[int, int], keep: np.ndarray
+    robot: Any, path: np.ndarray, curve: np.ndarray, splits: list[int], refine: dict[int, int], spacing: float
 ) -> dict[int, float]:
     """How far (m) each piece's B-spline strays from the planned tip path around each inner configuration.
 
-    Both ways: the spline's tip at the configuration's Greville abscissa (where the curve is
-    nearest to being at it) from the planned tip path, and the configuration's own tip from
-    the spline's tip curve around there (a reversal, where the curve turns back early, shows
-    in the second only).
+    Both ways: the spline's tip at the configuration's place on it (:func:`_vertex_parameters`)
+    from the planned tip path, and the configuration's own tip from the spline's tip curve
+    around there (a reversal, where the curve turns back early, shows in the second only).
     """
     cuts: dict[int, float] = {}
     for a, b in zip(splits[:-1], splits[1:]):
         if b - a < 2:
             continue
-        points, origin = _control_points(path, a, b, refine, keep)
+        points, origin = _control_points(path, a, b, refine, spacing)
         spline = _BSplinePath(points, origin)
-        at = np.flatnonzero(np.concatenate([[False], np.diff(origin) > 0]) & (origin < b))  # the inner vertices
-        # the spline's tip curve through its Greville points and the midpoints between them
-        params = np.empty(2 * len(spline.greville) - 1)
-        params[0::2], params[1::2] = spline.greville, 0.5 * (spline.greville[:-1] + spline.greville[1:])
-        spline_tips = tip_positions(robot, spline(params))
-        lo, hi = origin[np.maximum(at - 2, 0)], origin[np.minimum(at + 2, len(origin) - 1)]
-        away = _near_curve(tip_positions(robot, spline(spline.greville[at])), curve, lo, hi)
-        missed = _distances_to_curve(tip_positions(robot, path[origin[at]]), spline_tips, 2 * (at - 1), 4)
-        cuts.update({int(origin[j]): float(max(d, e)) for j, d, e in zip(at, away, missed)})
+        params = _vertex_parameters(path, a, b, spline, points)[1:-1]
+        inner = np.arange(a + 1, b)
+        lo, hi = spline.steps_at(params)
+        away = _near_curve(tip_positions(robot, spline(params)), curve, lo, hi)
+        # the spline's tip curve around each configuration: 9 points over ± 1.5 spacing of parameter
+        offsets = np.linspace(-1.5, 1.5, 9) * spacing
+        around = np.clip(params[:, None] + offsets[None, :], 0.0, spline.length)
+        ring = tip_positions(robot, spline(around.ravel())).reshape(len(params), len(offsets), 3)
+        targets = tip_positions(robot, path[inner])
+        missed = np.array(
+            [
+                _distances_to_curve(t[None], r, np.zeros(1, dtype=int), len(offsets) - 1)[0]
+                for t, r in zip(targets, ring)
+            ]
+        )
+        cuts.update({int(i): float(max(d, e)) for i, d, e in zip(inner, away, missed)})
     return cuts
 
 
 #: Largest corner refinement (1/k of the neighbouring steps) before the motion stops at a corner instead.
-MAX_REFINE = 16
+MAX_REFINE = 4
 
 
 def _shape_corners(
-    robot: Any, path: np.ndarray, curve: np.ndarray, splits: list[int], limit: float, keep: np.ndarray
+    robot: Any, path: np.ndarray, curve: np.ndarray, splits: list[int], limit: float, spacing: float
 ) -> tuple[list[int], dict[int, int]]:
     """Refine the corners the B-spline cuts by more than ``limit``; split (stop) where refining is not enough.
 
@@ -630,7 +658,7 @@ def _shape_corners(
     refine: dict[int, int] = {}
     splits = list(splits)
     for _ in range(2 + int(math.log2(MAX_REFINE))):
-        bad = {i: d for i, d in _corner_cuts(robot, path, curve, splits, refine, keep).items() if d > limit}
+        bad = {i: d for i, d in _corner_cuts(robot, path, curve, splits, refine, spacing).items() if d > limit}
         if not bad:
             break
         for i, d in bad.items():
@@ -814,30 +842,6 @@ def _nearest_steps(
 # --------------------------------------------------------------------------------- the API
 
 
-#: Control points closer than this share of the median plan step (max over joints) to the
-#: previous one are left out of the B-spline (the planned tip path keeps them): knot spans much
-#: shorter than their neighbours make q''(s) huge there, and the motion crawl, for nothing.
-THIN_SHARE = 0.05
-
-
-def _thinned(path: np.ndarray) -> np.ndarray:
-    """Which configurations of ``path`` are control points (a boolean mask; the first and last always)."""
-    steps = np.max(np.abs(np.diff(path, axis=0)), axis=1)
-    threshold = THIN_SHARE * float(np.median(steps)) if len(steps) else 0.0
-    keep = np.zeros(len(path), dtype=bool)
-    keep[0] = True
-    last = path[0]
-    for i in range(1, len(path)):
-        if np.max(np.abs(path[i] - last)) >= threshold:
-            keep[i], last = True, path[i]
-    if len(path) > 1 and not keep[-1]:  # end at the plan's end: it replaces the last one kept
-        kept = np.flatnonzero(keep)
-        if len(kept) > 1:
-            keep[kept[-1]] = False
-        keep[-1] = True
-    return keep
-
-
 def _deduplicated(path: np.ndarray) -> np.ndarray:
     """``path`` without repeated configurations (consecutive ones equal to 1e-12)."""
     keep = np.concatenate([[True], np.max(np.abs(np.diff(path, axis=0)), axis=1) > 1e-12])
@@ -948,11 +952,9 @@ def time_parameterize(
         return _at_rest(path[0], limits, plan_or_task, started)
 
     curve = _planned_tip_curve(robot, path, _CUTS)
-    keep = _thinned(path)
-    waypoints = _waypoint_indices(plan_or_task, path)
-    keep[waypoints] = True
-    splits = sorted({0, len(path) - 1, *(waypoints if stop_at_waypoints else [])})
-    splits, refine = _shape_corners(robot, path, curve, splits, CORNER_SHARE * tip_tolerance, keep)
+    spacing = float(np.median(np.linalg.norm(np.diff(path, axis=0), axis=1)))
+    splits = sorted({0, len(path) - 1, *(_waypoint_indices(plan_or_task, path) if stop_at_waypoints else [])})
+    splits, refine = _shape_corners(robot, path, curve, splits, CORNER_SHARE * tip_tolerance, spacing)
     rate = max(2.0 * CHECK_RATE, rate_hz)
     constraints = _constraints(limits)
     solve_time = 0.0
@@ -962,7 +964,7 @@ def time_parameterize(
         if not pieces:  # (re)time every piece
             pieces = []
             for a, b in zip(splits[:-1], splits[1:]):
-                spline = _BSplinePath(*_control_points(path, a, b, refine, keep))
+                spline = _BSplinePath(*_control_points(path, a, b, refine, spacing))
                 tick = time.perf_counter()
                 timing = _time_piece(spline, limits, constraints, grid_density, float(ramp_time), rate)
                 solve_time += time.perf_counter() - tick

@@ -57,6 +57,7 @@ class CaseTiming:
 
     case: int
     plan_time_s: float
+    plan_cpu_s: float
     timing_time_s: float
     timing_cpu_s: float
     duration_s: float
@@ -85,16 +86,16 @@ def run_arm(arm: str, cases: int, seed: int, acceleration: float, density: int, 
     robot = Robot.from_example(arm)
     out = []
     for case in make_cases(robot, arm, cases, seed):
-        started = time.perf_counter()
+        started, cpu_started = time.perf_counter(), time.thread_time()
         result = plan(robot, case.q_start, case.goal)
-        plan_time = time.perf_counter() - started
+        plan_time, plan_cpu = time.perf_counter() - started, time.thread_time() - cpu_started
         if not result.converged:
             continue
         wall, cpu = time.perf_counter(), time.thread_time()
         try:
             traj = time_parameterize(result, robot, max_acceleration=acceleration)
         except TimingError as err:
-            out.append(CaseTiming(case.index, plan_time, *(float("nan"),) * 7, 0, 0, 0, error=str(err)))
+            out.append(CaseTiming(case.index, plan_time, plan_cpu, *(float("nan"),) * 7, 0, 0, 0, error=str(err)))
             if not quiet:
                 print(f"{arm} case {case.index}: TimingError: {err}", file=sys.stderr, flush=True)
             continue
@@ -105,6 +106,7 @@ def run_arm(arm: str, cases: int, seed: int, acceleration: float, density: int, 
             CaseTiming(
                 case=case.index,
                 plan_time_s=plan_time,
+                plan_cpu_s=plan_cpu,
                 timing_time_s=wall,
                 timing_cpu_s=cpu,
                 duration_s=traj.duration,
@@ -133,6 +135,7 @@ def summarize(arm: str, rows: list[CaseTiming]) -> dict[str, Any]:
 
     ratio = col("duration_s") / col("reference_s")
     cost_ratio = col("timing_time_s") / col("plan_time_s")
+    cpu_ratio = col("timing_cpu_s") / col("plan_cpu_s")
     return {
         "arm": arm,
         "plans": len(rows),
@@ -142,6 +145,7 @@ def summarize(arm: str, rows: list[CaseTiming]) -> dict[str, Any]:
         "timing_cpu_ms": float(np.median(col("timing_cpu_s")) * 1e3),
         "timing_p95_ms": float(np.percentile(col("timing_time_s"), 95) * 1e3),
         "cost_ratio": float(np.median(cost_ratio)),
+        "cpu_cost_ratio": float(np.median(cpu_ratio)),
         "duration_s": float(np.median(col("duration_s"))),
         "duration_p95_s": float(np.percentile(col("duration_s"), 95)),
         "ratio_median": float(np.median(ratio)),
@@ -161,7 +165,7 @@ def format_table(summaries: list[dict[str, Any]], settings: dict[str, Any]) -> s
     """The summaries as a fixed-width table, with the settings and the machine/versions line."""
     head = (
         f"{'arm':<7} {'plans':>5} {'fail':>4} {'plan ms':>8} {'time ms':>8} {'cpu ms':>7} {'p95 ms':>8} "
-        f"{'cost/plan':>9} {'dur s':>6} {'p95 s':>6} {'T/Tref':>7} {'p95':>6} {'max':>6} {'<=1.05':>7} "
+        f"{'cost/plan':>9} {'cpu':>5} {'dur s':>6} {'p95 s':>6} {'T/Tref':>7} {'p95':>6} {'max':>6} {'<=1.05':>7} "
         f"{'max v/v':>8} {'max a/a':>8} {'tip mm':>7} {'stops':>6} {'slowed':>6} {'grid':>6}"
     )
     lines = [head, "-" * len(head)]
@@ -171,7 +175,8 @@ def format_table(summaries: list[dict[str, Any]], settings: dict[str, Any]) -> s
             continue
         lines.append(
             f"{s['arm']:<7} {s['plans']:>5} {s['failures']:>4} {s['plan_ms']:>8.1f} {s['timing_ms']:>8.1f} "
-            f"{s['timing_cpu_ms']:>7.1f} {s['timing_p95_ms']:>8.1f} {s['cost_ratio']:>9.1f} {s['duration_s']:>6.2f} "
+            f"{s['timing_cpu_ms']:>7.1f} {s['timing_p95_ms']:>8.1f} {s['cost_ratio']:>9.1f} "
+            f"{s['cpu_cost_ratio']:>5.1f} {s['duration_s']:>6.2f} "
             f"{s['duration_p95_s']:>6.2f} {s['ratio_median']:>7.4f} {s['ratio_p95']:>6.3f} {s['ratio_max']:>6.3f} "
             f"{100 * s['within_target']:>6.1f}% {s['peak_velocity_ratio']:>8.6f} {s['peak_acceleration_ratio']:>8.6f} "
             f"{s['tip_deviation_max_mm']:>7.3f} {s['stops_per_plan']:>6.2f} {s['refined_per_plan']:>6.2f} "
@@ -180,7 +185,8 @@ def format_table(summaries: list[dict[str, Any]], settings: dict[str, Any]) -> s
     m, v = settings["machine"], settings["versions"]
     lines += [
         "",
-        "(medians over the converged plans; cost/plan = median of time_parameterize time / plan time, case by case;",
+        "(medians over the converged plans; cost/plan = median of time_parameterize time / plan time, case by case",
+        " (wall; cpu: CPU time of the thread);",
         f" T/Tref = duration / toppra on a {settings['reference_density']}x-per-knot grid, no averaging, no stretch;",
         f" max v/v, a/a = peaks sampled at {DENSE_RATE:g} Hz by this script; tip mm = largest tip deviation (1 kHz);",
         " stops = corners where the motion comes to rest; slowed = corners refined and passed slowly.)",

@@ -118,6 +118,11 @@ def _quat_xyzw_to_matrix(q) -> np.ndarray:
     )
 
 
+def _untimed_duration(path) -> float:
+    """An untimed plan's replay length: the fastest joint at 0.5 rad/s between configurations, at least 2 s."""
+    return max(2.0, float(np.sum(np.max(np.abs(np.diff(np.asarray(path), axis=0)), axis=1))) / 0.5)
+
+
 # ------------------------------------------------------------------------------- the scene
 
 
@@ -143,7 +148,10 @@ def test_scene_animates_planned_joints_only(baxter, baxter_plan):
     # the seven left-arm joints move (and the left gripper fingers ride along); nothing of the right arm or head
     assert set(baxter.joint_names) <= animated
     assert not any(name.startswith(("right_", "r_gripper", "head")) for name in animated), animated
-    assert scene.frames == len(baxter_plan.path)
+    # untimed: the fastest joint at 0.5 rad/s between configurations, at least 2 s; one frame per 1/30 s
+    duration = _untimed_duration(baxter_plan.path)
+    assert scene.duration == pytest.approx(duration, abs=1e-9)
+    assert scene.frames == int(np.ceil(duration * 30 - 1e-9)) + 1
     # the last key of left_w2 is Pinocchio's oMi at q_final
     model = baxter.full_model
     data = model.createData()
@@ -151,7 +159,7 @@ def test_scene_animates_planned_joints_only(baxter, baxter_plan):
     oMi = data.oMi[model.getJointId("left_w2")]
     clip = next(a["clip"] for a in anim["animations"] if a["path"].endswith("/left_w2"))
     tracks = {t["name"]: t["keys"] for t in clip["tracks"]}
-    assert clip["fps"] == 30.0 and tracks[".position"][-1]["time"] == len(baxter_plan.path) - 1
+    assert clip["fps"] == 30.0 and tracks[".position"][-1]["time"] == pytest.approx(30.0 * duration, abs=1e-5)
     np.testing.assert_allclose(tracks[".position"][-1]["value"], oMi.translation, atol=1e-5)
     np.testing.assert_allclose(_quat_xyzw_to_matrix(tracks[".quaternion"][-1]["value"]), oMi.rotation, atol=1e-5)
 
@@ -195,11 +203,11 @@ def test_scene_primitives_and_frame_subsampling(two_link, two_link_plan):
 # ------------------------------------------------------------------------------- the HTML file
 
 
-def test_html_file_is_self_contained_and_deduplicated(baxter, baxter_html):
+def test_html_file_is_self_contained_and_deduplicated(baxter, baxter_plan, baxter_html):
     info, seconds = baxter_html
     html = info.path.read_text(encoding="utf-8")
     assert info.size_bytes == os.path.getsize(info.path)
-    assert info.frames > 10 and info.duration == pytest.approx((info.frames - 1) / 30.0)
+    assert info.frames > 10 and info.duration == pytest.approx(_untimed_duration(baxter_plan.path))
     # no external resources: every script is inline, no stylesheet links, no http(s) src/href
     assert re.search(r"<script[^>]*\bsrc=", html) is None
     assert re.search(r"<link\b", html) is None
@@ -447,7 +455,7 @@ def test_live_viewer_survives_browser_disconnects(two_link, two_link_plan):
 
         for _ in range(3):  # open, receive the scene, disconnect (the driver quits)
             ok, duration = browser.run(session, timeout=45)
-            assert ok and duration == pytest.approx((len(two_link_plan.path) - 1) / 30.0, abs=1e-6)
+            assert ok and duration == pytest.approx(_untimed_duration(two_link_plan.path), abs=1e-6)
         started = time.monotonic()
         assert viewer.ping() == viewer.url
         with urllib.request.urlopen(viewer.url, timeout=5) as page:
