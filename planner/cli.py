@@ -71,6 +71,9 @@ NUMBER_OPTIONS = (
     "--fps",
     "--live-seconds",
 )
+# --- tasks and timing (issue 10): per-joint limit lists, and the timing numbers
+LIST_OPTIONS += ("--max-velocity", "--max-acceleration")
+NUMBER_OPTIONS += ("--velocity-scale", "--acceleration-scale", "--rate")
 
 _EPILOG = """\
 exit codes:
@@ -86,6 +89,9 @@ words (--q0 -0.1 0.5 ...); pi is understood (pi/3, -pi/2, 2*pi/3).
 goal: 7 numbers x,y,z,qw,qx,qy,qz (m; unit quaternion, real part first) or 16 numbers
 (row-major 4x4 homogeneous matrix), in the robot's base frame.
 plan files: .json, .csv or .npz, by suffix (see planner.io); written atomically.
+tasks: --goal repeated, or --waypoints FILE, plans one screw segment per pose, in order.
+trajectories (--time, --trajectory): .csv, .json (ROS 2 JointTrajectory), .mcap / .db3 (rosbag2,
+needs the [ros] extra); written atomically.
 """
 
 
@@ -255,11 +261,19 @@ def build_parser() -> argparse.ArgumentParser:
     goal.add_argument(
         "--goal",
         type=number_list,
+        action="append",
         metavar="G",
-        help="goal pose of the tip in the base frame: x,y,z,qw,qx,qy,qz or 16 numbers (row-major 4x4)",
+        help="goal pose of the tip in the base frame: x,y,z,qw,qx,qy,qz or 16 numbers (row-major 4x4); "
+        "repeat it for a task through several poses, in order",
     )
     goal.add_argument(
         "--goal-file", metavar="FILE", help="read the goal from a file (JSON or text; a saved .json plan works)"
+    )
+    goal.add_argument(
+        "--waypoints",
+        metavar="FILE",
+        help="a task: poses to go through in order, from a file (JSON list, or text with one pose a line: "
+        "7 or 16 numbers)",
     )
     p.add_argument("--out", "-o", metavar="FILE", help="write the plan to FILE (.json, .csv or .npz)")
     opts = p.add_argument_group("planner options (default: the planner's own defaults)")
@@ -274,6 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--path-tolerance", type=_float_value, metavar="M", help="how far the tip may stray from the screw path, m"
     )
     opts.add_argument("--max-time", type=_float_value, metavar="S", help="wall-time bound of the loop, s")
+    _time_arguments(p, output=True)
     _view_arguments(p)
     p.set_defaults(func=_cmd_plan)
 
@@ -292,6 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
         "plots, or show it in a live MeshCat viewer. The robot is rebuilt from the file's robot record.",
     )
     p.add_argument("plan_file", metavar="PLAN", help="a plan file (.json, .csv or .npz)")
+    _time_arguments(p, output=False)
     _view_arguments(p)
     p.set_defaults(func=_cmd_replay)
 
@@ -402,15 +418,22 @@ def _start_configuration(args: argparse.Namespace, robot: Any) -> np.ndarray:
         raise InvalidConfigurationError(f"--q0: {len(args.q0)} values given; {err}") from err
 
 
-def _goal(args: argparse.Namespace) -> np.ndarray:
+def _goals(args: argparse.Namespace) -> list[np.ndarray]:
+    """The goal poses: one (--goal once, --goal-file) or a task's waypoints (--goal repeated, --waypoints)."""
     from planner import io as pio
 
     if args.goal_file is not None:
-        return pio.load_goal(args.goal_file)
-    try:
-        return pio.parse_goal(args.goal)
-    except InvalidPoseError as err:
-        raise InvalidPoseError(f"--goal: {err}") from err
+        return [pio.load_goal(args.goal_file)]
+    if args.waypoints is not None:
+        return pio.load_waypoints(args.waypoints)
+    goals = []
+    for k, values in enumerate(args.goal):
+        try:
+            goals.append(pio.parse_goal(values))
+        except InvalidPoseError as err:
+            where = f"--goal (number {k + 1})" if len(args.goal) > 1 else "--goal"
+            raise InvalidPoseError(f"{where}: {err}") from err
+    return goals
 
 
 def _plan_options(args: argparse.Namespace) -> dict[str, Any]:
@@ -426,15 +449,27 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     if args.out is not None:
         pio.check_plan_path(args.out)  # fail before planning
     _check_visualization(args)
-    goal = _goal(args)
+    timed = _check_timing(args)
+    goals = _goals(args)
     robot = _load_robot(args)
     q0 = _start_configuration(args, robot)
-    result = run_plan(robot, q0, goal, **_plan_options(args))
+    limits = _timing_limits(args, robot) if timed else None  # bad limits fail before planning
+    task = None
+    if len(goals) > 1 or args.waypoints is not None:
+        from planner.task import plan_task
+
+        task = plan_task(robot, q0, goals, **_plan_options(args))
+        result = task.as_plan()
+    else:
+        result = run_plan(robot, q0, goals[0], **_plan_options(args))
     written = pio.save_plan(result, args.out, robot=robot) if args.out is not None else None
+    if task is not None:
+        _print_task(task)
     _print_validation(result, robot)
     if written is not None:
         print(f"plan written to  : {written}")
-    _visualize(args, result, robot)
+    trajectory = _time_plan(args, task if task is not None else result, robot, limits) if timed else None
+    _visualize(args, result, robot, trajectory)
     if not result.converged:
         where = f"; the plan was written to {written}" if written else ""
         _error(f"{_one_line(result.message)}{where}", kind=f"goal not reached ({result.status})")
@@ -455,7 +490,8 @@ def _cmd_replay(args: argparse.Namespace) -> int:
             f"plan joints {list(result.joint_names)} differ from the rebuilt robot's {list(robot.joint_names)}"
         )
     _print_validation(result, robot)
-    _visualize(args, result, robot)
+    trajectory = _replay_trajectory(args, result, robot)
+    _visualize(args, result, robot, trajectory)
     return EXIT_OK
 
 
@@ -487,21 +523,25 @@ def _check_visualization(args: argparse.Namespace) -> None:
         plot.output_paths(args.plot)
 
 
-def _visualize(args: argparse.Namespace, result: Any, robot: Any) -> None:
+def _visualize(args: argparse.Namespace, result: Any, robot: Any, trajectory: Any = None) -> None:
     if args.html:
         from planner.replay import save_html
 
-        replay = save_html(result, robot, args.html, fps=args.fps)
-        print(f"replay written to: {replay.path} ({replay.frames} frames, {replay.size_bytes / 1e6:.1f} MB)")
+        replay = save_html(result, robot, args.html, fps=args.fps, trajectory=trajectory)
+        speed = "real speed" if trajectory is not None else "untimed plan"
+        print(
+            f"replay written to: {replay.path} ({replay.frames} frames, {replay.duration:.2f} s at {speed}, "
+            f"{replay.size_bytes / 1e6:.1f} MB)"
+        )
     if args.plot:
         from planner.plot import save_plots
 
-        for path in save_plots(result, robot, args.plot):
+        for path in save_plots(result, robot, args.plot, trajectory=trajectory):
             print(f"plot written to  : {path}")
     if args.live:
         from planner.replay import show
 
-        viewer = show(result, robot, open_browser=args.open, fps=args.fps)
+        viewer = show(result, robot, open_browser=args.open, fps=args.fps, trajectory=trajectory)
         try:
             print(f"live viewer at   : {viewer.url} (Ctrl-C to quit)", flush=True)
             try:
@@ -561,6 +601,178 @@ def _cmd_robots(args: argparse.Namespace) -> int:
     rows = [(("*" if n in DEFAULT_TIPS else " ") + " " + n, DEFAULT_TIPS.get(n, "")) for n in names]
     print(_table(rows, indent=2))
     return EXIT_OK
+
+
+# ------------------------------------------------------------------ tasks and timing (issue 10)
+_TIMING_VALUES = ("joint_limits", "max_acceleration", "max_velocity", "velocity_scale", "acceleration_scale", "rate")
+
+
+def _time_arguments(p: argparse.ArgumentParser, output: bool) -> None:
+    g = p.add_argument_group(
+        "timing (toppra): a trajectory within velocity and acceleration limits, at rest at both ends"
+    )
+    g.add_argument("--time", action="store_true", help="time-parameterize the plan and print its duration and peaks")
+    if output:
+        g.add_argument(
+            "--trajectory",
+            metavar="FILE",
+            help="write the timed trajectory (implies --time): .csv, .json (ROS 2 JointTrajectory), "
+            ".mcap or .db3 (rosbag2; the [ros] extra)",
+        )
+    else:
+        g.add_argument(
+            "--trajectory", metavar="FILE", help="replay at the timing of this trajectory file (.csv or .json)"
+        )
+    g.add_argument(
+        "--joint-limits", metavar="YAML", help="MoveIt joint_limits.yaml (max_velocity, max_acceleration per joint)"
+    )
+    g.add_argument(
+        "--max-acceleration",
+        type=number_list,
+        metavar="A",
+        help="acceleration limit, rad/s^2: one number or one per joint (default: the yaml's, else 1, a "
+        "conservative default the output names)",
+    )
+    g.add_argument(
+        "--max-velocity", type=number_list, metavar="V", help="velocity limit, rad/s: one or one per joint (URDF's)"
+    )
+    g.add_argument("--velocity-scale", type=_float_value, metavar="S", help="factor in (0, 1] on the velocity limits")
+    g.add_argument(
+        "--acceleration-scale", type=_float_value, metavar="S", help="factor in (0, 1] on the acceleration limits"
+    )
+    g.add_argument("--rate", type=_float_value, metavar="HZ", help="trajectory samples per second (default 1000)")
+    g.add_argument(
+        "--stop-at-waypoints", action="store_true", help="a task: come to rest at each waypoint (default: pass through)"
+    )
+
+
+def _check_timing(args: argparse.Namespace, replaying: bool = False) -> bool:
+    """Whether to time the plan; reject timing options without --time, and bad values, before planning."""
+    from planner import trajectory_io
+
+    timed = bool(args.time or (args.trajectory is not None and not replaying))
+    given = [f"--{name.replace('_', '-')}" for name in _TIMING_VALUES if getattr(args, name) is not None]
+    if args.stop_at_waypoints:
+        given.append("--stop-at-waypoints")
+    if given and not timed:
+        raise UsageError(f"{', '.join(given)} apply to a timed plan: add --time (or --trajectory FILE)")
+    if args.rate is not None and not (math.isfinite(args.rate) and args.rate > 0):
+        raise UsageError(f"--rate {args.rate!r}: expected a positive number of samples per second")
+    for name in ("velocity_scale", "acceleration_scale"):
+        value = getattr(args, name)
+        if value is not None and not 0 < value <= 1:
+            raise UsageError(f"--{name.replace('_', '-')} {value!r}: expected a number in (0, 1]")
+    if args.trajectory is not None and not replaying:
+        suffix = trajectory_io.check_trajectory_path(args.trajectory)
+        if suffix in (".mcap", ".db3"):
+            import importlib.util
+
+            if importlib.util.find_spec("rosbags") is None:
+                raise planner.MissingExtraError(
+                    f"--trajectory {args.trajectory}: rosbag2 files need the rosbags package: "
+                    "pip install 'sclerp-planner[ros]'"
+                )
+        parent = Path(args.trajectory).parent
+        if not parent.is_dir():
+            raise UsageError(f"--trajectory {args.trajectory}: folder {str(parent)!r} does not exist")
+    if args.joint_limits is not None:
+        from planner.limits import read_joint_limits_yaml
+
+        read_joint_limits_yaml(args.joint_limits)  # a malformed file fails now
+    return timed
+
+
+def _timing_limits(args: argparse.Namespace, robot: Any) -> Any:
+    from planner.limits import joint_limits
+
+    def one_or_all(values: Any) -> Any:
+        return values[0] if values is not None and len(values) == 1 else values
+
+    return joint_limits(
+        robot,
+        one_or_all(args.max_velocity),
+        one_or_all(args.max_acceleration),
+        yaml_path=args.joint_limits,
+        velocity_scale=1.0 if args.velocity_scale is None else args.velocity_scale,
+        acceleration_scale=1.0 if args.acceleration_scale is None else args.acceleration_scale,
+    )
+
+
+def _time_plan(args: argparse.Namespace, subject: Any, robot: Any, limits: Any) -> Any:
+    """Time the plan or task, print the summary, write --trajectory; the trajectory."""
+    from planner.trajectory import time_parameterize
+
+    options: dict[str, Any] = {"limits": limits, "stop_at_waypoints": bool(args.stop_at_waypoints)}
+    if args.rate is not None:
+        options["rate_hz"] = float(args.rate)
+    traj = time_parameterize(subject, robot, **options)
+    _print_timing(traj)
+    if getattr(args, "trajectory", None) is not None and not isinstance(args.trajectory, bool):
+        from planner.trajectory_io import save_trajectory
+
+        out = save_trajectory(traj, args.trajectory)
+        rate = 1000.0 if args.rate is None else args.rate
+        print(f"trajectory written to: {out} ({len(traj.times)} samples at {rate:g} Hz)")
+    return traj
+
+
+def _replay_trajectory(args: argparse.Namespace, result: Any, robot: Any) -> Any:
+    """The trajectory ``planner replay`` plays: --trajectory FILE, or the plan timed with --time."""
+    if args.trajectory is not None and args.time:
+        raise UsageError("give either --trajectory FILE (its timing) or --time (time the plan now), not both")
+    if args.trajectory is not None:
+        from planner.trajectory_io import load_trajectory
+
+        if [name for name in _TIMING_VALUES if getattr(args, name) is not None] or args.stop_at_waypoints:
+            raise UsageError("the timing options apply to --time, not to a --trajectory file")
+        traj = load_trajectory(args.trajectory)
+        if tuple(traj.joint_names) != tuple(result.joint_names):
+            raise UsageError(
+                f"trajectory joints {list(traj.joint_names)} differ from the plan's {list(result.joint_names)}"
+            )
+        print(f"trajectory       : {args.trajectory} ({traj.duration:.3f} s, {len(traj.times)} samples)")
+        return traj
+    if not _check_timing(args, replaying=True):
+        return None
+    if robot is None:
+        raise UsageError(f"plan file {args.plan_file} records no robot; it cannot be timed")
+    return _time_plan(args, result, robot, _timing_limits(args, robot))
+
+
+def _print_task(task: Any) -> None:
+    """One line per segment, then the fraction done."""
+    for k, seg in enumerate(task.segments):
+        print(
+            f"segment {k}        : {seg.status} in {seg.iterations} iterations to waypoint {k} "
+            f"(position error {seg.position_error:.3g} m, rotation error {seg.rotation_error:.3g})"
+        )
+    left = len(task.waypoints) - len(task.segments)
+    if left:
+        print(f"not planned      : {left} waypoint(s) after the failed segment")
+    print(f"task             : {task.completed} of {len(task.waypoints)} waypoints, fraction done {task.fraction:.3f}")
+
+
+def _print_timing(traj: Any) -> None:
+    """Duration, peak velocity and acceleration as shares of their limits, the limits used, the check."""
+    check, limits = traj.check, traj.limits
+    pieces, slowed = traj.info.get("pieces", 1), len(traj.info.get("refined", {}))
+    print(
+        f"duration         : {traj.duration:.4g} s  (stops at {len(traj.stops)} corner(s) inside; "
+        f"{slowed} corner(s) passed slowly; {pieces} piece(s))"
+    )
+    for kind, ratios, values, unit in (
+        ("velocity", check.velocity_ratios, limits.velocity, "rad/s"),
+        ("acceleration", check.acceleration_ratios, limits.acceleration, "rad/s^2"),
+    ):
+        j = int(np.argmax(ratios))
+        label = f"peak {kind}".ljust(17)
+        print(f"{label}: {ratios[j]:.4f} of its limit ({traj.joint_names[j]}: limit {values[j]:.4g} {unit})")
+    lines = limits.summary().splitlines()
+    print(f"limits           : {lines[0]}")
+    for line in lines[1:]:
+        print(f"                   {line}")
+    print(f"check            : {_one_line(check.message)}")
+    print(f"timing time      : {traj.info.get('elapsed', float('nan')):.3g} s")
 
 
 # ---------------------------------------------------------------------------------- printing

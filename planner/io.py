@@ -74,6 +74,7 @@ __all__ = [
     "robot_from_spec",
     "parse_goal",
     "load_goal",
+    "load_waypoints",
 ]
 
 #: File suffixes :func:`save_plan` and :func:`load_plan` understand.
@@ -685,3 +686,71 @@ def _decode_free(value: Any) -> Any:
             return np.array(_decode_numbers(data) if dtype.kind == "f" else data, dtype=dtype)
         return {k: _decode_free(v) for k, v in value.items()}
     return value
+
+
+# ---------------------------------------------------------------------------------------------
+# task waypoints (issue 10)
+# ---------------------------------------------------------------------------------------------
+def load_waypoints(path: str | os.PathLike) -> list[np.ndarray]:
+    """Read a task's waypoints from a file, in order.
+
+    The file is JSON (a list of poses, each 7 or 16 numbers or a 4x4 nested list, or an object
+    whose ``"waypoints"`` entry is such a list; a plan saved from a task has it under
+    ``extra.task.waypoints``), or plain text with one pose a line: 7 numbers (x, y, z, qw, qx,
+    qy, qz; m, quaternion real part first) or 16 (a row-major 4x4), separated by commas and/or
+    white space; ``#`` starts a comment, blank lines are skipped.
+
+    Args:
+        path: the file.
+
+    Returns:
+        The waypoints, each (4, 4), as :func:`parse_goal` makes them.
+
+    Raises:
+        PlanFileError: the file cannot be read, holds no pose, or a line is not numbers (the
+            message names the line).
+        InvalidPoseError: a pose is not a rigid transform (the message names it).
+    """
+    path = Path(path)
+    where = f"waypoints file {str(path)!r}"
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        raise PlanFileError(f"cannot read {where}: {err}") from err
+    items: list[Any] = []
+    labels: list[str] = []
+    if path.suffix.lower() == ".json" or text.lstrip().startswith(("[", "{")):
+        try:
+            doc = json.loads(text)
+        except json.JSONDecodeError as err:
+            raise PlanFileError(f"{where} is not valid JSON: {err}") from err
+        if isinstance(doc, dict):
+            task = (doc.get("extra") or {}).get("task") if isinstance(doc.get("extra"), dict) else None
+            found = doc.get("waypoints", task.get("waypoints") if isinstance(task, dict) else None)
+            if found is None:
+                raise PlanFileError(f"{where} is a JSON object without a 'waypoints' entry")
+            doc = _decode_free(found)
+        if isinstance(doc, np.ndarray):
+            doc = doc.tolist()
+        if not isinstance(doc, list):
+            raise PlanFileError(f"{where}: expected a list of poses; got a JSON {type(doc).__name__}")
+        items, labels = doc, [f"pose {k}" for k in range(len(doc))]
+    else:
+        for number, line in enumerate(text.splitlines(), start=1):
+            words = line.split("#", 1)[0].replace(",", " ").split()
+            if not words:
+                continue
+            try:
+                items.append([float(w) for w in words])
+            except ValueError as err:
+                raise PlanFileError(f"{where}, line {number}: not a list of numbers ({err})") from err
+            labels.append(f"line {number}")
+    if not items:
+        raise PlanFileError(f"{where} holds no pose")
+    out = []
+    for label, item in zip(labels, items, strict=True):
+        try:
+            out.append(parse_goal(_decode_numbers(item)))
+        except InvalidPoseError as err:
+            raise InvalidPoseError(f"{where}, {label}: {err}") from err
+    return out

@@ -8,7 +8,10 @@ Three figures, each saved as a PNG file by :func:`save_plots`:
 * ``joints``: each planned joint along the plan (rad, or m for prismatic joints) with its
   lower and upper limits;
 * ``errors``: position error (report eq. 8, m) and rotation error φ (eq. 9) per iteration,
-  log scale, with the tolerances the plan ran with.
+  log scale, with the tolerances the plan ran with;
+* ``timing`` (with a trajectory from :func:`planner.time_parameterize`): each joint's velocity
+  and acceleration over time as a share of its limit (q̇ᵢ/vᵢ, q̈ᵢ/aᵢ), with the limits at ±1
+  and the stops marked.
 
 Figures are made with :class:`matplotlib.figure.Figure` and the Agg canvas (no pyplot, no
 global backend change). Needs the ``[plot]`` extra (``pip install 'sclerp-planner[plot]'``).
@@ -30,10 +33,11 @@ from planner.result import Plan
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["save_plots", "path_figure", "joints_figure", "errors_figure", "FIGURES"]
+__all__ = ["save_plots", "path_figure", "joints_figure", "errors_figure", "timing_figure", "FIGURES"]
 
-#: The figures :func:`save_plots` writes, by name, in order.
+#: The figures :func:`save_plots` writes, by name, in order (``timing`` only with a trajectory).
 FIGURES = ("path", "joints", "errors")
+TIMED_FIGURES = (*FIGURES, "timing")
 
 _PLOT_HINT = "pip install 'sclerp-planner[plot]'"
 _PATH_COLOR = "#ff7f0e"
@@ -203,22 +207,70 @@ def errors_figure(plan: Plan):
     return fig
 
 
-def output_paths(out: str | os.PathLike) -> dict[str, Path]:
+def timing_figure(trajectory: Any, *, samples: int = 2000):
+    """Each joint's velocity and acceleration over time as a share of its limit (q̇ᵢ/vᵢ, q̈ᵢ/aᵢ).
+
+    Args:
+        trajectory: a :class:`~planner.trajectory.Trajectory` with ``limits`` (from
+            :func:`planner.time_parameterize`, or a CSV file).
+        samples: times drawn (evenly over the duration, through ``trajectory.sample``).
+
+    Returns:
+        A matplotlib Figure: two panels sharing the time axis (s), the limits at ±1, the
+        trajectory's stops as vertical lines.
+
+    Raises:
+        InvalidOptionError: not a trajectory, or one without limits.
+    """
+    limits = getattr(trajectory, "limits", None)
+    if not hasattr(trajectory, "sample") or limits is None:
+        raise InvalidOptionError("the timing figure needs a Trajectory with limits (from planner.time_parameterize)")
+    t = np.linspace(0.0, trajectory.duration, max(int(samples), 2))
+    _, qd, qdd = trajectory.sample(t)
+    fig = _figure(8.5, 6.5)
+    ax_v, ax_a = fig.subplots(2, 1, sharex=True)
+    colors = [f"C{i}" for i in range(len(trajectory.joint_names))]
+    for i, name in enumerate(trajectory.joint_names):
+        ax_v.plot(t, qd[:, i] / limits.velocity[i], color=colors[i], linewidth=1.4, label=name)
+        ax_a.plot(t, qdd[:, i] / limits.acceleration[i], color=colors[i], linewidth=1.4, label=name)
+    for ax, kind, values, sources in (
+        (ax_v, "velocity", limits.velocity, limits.velocity_source),
+        (ax_a, "acceleration", limits.acceleration, limits.acceleration_source),
+    ):
+        for bound in (-1.0, 1.0):
+            ax.axhline(bound, color="#d62728", linestyle="--", linewidth=1.2, label="limit" if bound > 0 else None)
+        for stop in getattr(trajectory, "stops", ()):
+            ax.axvline(stop, color="gray", linestyle=":", linewidth=1.0)
+        ax.set_ylim(-1.15, 1.15)
+        ax.grid(True, alpha=0.3)
+        unit = "rad/s" if kind == "velocity" else "rad/s²"
+        spread = f"{np.min(values):.3g}–{np.max(values):.3g}" if np.ptp(values) > 0 else f"{values[0]:.3g}"
+        ax.set_ylabel(f"{kind} / limit\n(limits {spread} {unit}; {', '.join(sorted(set(sources)))})")
+    ax_a.set_xlabel("time [s]")
+    ax_v.legend(fontsize=7, loc="upper right", ncol=2)
+    peak_v = float(np.max(np.abs(qd) / limits.velocity))
+    peak_a = float(np.max(np.abs(qdd) / limits.acceleration))
+    ax_v.set_title(f"Timed trajectory: {trajectory.duration:.3f} s; peak |q̇|/v {peak_v:.3f}, peak |q̈|/a {peak_a:.3f}")
+    return fig
+
+
+def output_paths(out: str | os.PathLike, timed: bool = False) -> dict[str, Path]:
     """The PNG file of each figure for ``out`` (a ``.png`` name stem or a folder), by figure name."""
     out = Path(out)
+    names = TIMED_FIGURES if timed else FIGURES
     if out.suffix.lower() == ".png":
-        return {name: out.with_name(f"{out.stem}_{name}.png") for name in FIGURES}
+        return {name: out.with_name(f"{out.stem}_{name}.png") for name in names}
     if out.suffix and not out.is_dir():
         raise InvalidOptionError(f"plot output {str(out)!r} must be a .png file name or a folder")
-    return {name: out / f"{name}.png" for name in FIGURES}
+    return {name: out / f"{name}.png" for name in names}
 
 
 def _save(fig, path: Path) -> None:
     atomic_write(path, lambda f: fig.savefig(f, format="png"), what="plot", make_parents=True)
 
 
-def save_plots(plan: Plan, robot: Any, out: str | os.PathLike) -> list[Path]:
-    """Save the path, joints and errors figures of ``plan`` as PNG files.
+def save_plots(plan: Plan, robot: Any, out: str | os.PathLike, trajectory: Any = None) -> list[Path]:
+    """Save the path, joints and errors figures of ``plan`` (and the timing one) as PNG files.
 
     Args:
         plan: the plan.
@@ -226,23 +278,26 @@ def save_plots(plan: Plan, robot: Any, out: str | os.PathLike) -> list[Path]:
         out: a ``.png`` file name, used as a stem (``out.png`` → ``out_path.png``,
             ``out_joints.png``, ``out_errors.png``), or a folder (``path.png``, ``joints.png``,
             ``errors.png`` inside it; created if missing).
+        trajectory: the plan's :class:`~planner.trajectory.Trajectory`: also the ``timing``
+            figure (``out_timing.png`` or ``timing.png``).
 
     Returns:
-        The files written, in :data:`FIGURES` order (each written atomically).
+        The files written, in :data:`FIGURES` order, then ``timing`` (each written atomically).
 
     Raises:
         MissingExtraError: matplotlib is not installed (``pip install 'sclerp-planner[plot]'``).
         InvalidOptionError: ``out`` is neither a .png name nor a folder, or the plan is empty.
     """
     _check_plan(plan)
-    targets = output_paths(out)
+    targets = output_paths(out, timed=trajectory is not None)
     makers = {
         "path": lambda: path_figure(plan),
         "joints": lambda: joints_figure(plan, robot),
         "errors": lambda: errors_figure(plan),
+        "timing": lambda: timing_figure(trajectory),
     }
     written = []
-    for name in FIGURES:
+    for name in targets:
         fig = makers[name]()
         _save(fig, targets[name])
         written.append(targets[name])

@@ -930,6 +930,7 @@ def time_parameterize(
         TimingError: toppra finds no parameterization, or the verification still fails after
             ``max_rounds`` rounds (the message says which condition and by how much).
     """
+    _toppra()  # imported first (it takes a second or more: scipy, matplotlib), so that info["elapsed"] is the work
     started = time.perf_counter()
     path_full = _check_inputs(plan_or_task, robot)
     if limits is None:
