@@ -27,7 +27,9 @@ untimed plan is played at a speed a person can follow: the fastest-moving joint 
 :data:`UNTIMED_JOINT_SPEED` (0.5 rad/s, linear in joint space between configurations), and
 the whole motion lasts at least :data:`MIN_UNTIMED_DURATION` (2 s). The HTML page shows the
 start pose when it opens and starts playing half a second after the robot is drawn (it does
-not play while the meshes load, so it never opens on the last frame).
+not play while the meshes load, so it never opens on the last frame); each drawn frame
+advances the motion by its wall time, at most 0.1 s, so a browser drawing fewer than 10
+frames per second plays it slower than real time instead of skipping ahead.
 
 Needs the ``[viz]`` extra (``pip install 'sclerp-planner[viz]'``, which brings meshcat);
 this module imports meshcat only inside the functions that need it.
@@ -669,7 +671,11 @@ _LOADER_JS = r"""
     state.loadSeconds = (performance.now() - t0) / 1000;
     document.getElementById("planner-status").textContent = "";
     // Show the start pose, and play only once the robot has been drawn: a clock started while
-    // the meshes load would jump to the end at the first frame.
+    // the meshes load would jump to the end at the first frame. A frame advances the motion by
+    // its wall time, at most 0.1 s: real speed at 10 frames per second or more; slower, never
+    // skipping ahead, on a machine that draws fewer.
+    var clock = viewer.animator.clock, delta = clock.getDelta.bind(clock);
+    clock.getDelta = function () { return Math.min(delta(), 0.1); };
     viewer.animator.reset();
     state.ready = true;
     if (%(autoplay)s) {
