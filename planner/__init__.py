@@ -1,6 +1,8 @@
 """planner: ScLERP motion planning for URDF robot arms, on Pinocchio.
 
-The entry point is :func:`plan`; :class:`Robot` loads a URDF chain; :mod:`planner.dualquat`
+The entry point is :func:`plan` (:func:`plan_task` for several poses in a row, and
+:func:`time_parameterize` to time the result within joint limits); :class:`Robot` loads a
+URDF chain; :mod:`planner.dualquat`
 holds the unit dual quaternion algebra (ScLERP); :mod:`planner.poe` the product-of-exponentials
 twin of a robot. Visualization (:mod:`planner.replay`, :mod:`planner.plot`) is optional and
 never imported here.
@@ -16,10 +18,14 @@ from planner.errors import (
     RobotError,
 )
 from planner.io import load_plan, save_plan
+from planner.limits import JointLimits, joint_limits  # issue 10 (tasks, timing, trajectory files)
 from planner.plan import PlanOptions, plan
 from planner.poe import PoeRobot, report_baxter
 from planner.result import STATUSES, Plan
 from planner.robot import Robot
+from planner.task import TaskPlan, plan_task  # issue 10
+from planner.trajectory import TimingError, Trajectory, time_parameterize  # issue 10 (toppra: imported when used)
+from planner.trajectory_io import load_trajectory, save_trajectory  # issue 10 (rosbags: imported when used)
 
 __all__ = [
     "STATUSES",
@@ -38,6 +44,16 @@ __all__ = [
     "plan",
     "report_baxter",
     "save_plan",
+    # issue 10
+    "JointLimits",
+    "TaskPlan",
+    "TimingError",
+    "Trajectory",
+    "joint_limits",
+    "load_trajectory",
+    "plan_task",
+    "save_trajectory",
+    "time_parameterize",
 ]
 
 __version__ = "0.1.0"

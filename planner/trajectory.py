@@ -9,15 +9,17 @@ How (each step is checked at the end, and tightened in a bounded loop if the che
 
 1. **The geometric path.** A plan is a polyline in joint space (steps ≤ 0.05 rad). Its corners
    would need infinite acceleration at any non-zero speed, so the path q(s) is a clamped cubic
-   B-spline whose control points are the plan's configurations, with knots from the chord
+   B-spline whose control points lie on the plan's polyline, evenly spaced along it (about
+   the plan's median step apart; the plan's own steps are uneven, and tiny ones, where it
+   converges or reconfigures, would make the curvature spiky), with knots from the chord
    length (de Boor's averaging, so ‖q'(s)‖ ≈ 1 and s is about the joint-space arc length, rad).
    It is C², starts and ends at the plan's first and last configurations, and, because a
-   B-spline lies in the convex hull of each 4 consecutive control points, it never leaves the
-   box of joint limits. It cuts each corner of the polyline by about (q_{i-1} − 2q_i + q_{i+1})/6.
+   B-spline lies in the convex hull of each 4 consecutive control points (all on the
+   polyline), it never leaves the box of joint limits. It cuts the polyline's corners.
    Where that puts the tip more than 0.6 × ``tip_tolerance`` from the planned tip path (a
    joint-space corner: a plan's reconfiguration joins, a task's waypoint), or leaves a planned
    configuration's tip that far from the spline's (a reversal), the corner is **refined**:
-   control points are added on the two neighbouring steps at 1/k of their length from it
+   the corner itself and points at 1/k of the spacing on each side of it become control points
    (k = 2 … 4), so the spline hugs the corner and the motion **slows** through it. Where even
    k = 4 is not enough the path is split there and the motion **stops** at that corner, each
    piece's B-spline passing through it. With ``stop_at_waypoints=True`` a task also stops at
