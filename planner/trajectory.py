@@ -28,16 +28,17 @@ How (each step is checked at the end, and tightened in a bounded loop if the che
    joint velocity and acceleration constraints, the "interpolation" discretization, ``seidel``
    solver) on a grid of the B-spline's knots with ``grid_density`` − 1 points between each two,
    from rest to rest (at least :data:`MIN_GRID_POINTS` points per piece: toppra's
-   discretization is conservative by O(Δs)). Between grid points the path acceleration s̈ is constant (toppra's
-   ``ParametrizeConstAccel``): q̇ = q'(s) ṡ, q̈ = q'(s) s̈ + q''(s) ṡ².
+   discretization is conservative by O(Δs)). Between grid points the path acceleration s̈
+   is constant (toppra's ``ParametrizeConstAccel``): q̇ = q'(s) ṡ, q̈ = q'(s) s̈ + q''(s) ṡ².
 3. **Rest at both ends, continuous acceleration.** The timing law s(t) is averaged over a
    window of ``ramp_time`` seconds (a moving average in time, which turns every jump of s̈
    into a ramp of that length and starts and ends the motion with q̇ = q̈ = 0 exactly); this
    lengthens each piece by ``ramp_time``. If the averaging pushes a limit up by more than
    0.1 %, the window is halved (down to 1 ms).
 4. **Limits everywhere.** toppra enforces the constraints at its grid points only; between
-   them q'(s), q''(s) vary. Each piece is sampled densely (at least 2 kHz and 8 samples per
-   grid interval), the peak ratios r_v = max |q̇ᵢ|/vᵢ and r_a = max |q̈ᵢ|/aᵢ are measured and the
+   them q'(s), q''(s) vary. Each piece is sampled densely (at least 2 kHz, 8 samples per
+   grid interval, and where s crosses a knot of the spline, a kink of q̈), the peak ratios
+   r_v = max |q̇ᵢ|/vᵢ and r_a = max |q̈ᵢ|/aᵢ are measured and the
    piece's time is stretched uniformly by k = max(1, r_v, √r_a) (× (1 + 1e-4)): q(t/k) has
    velocities ÷ k and accelerations ÷ k², so the limits then hold with the margin measured.
 5. **Verification** (:func:`verify_trajectory`, run by :func:`time_parameterize` and stored in
