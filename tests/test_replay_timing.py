@@ -15,7 +15,6 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from planner.plan import plan as make_plan
 from planner.robot import Robot
 from planner.trajectory import time_parameterize
 
@@ -24,22 +23,17 @@ pytest.importorskip("meshcat", reason="the replay tests need the [viz] extra: pi
 
 sys.path.insert(0, str(Path(__file__).parent))
 import browser  # noqa: E402
-
-Q0 = np.array([0.3, -0.5, -0.5, 1.2, 0.3, 0.8, 0.2])
-DQ = np.array([0.4, 0.3, 0.3, -0.4, 0.3, -0.3, 0.4])
+from timing_cases import DQ, Q0, reference_plan  # noqa: E402
 
 
 @pytest.fixture(scope="module")
-def baxter() -> Robot:
-    return Robot.from_example("baxter")
+def baxter(baxter_left) -> Robot:
+    return baxter_left
 
 
 @pytest.fixture(scope="module")
 def baxter_plan(baxter):
-    q0 = np.clip(Q0, baxter.lower, baxter.upper)
-    result = make_plan(baxter, q0, baxter.fk(q0 + DQ))
-    assert result.converged
-    return result
+    return reference_plan(baxter)
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,9 @@ rest-to-rest minimum time.
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -27,21 +29,18 @@ from planner.trajectory import TimingError, Trajectory, reference_duration, time
 
 pytest.importorskip("toppra")
 
-Q0 = np.array([0.3, -0.5, -0.5, 1.2, 0.3, 0.8, 0.2])
-DQ = np.array([0.4, 0.3, 0.3, -0.4, 0.3, -0.3, 0.4])
+sys.path.insert(0, str(Path(__file__).parent))
+from timing_cases import DQ, Q0, reference_plan  # noqa: E402
 
 
 @pytest.fixture(scope="module")
-def baxter() -> Robot:
-    return Robot.from_example("baxter")
+def baxter(baxter_left) -> Robot:
+    return baxter_left
 
 
 @pytest.fixture(scope="module")
 def baxter_plan(baxter) -> Plan:
-    q0 = np.clip(Q0, baxter.lower, baxter.upper)
-    result = plan(baxter, q0, baxter.fk(q0 + DQ))
-    assert result.converged
-    return result
+    return reference_plan(baxter)
 
 
 @pytest.fixture(scope="module")

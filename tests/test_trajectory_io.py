@@ -6,30 +6,22 @@ import csv
 import json
 import os
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from planner import Robot
 from planner.errors import MissingExtraError, PlanFileError
-from planner.plan import plan
 from planner.trajectory import Trajectory, time_parameterize
 from planner.trajectory_io import DEFAULT_TOPIC, load_trajectory, save_trajectory
 
-Q0 = np.array([0.3, -0.5, -0.5, 1.2, 0.3, 0.8, 0.2])
-DQ = np.array([0.4, 0.3, 0.3, -0.4, 0.3, -0.3, 0.4])
+sys.path.insert(0, str(Path(__file__).parent))
+from timing_cases import reference_plan  # noqa: E402
 
 
 @pytest.fixture(scope="module")
-def baxter() -> Robot:
-    return Robot.from_example("baxter")
-
-
-@pytest.fixture(scope="module")
-def traj(baxter) -> Trajectory:
-    q0 = np.clip(Q0, baxter.lower, baxter.upper)
-    result = plan(baxter, q0, baxter.fk(q0 + DQ))
-    return time_parameterize(result, baxter, max_acceleration=1.5, rate_hz=100.0)
+def traj(baxter_left) -> Trajectory:
+    return time_parameterize(reference_plan(baxter_left), baxter_left, max_acceleration=1.5, rate_hz=100.0)
 
 
 def test_csv_has_named_columns_and_reads_back_exactly(traj, tmp_path):
