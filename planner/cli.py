@@ -524,24 +524,23 @@ def _check_visualization(args: argparse.Namespace) -> None:
 
 
 def _visualize(args: argparse.Namespace, result: Any, robot: Any, trajectory: Any = None) -> None:
+    timing = {} if trajectory is None else {"trajectory": trajectory}  # real speed; else the untimed replay speed
     if args.html:
         from planner.replay import save_html
 
-        replay = save_html(result, robot, args.html, fps=args.fps, trajectory=trajectory)
+        replay = save_html(result, robot, args.html, fps=args.fps, **timing)
         speed = "real speed" if trajectory is not None else "untimed plan"
-        print(
-            f"replay written to: {replay.path} ({replay.frames} frames, {replay.duration:.2f} s at {speed}, "
-            f"{replay.size_bytes / 1e6:.1f} MB)"
-        )
+        seconds = f", {replay.duration:.2f} s at {speed}" if hasattr(replay, "duration") else ""
+        print(f"replay written to: {replay.path} ({replay.frames} frames{seconds}, {replay.size_bytes / 1e6:.1f} MB)")
     if args.plot:
         from planner.plot import save_plots
 
-        for path in save_plots(result, robot, args.plot, trajectory=trajectory):
+        for path in save_plots(result, robot, args.plot, **timing):
             print(f"plot written to  : {path}")
     if args.live:
         from planner.replay import show
 
-        viewer = show(result, robot, open_browser=args.open, fps=args.fps, trajectory=trajectory)
+        viewer = show(result, robot, open_browser=args.open, fps=args.fps, **timing)
         try:
             print(f"live viewer at   : {viewer.url} (Ctrl-C to quit)", flush=True)
             try:

@@ -541,14 +541,13 @@ def _time_piece(
     piece = _Piece(path, _Timing(grid, sd), 0, 0)
     rv0, ra0 = _peaks(piece, limits, rate)
     window = ramp
-    while window > 0.0:
+    for _ in range(64):  # halve the window down to _MIN_RAMP at most (ramp / 2**64 is far below it)
         piece.timing = _Timing(grid, sd, ramp=window)
         rv, ra = _peaks(piece, limits, rate)
-        if max(rv / max(rv0, 1e-300), math.sqrt(ra / max(ra0, 1e-300))) <= 1.0 + _RAMP_GROWTH or window <= _MIN_RAMP:
+        grown = max(rv / max(rv0, 1e-300), math.sqrt(ra / max(ra0, 1e-300)))
+        if grown <= 1.0 + _RAMP_GROWTH or window <= _MIN_RAMP:
             break
         window = max(window / 2.0, _MIN_RAMP)
-    else:
-        rv, ra = rv0, ra0
     piece.timing.stretch = max(1.0, rv, math.sqrt(ra)) * (1.0 + _STRETCH_MARGIN)
     return piece.timing
 

@@ -417,7 +417,7 @@ def test_unreadable_urdf(tmp_path, capsys):
 def test_usage_errors(capsys):
     for argv, fragment in [
         ([], "required: COMMAND"),
-        (["plan", "--robot", "baxter"], "one of the arguments --goal --goal-file is required"),
+        (["plan", "--robot", "baxter"], "one of the arguments --goal --goal-file --waypoints is required"),
         (["plan", "--goal", "0,0,0,1,0,0,0"], "--robot"),
         (["fly"], "invalid choice: 'fly'"),
         (["info", "--robot", "baxter", "--nope"], "unrecognized arguments: --nope"),
