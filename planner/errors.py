@@ -32,3 +32,7 @@ class PlanFileError(PlannerError):
 
 class MissingExtraError(PlannerError, ImportError):
     """An optional dependency (an extra such as ``[viz]`` or ``[plot]``) is not installed."""
+
+
+class BatchError(PlannerError):
+    """A batch of plans cannot run or go on: a results folder that does not match, lost Dask workers."""

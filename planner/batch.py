@@ -1,0 +1,764 @@
+"""Many plans at once: :func:`plan_many` runs :func:`planner.plan` over a batch of cases.
+
+A *case* is a start configuration and a goal pose (:class:`Case`). :func:`plan_many` plans
+each one with the same options and yields one :class:`CaseResult` per case, in case order:
+in this process (``workers=1``, no Dask needed), on a ``dask.distributed.LocalCluster`` of
+single-threaded worker processes on 127.0.0.1 (``workers=N``), or on an existing Dask cluster
+(``scheduler="tcp://host:8786"``), so the same batch runs on many machines.
+
+On Dask the robot and the options go to each worker once (``Client.scatter(...,
+broadcast=True)``); cases travel in chunks of ``chunk_size`` (one Dask task per chunk: the
+per-task overhead of Dask is a few milliseconds, as much as a plan); at most ``window`` chunks
+are submitted or finished-but-not-yet-yielded at a time, so the memory of the driver and the
+scheduler stays flat however many cases there are, and results that finish out of order wait
+in that bounded buffer until their turn. A worker may run several threads (``dask worker
+--nthreads 4``): each thread plans with its own copy of the robot, whose Pinocchio ``data`` is
+a workspace that must not be shared.
+
+One bad case — a q0 of the wrong length, a goal that is not a rigid transform, an exception
+inside the planner — becomes a result with status ``"error"`` and its message; the batch goes
+on. Bad options (the same for every case) are rejected before anything runs.
+
+:func:`random_cases` draws cases by issue 5's protocol (``scripts/benchmark.py``); the
+results folder of ``planner batch`` (written, resumed and loaded) is :mod:`planner.batch_files`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import logging
+import math
+import pickle
+import sys
+import threading
+import time
+import uuid
+import weakref
+import zlib
+from array import array
+from collections import Counter
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from planner import io as pio
+from planner.errors import BatchError, InvalidOptionError, InvalidPoseError, MissingExtraError, PlannerError
+from planner.plan import plan
+from planner.result import Plan
+
+logger = logging.getLogger(__name__)
+
+__all__ = [
+    "Case",
+    "CaseResult",
+    "PlanSummary",
+    "BatchSummary",
+    "Tally",
+    "plan_many",
+    "random_cases",
+    "as_cases",
+    "check_options",
+    "goal_matrix",
+    "DEFAULT_CHUNK_SIZE",
+    "RANDOM_MARGIN",
+]
+
+#: Cases per Dask task (issue 13 measured 74 plans/s with chunks of 20 against 59 with one plan per task).
+DEFAULT_CHUNK_SIZE = 20
+#: Fraction of each joint range left out on each side by :func:`random_cases` (issue 5's protocol).
+RANDOM_MARGIN = 0.05
+#: How long :func:`plan_many` waits for a Dask worker to be connected before giving up, s.
+WORKER_TIMEOUT = 60.0
+#: How often the Dask loop wakes up to check that workers are still connected, s.
+_POLL = 1.0
+
+
+# ---------------------------------------------------------------------------------------- values
+@dataclass(frozen=True, eq=False)
+class Case:
+    """One planning problem of a batch.
+
+    Attributes:
+        id: the case's name in the results (a string or a whole number; its position in the
+            batch when none is given).
+        q0: start configuration, shape (n,), rad or m, as given (checked when planned).
+        goal: goal pose of the tip in the base frame: a (4, 4) matrix, 16 numbers (row-major)
+            or 7 numbers ``x, y, z, qw, qx, qy, qz`` (m; unit quaternion, real part first).
+        error: why the case cannot be planned (e.g. a bad row of a cases file), else None.
+        q_goal: the configuration the goal is FK of (:func:`random_cases`), else None.
+    """
+
+    id: Any
+    q0: Any
+    goal: Any
+    error: str | None = None
+    q_goal: np.ndarray | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class PlanSummary:
+    """What :func:`plan_many` keeps of a :class:`~planner.result.Plan` when paths are not kept.
+
+    Attributes:
+        status, message, iterations, position_error (m), rotation_error (eq. 9),
+        path_deviation (m), progress, max_joint_step (rad or m), elapsed (s), best_index,
+        blocked_joints: as the plan's.
+        q_final: the last configuration, shape (n,).
+        extra: the plan's ``extra`` entries that are single numbers, strings, booleans or None.
+        min_clearance: the plan's ``min_clearance`` (m) when plans have one, else None.
+        duration: the plan's ``duration`` (s) when plans have one, else None.
+    """
+
+    status: str
+    message: str
+    iterations: int
+    position_error: float
+    rotation_error: float
+    path_deviation: float
+    progress: float
+    max_joint_step: float
+    elapsed: float
+    best_index: int
+    q_final: np.ndarray
+    blocked_joints: tuple[str, ...] = ()
+    extra: dict[str, Any] = field(default_factory=dict)
+    min_clearance: float | None = None
+    duration: float | None = None
+
+    @property
+    def converged(self) -> bool:
+        """True when the goal was reached within both tolerances."""
+        return self.status == "converged"
+
+    @classmethod
+    def of(cls, result: Plan) -> PlanSummary:
+        """The summary of a plan (its scalar diagnostics and last configuration)."""
+        scalars = (str, bool, int, float, type(None), np.integer, np.floating, np.bool_)
+        return cls(
+            status=result.status,
+            message=result.message,
+            iterations=result.iterations,
+            position_error=result.position_error,
+            rotation_error=result.rotation_error,
+            path_deviation=float(result.path_deviation),
+            progress=float(result.progress),
+            max_joint_step=result.max_joint_step,
+            elapsed=float(result.elapsed),
+            best_index=int(result.best_index),
+            q_final=np.array(result.q_final, dtype=float),
+            blocked_joints=tuple(result.blocked_joints),
+            extra={k: v for k, v in result.extra.items() if isinstance(v, scalars)},
+            min_clearance=_optional_float(getattr(result, "min_clearance", None)),
+            duration=_optional_float(getattr(result, "duration", None)),
+        )
+
+
+def _optional_float(value: Any) -> float | None:
+    return None if value is None else float(value)
+
+
+@dataclass(frozen=True, eq=False)
+class CaseResult:
+    """How one case of a batch ended.
+
+    Attributes:
+        id: the case's id.
+        status: the plan's status (see :data:`planner.STATUSES`), or ``"error"`` when the case
+            raised (bad input, an exception inside the planner).
+        plan: the :class:`~planner.result.Plan`, or its :class:`PlanSummary` when paths are not
+            kept; None on error.
+        error: ``"ExceptionType: message"`` of what the case raised, else None.
+    """
+
+    id: Any
+    status: str
+    plan: Plan | PlanSummary | None
+    error: str | None = None
+
+    @property
+    def converged(self) -> bool:
+        """True when the case's plan reached the goal."""
+        return self.status == "converged"
+
+
+@dataclass(frozen=True)
+class BatchSummary:
+    """Totals of a batch.
+
+    Attributes:
+        cases: number of cases.
+        statuses: cases by status (plan statuses and ``"error"``).
+        median_plan_time: median ``Plan.elapsed`` of the planned cases, s (nan when none).
+        wall_time: wall time of the run, s.
+        throughput: cases per second of wall time (nan when ``wall_time`` is 0).
+    """
+
+    cases: int
+    statuses: dict[str, int]
+    median_plan_time: float
+    wall_time: float
+    throughput: float
+
+    @property
+    def converged(self) -> int:
+        """Number of cases whose plan reached the goal."""
+        return self.statuses.get("converged", 0)
+
+    @property
+    def errors(self) -> int:
+        """Number of cases that raised instead of planning."""
+        return self.statuses.get("error", 0)
+
+    def describe(self) -> str:
+        """One line: cases, counts by status, median plan time and throughput."""
+        counts = ", ".join(f"{status} {count}" for status, count in sorted(self.statuses.items()))
+        return (
+            f"{self.cases} cases ({counts or 'none'}); median plan time {1e3 * self.median_plan_time:.3g} ms; "
+            f"{self.throughput:.4g} plans/s over {self.wall_time:.3g} s"
+        )
+
+
+class Tally:
+    """Running totals of a batch, without keeping its results: ``add`` each, then ``summary``."""
+
+    def __init__(self) -> None:
+        """An empty tally."""
+        self._statuses: Counter[str] = Counter()
+        self._times = array("d")
+
+    def add(self, status: str, elapsed: float = math.nan) -> None:
+        """Count one case with its status and plan time (s; nan when it did not plan)."""
+        self._statuses[status] += 1
+        if math.isfinite(elapsed):
+            self._times.append(elapsed)
+
+    def add_result(self, result: CaseResult) -> None:
+        """Count one :class:`CaseResult`."""
+        self.add(result.status, math.nan if result.plan is None else float(result.plan.elapsed))
+
+    def summary(self, wall_time: float) -> BatchSummary:
+        """The :class:`BatchSummary` of what was added, over ``wall_time`` seconds."""
+        cases = sum(self._statuses.values())
+        return BatchSummary(
+            cases=cases,
+            statuses=dict(self._statuses),
+            median_plan_time=float(np.median(self._times)) if len(self._times) else math.nan,
+            wall_time=wall_time,
+            throughput=cases / wall_time if wall_time > 0 else math.nan,
+        )
+
+
+# ---------------------------------------------------------------------------------------- cases
+def random_cases(
+    robot: Any,
+    count: int,
+    seed: int,
+    margin: float = RANDOM_MARGIN,
+    accept: Callable[[np.ndarray], bool] | None = None,
+    stream: str | None = None,
+    max_attempts: int = 1000,
+) -> list[Case]:
+    """Draw ``count`` reachable cases by issue 5's protocol (as ``scripts/benchmark.py`` does).
+
+    For each case, q_start then q_goal are drawn uniform inside the joint limits shrunk by
+    ``margin`` of each range on each side (continuous joints in [−π, π]), from
+    ``np.random.default_rng([seed, zlib.crc32(stream.encode())])``; the goal is FK(q_goal).
+    With ``accept``, each configuration is redrawn until ``accept(q)`` is true (rejection
+    sampling, e.g. "collision-free"); without it the draws are exactly the benchmark's.
+
+    Args:
+        robot: the robot (``random_configuration``, ``fk``, ``name``).
+        count: number of cases, ≥ 0.
+        seed: a whole number ≥ 0.
+        margin: fraction in [0, 0.5) of each joint range left out on each side.
+        accept: optional filter ``accept(q (n,)) -> bool`` for start and goal configurations.
+        stream: the name mixed into the seed; default ``robot.name`` (for an example robot its
+            example name, as the benchmark's arm name).
+        max_attempts: draws allowed for one configuration before giving up.
+
+    Returns:
+        The cases, ids 0 … count−1, each with its ``q_goal``.
+
+    Raises:
+        InvalidOptionError: a bad count, seed, margin or max_attempts.
+        BatchError: ``accept`` rejected ``max_attempts`` draws in a row.
+    """
+    for name, value, least in (("count", count, 0), ("seed", seed, 0), ("max_attempts", max_attempts, 1)):
+        _check_whole(name, value, least)
+    if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not 0.0 <= margin < 0.5:
+        raise InvalidOptionError(f"margin = {margin!r}; expected a fraction in [0, 0.5)")
+    name = stream if stream is not None else str(robot.name)
+    rng = np.random.default_rng([int(seed), zlib.crc32(name.encode())])
+
+    def draw(index: int, which: str) -> np.ndarray:
+        for _ in range(max_attempts):
+            q = robot.random_configuration(rng, margin=margin)
+            if accept is None or accept(q):
+                return q
+        raise BatchError(
+            f"accept rejected {max_attempts} random configurations in a row while drawing case {index}'s {which} "
+            f"configuration (acceptance rate below 1/{max_attempts}); loosen the filter, lower margin "
+            f"(now {margin:g}) or raise max_attempts"
+        )
+
+    cases = []
+    for i in range(int(count)):
+        q_start = draw(i, "start")
+        q_goal = draw(i, "goal")
+        cases.append(Case(id=i, q0=q_start, goal=robot.fk(q_goal), q_goal=q_goal))
+    return cases
+
+
+def as_cases(cases: Any) -> Iterator[Case]:
+    """The cases of ``cases`` as :class:`Case` values, lazily, in order.
+
+    Accepted: a sequence (or any iterable) of ``(q0, goal)`` pairs, of :class:`Case` values or
+    of mappings with keys ``q0``, ``goal`` and optionally ``id``; or a table of columns
+    (a mapping of column name to values, an ``.npz`` file opened with ``np.load``, a pandas
+    DataFrame or a pyarrow Table) with columns ``q0``, ``goal`` and optionally ``id``. Cases
+    without an id get their position. An item that is none of these, an id that is not a
+    string or whole number, or an id that repeats an earlier one becomes a case with an
+    ``error``, planned as an error result.
+
+    Raises:
+        BatchError: a table without ``q0`` and ``goal`` columns, or with columns of different
+            lengths.
+    """
+    seen: set[Any] = set()
+    for case in _raw_cases(cases):
+        if case.error is None:
+            try:
+                hash(case.id)
+            except TypeError:
+                case = Case(repr(case.id), None, None, error=f"id {case.id!r} is not a string or whole number")
+            if case.error is None and case.id in seen:
+                case = Case(case.id, case.q0, case.goal, error=f"id {case.id!r} repeats an earlier case's id")
+            elif case.error is None:
+                seen.add(case.id)
+        yield case
+
+
+def _raw_cases(cases: Any) -> Iterator[Case]:
+    columns = _table_columns(cases)
+    if columns is not None:
+        k = len(columns["q0"])
+        ids = columns.get("id")
+        for i in range(k):
+            yield _row_case(
+                i, {"id": ids[i] if ids is not None else i, "q0": columns["q0"][i], "goal": columns["goal"][i]}
+            )
+        return
+    if isinstance(cases, (str, bytes)) or not isinstance(cases, Iterable):
+        raise BatchError(
+            f"cases must be a sequence of (q0, goal) pairs or a table with columns q0, goal (and id); "
+            f"got a {type(cases).__name__}"
+        )
+    for i, item in enumerate(cases):
+        if isinstance(item, Case):
+            yield item
+        elif isinstance(item, Mapping):
+            yield _row_case(i, {"id": i, **item})
+        else:
+            try:
+                q0, goal = item
+            except (TypeError, ValueError):
+                yield Case(i, None, None, error=f"case {i} is a {type(item).__name__}, not a (q0, goal) pair")
+                continue
+            yield Case(i, q0, goal)
+
+
+def _row_case(index: int, row: Mapping[str, Any]) -> Case:
+    """A case from one table row (``id``, ``q0``, ``goal``); a bad id or missing value is its error."""
+    case_id = row.get("id", index)
+    if isinstance(case_id, np.generic):
+        case_id = case_id.item()
+    if isinstance(case_id, bool) or not isinstance(case_id, (str, int)):
+        return Case(str(case_id), None, None, error=f"row {index}: id {case_id!r} is not a string or whole number")
+    missing = [name for name in ("q0", "goal") if row.get(name) is None]
+    if missing:
+        return Case(case_id, None, None, error=f"row {index}: no {' and no '.join(missing)}")
+    return Case(case_id, row["q0"], row["goal"])
+
+
+def _table_columns(cases: Any) -> dict[str, list[Any]] | None:
+    """The columns of a table of cases as lists, or None when ``cases`` is not a table."""
+    if isinstance(cases, Mapping):
+        names = list(cases.keys())
+    elif hasattr(cases, "column_names"):  # pyarrow Table
+        names = list(cases.column_names)
+    elif hasattr(cases, "columns") and hasattr(cases, "__getitem__"):  # pandas DataFrame
+        names = [str(c) for c in cases.columns]
+    else:
+        return None
+    if "q0" not in names or "goal" not in names:
+        raise BatchError(f"the cases table has columns {names}; expected q0 and goal (and optionally id)")
+    columns = {name: _column_values(cases[name]) for name in ("id", "q0", "goal") if name in names}
+    lengths = {name: len(values) for name, values in columns.items()}
+    if len(set(lengths.values())) > 1:
+        raise BatchError(f"the cases table's columns have different lengths: {lengths}")
+    return columns
+
+
+def _column_values(column: Any) -> list[Any]:
+    if hasattr(column, "to_pylist"):  # pyarrow
+        return column.to_pylist()
+    return list(column)
+
+
+def _count(cases: Any) -> int | None:
+    """Number of cases, when it is known without reading them."""
+    if isinstance(cases, Mapping) and "q0" in cases:
+        return len(cases["q0"])
+    with contextlib.suppress(TypeError):
+        return len(cases)
+    return None
+
+
+def goal_matrix(goal: Any) -> np.ndarray:
+    """A case's goal as a (4, 4) matrix: a 4x4 or 16 numbers as given, 7 numbers via a quaternion.
+
+    Args:
+        goal: (4, 4), 16 numbers (row-major) or 7 numbers ``x, y, z, qw, qx, qy, qz``.
+
+    Returns:
+        The (4, 4) matrix (not yet checked for rigidity: :func:`planner.plan` does that).
+
+    Raises:
+        InvalidPoseError: not numbers, or neither 7 nor 16 of them.
+    """
+    try:
+        arr = np.asarray(goal, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise InvalidPoseError(f"goal {goal!r} is not numbers; expected a 4x4 pose, 16 or 7 numbers") from err
+    if arr.shape == (4, 4):
+        return arr
+    if arr.size == 16:
+        return arr.reshape(4, 4)
+    if arr.size == 7:
+        return pio.parse_goal(arr)
+    raise InvalidPoseError(
+        f"goal has shape {arr.shape}; expected a 4x4 pose, 16 numbers (row-major) or 7 (x, y, z, qw, qx, qy, qz)"
+    )
+
+
+# ---------------------------------------------------------------------------------------- planning
+def check_options(robot: Any, **options: Any) -> None:
+    """Check planning options as :func:`planner.plan` does, before a batch starts.
+
+    Plans the motion from ``robot.neutral()`` to its own pose (zero iterations, a few ms):
+    whatever options ``plan`` accepts, it accepts here, and the ``InvalidOptionError`` of a bad
+    one comes before any case is planned, any folder written or any cluster started.
+
+    Raises:
+        InvalidOptionError: an option is unknown or out of range.
+    """
+    q = robot.neutral()
+    try:
+        plan(robot, q, robot.fk(q), **options)
+    except InvalidOptionError:
+        raise
+    except PlannerError as err:  # e.g. neutral in collision with a scene: not the options' fault
+        logger.debug("option check plan raised %s (ignored)", err)
+
+
+def _plan_case(robot: Any, case: Case, options: Mapping[str, Any], keep_paths: bool) -> CaseResult:
+    """Plan one case; anything it raises becomes an error result."""
+    if case.error is not None:
+        return CaseResult(case.id, "error", None, case.error)
+    try:
+        result = plan(robot, case.q0, goal_matrix(case.goal), **options)
+    except Exception as err:  # one bad case must not stop the batch: it is recorded with its error
+        logger.debug("case %r raised %s: %s", case.id, type(err).__name__, err)
+        return CaseResult(case.id, "error", None, f"{type(err).__name__}: {' '.join(str(err).split())}")
+    return CaseResult(case.id, result.status, result if keep_paths else PlanSummary.of(result))
+
+
+def plan_many(
+    robot: Any,
+    cases: Any,
+    workers: int = 1,
+    scheduler: Any = None,
+    progress: bool = True,
+    keep_paths: bool = True,
+    chunk_size: int = DEFAULT_CHUNK_SIZE,
+    window: int | None = None,
+    dashboard_address: str | None = None,
+    **options: Any,
+) -> Iterator[CaseResult]:
+    """Plan every case with the same options; yield one :class:`CaseResult` per case, in case order.
+
+    Args:
+        robot: the robot (:class:`planner.Robot` or ``PoeRobot``); it must pickle for Dask.
+        cases: (q0, goal) pairs or a table with columns ``id``, ``q0``, ``goal`` (see
+            :func:`as_cases`); read lazily, so a generator of many cases works.
+        workers: 1 plans in this process (no Dask); N > 1 starts a ``LocalCluster`` of N
+            single-threaded worker processes on 127.0.0.1 (closed at the end).
+        scheduler: an existing Dask cluster instead: its address (``"tcp://host:8786"``) or a
+            ``distributed.Client`` (left open). Only with ``workers=1``.
+        progress: show a progress bar (count, rate, ETA) on stderr when it is a terminal.
+        keep_paths: yield whole plans; False yields :class:`PlanSummary` values (less to send
+            back from the workers).
+        chunk_size: cases per Dask task.
+        window: most chunks submitted or waiting to be yielded at a time (default four per
+            worker thread, at least 4).
+        dashboard_address: with ``workers`` > 1, serve the Dask dashboard there (e.g.
+            ``"127.0.0.1:8787"``; needs bokeh). Default: no dashboard.
+        **options: passed to :func:`planner.plan` unchanged for every case (``mode``,
+            tolerances, bounds, and any option ``plan`` takes); they must pickle for Dask.
+
+    Returns:
+        An iterator of results; closing it early (or Ctrl-C) cancels the rest and closes the
+        cluster or client it started.
+
+    Raises:
+        InvalidOptionError: bad ``workers``, ``chunk_size``, ``window``, both ``workers`` > 1
+            and ``scheduler``, an invalid planning option, or one that does not pickle.
+        MissingExtraError: Dask is needed but not installed (``pip install 'sclerp-planner[batch]'``).
+        BatchError: (while iterating) the scheduler cannot be reached, or no worker is connected
+            for :data:`WORKER_TIMEOUT` s.
+    """
+    _check_whole("workers", workers)
+    _check_whole("chunk_size", chunk_size)
+    if window is not None:
+        _check_whole("window", window)
+    if scheduler is not None and workers != 1:
+        raise InvalidOptionError(f"workers = {workers} and scheduler = {scheduler!r}: give one or the other")
+    check_options(robot, **options)
+    total = _count(cases)
+    if workers == 1 and scheduler is None:
+        results = (_plan_case(robot, case, options, keep_paths) for case in as_cases(cases))
+    else:
+        distributed = _require_distributed()
+        if dashboard_address is not None and scheduler is None:
+            _require_bokeh()
+        work = _Work(robot, _picklable(options), keep_paths)
+        results = _dask_results(
+            distributed, work, as_cases(cases), workers, scheduler, chunk_size, window, dashboard_address
+        )
+    return _with_progress(results, total, progress)
+
+
+def _check_whole(name: str, value: Any, least: int = 1) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
+        raise InvalidOptionError(f"{name} = {value!r}; expected a whole number ≥ {least}")
+
+
+def _with_progress(results: Iterator[CaseResult], total: int | None, progress: bool) -> Iterator[CaseResult]:
+    """``results``, counted by a tqdm bar on stderr (count, rate, ETA) when wanted and stderr is a terminal."""
+    show = progress and _stderr_is_terminal()
+    if not show:
+        yield from results
+        return
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, unit="plan", desc="planning", file=sys.stderr, mininterval=0.5, dynamic_ncols=True)
+    try:
+        for result in results:
+            bar.update(1)
+            yield result
+    finally:
+        bar.close()
+        close = getattr(results, "close", None)
+        if close is not None:
+            close()
+
+
+def _stderr_is_terminal() -> bool:
+    try:
+        return sys.stderr is not None and sys.stderr.isatty()
+    except (AttributeError, ValueError):
+        return False
+
+
+# ---------------------------------------------------------------------------------------- Dask
+@dataclass(frozen=True, eq=False)
+class _Work:
+    """What every Dask worker needs once: the robot, the options and whether to keep paths."""
+
+    robot: Any
+    options: dict[str, Any]
+    keep_paths: bool
+
+
+_thread_local = threading.local()
+
+
+def _thread_robot(work: _Work) -> Any:
+    """This thread's own copy of ``work.robot`` (its Pinocchio ``data`` is a workspace: not shared)."""
+    copies = getattr(_thread_local, "robots", None)
+    if copies is None:
+        copies = _thread_local.robots = weakref.WeakKeyDictionary()
+    robot = copies.get(work)
+    if robot is None:
+        robot = copies[work] = copy.deepcopy(work.robot)
+    return robot
+
+
+def _plan_chunk(work: _Work, chunk: list[Case]) -> list[CaseResult]:
+    """The Dask task: plan a chunk of cases on a worker."""
+    robot = _thread_robot(work)
+    return [_plan_case(robot, case, work.options, work.keep_paths) for case in chunk]
+
+
+def _require_distributed() -> Any:
+    try:
+        import distributed
+    except ImportError as err:
+        raise MissingExtraError(
+            "planning with workers > 1 or on a Dask scheduler needs dask.distributed: "
+            "pip install 'sclerp-planner[batch]'"
+        ) from err
+    return distributed
+
+
+def _require_bokeh() -> None:
+    try:
+        import bokeh  # noqa: F401
+    except ImportError as err:
+        raise MissingExtraError("the Dask dashboard needs bokeh: pip install bokeh") from err
+
+
+def _picklable(options: Mapping[str, Any]) -> dict[str, Any]:
+    """The options as a dict, checked to pickle (they travel to the Dask workers)."""
+    for name, value in options.items():
+        try:
+            pickle.dumps(value)
+        except Exception as err:
+            raise InvalidOptionError(
+                f"option {name} = {value!r} cannot be pickled, so it cannot be sent to Dask workers: {err}"
+            ) from err
+    return dict(options)
+
+
+def _chunks(cases: Iterator[Case], size: int) -> Iterator[list[Case]]:
+    chunk: list[Case] = []
+    for case in cases:
+        chunk.append(case)
+        if len(chunk) == size:
+            yield chunk
+            chunk = []
+    if chunk:
+        yield chunk
+
+
+def _dask_results(
+    distributed: Any,
+    work: _Work,
+    cases: Iterator[Case],
+    workers: int,
+    scheduler: Any,
+    chunk_size: int,
+    window: int | None,
+    dashboard_address: str | None,
+) -> Iterator[CaseResult]:
+    """Plan ``cases`` on Dask in chunks, with at most ``window`` chunks in flight or buffered; yield in order."""
+    with contextlib.ExitStack() as stack:
+        client = _connect(distributed, stack, workers, scheduler, dashboard_address)
+        threads = _wait_for_workers(client)
+        window = window or max(4, 4 * threads)
+        try:
+            work_future = client.scatter(work, broadcast=True, hash=False)
+        except Exception as err:
+            raise BatchError(
+                f"cannot send the robot and options to the Dask workers: {type(err).__name__}: {err}"
+            ) from err
+        token = uuid.uuid4().hex[:12]
+        chunks = _chunks(cases, chunk_size)
+        pending: dict[Any, tuple[int, list[Case]]] = {}
+        finished: dict[int, list[CaseResult]] = {}
+        submitted = yielded = 0
+        exhausted = False
+        stack.callback(lambda: client.cancel(list(pending)) if pending else None)
+        while True:
+            while not exhausted and submitted - yielded < window:
+                chunk = next(chunks, None)
+                if chunk is None:
+                    exhausted = True
+                    break
+                future = client.submit(_plan_chunk, work_future, chunk, key=f"planner-{token}-{submitted}", pure=False)
+                pending[future] = (submitted, chunk)
+                submitted += 1
+            while yielded in finished:
+                yield from finished.pop(yielded)
+                yielded += 1
+            if exhausted and yielded == submitted:
+                return
+            for future in _first_done(distributed, client, list(pending)):
+                index, chunk = pending.pop(future)
+                finished[index] = _chunk_results(future, chunk)
+
+
+def _connect(
+    distributed: Any, stack: contextlib.ExitStack, workers: int, scheduler: Any, dashboard_address: str | None
+) -> Any:
+    """A Dask client: of a new LocalCluster, of the scheduler at an address, or the given one."""
+    if scheduler is None:
+        cluster = distributed.LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=dashboard_address,
+        )
+        stack.callback(cluster.close)
+        client = distributed.Client(cluster)
+        stack.callback(client.close)
+        logger.info("started a LocalCluster of %d worker processes at %s", workers, cluster.scheduler_address)
+        return client
+    if isinstance(scheduler, str):
+        try:
+            client = distributed.Client(scheduler, timeout=WORKER_TIMEOUT)
+        except (OSError, TimeoutError, ValueError) as err:
+            raise BatchError(f"cannot connect to the Dask scheduler at {scheduler!r}: {err}") from err
+        stack.callback(client.close)
+        return client
+    if not isinstance(scheduler, distributed.Client):
+        raise InvalidOptionError(f"scheduler {scheduler!r} is neither an address (tcp://...) nor a distributed.Client")
+    return scheduler
+
+
+def _wait_for_workers(client: Any) -> int:
+    """Wait (at most :data:`WORKER_TIMEOUT` s) for a worker; return the number of worker threads."""
+    try:
+        client.wait_for_workers(1, timeout=WORKER_TIMEOUT)
+    except TimeoutError as err:
+        raise BatchError(
+            f"no Dask worker joined the scheduler {client.scheduler.address} within {WORKER_TIMEOUT:g} s; "
+            "start some with 'dask worker ADDRESS'"
+        ) from err
+    return sum(client.nthreads().values())
+
+
+def _first_done(distributed: Any, client: Any, futures: Sequence[Any]) -> set[Any]:
+    """Wait for at least one of ``futures``, checking that workers are connected; bounded by WORKER_TIMEOUT."""
+    alone_since = None
+    while True:
+        try:
+            return distributed.wait(futures, timeout=_POLL, return_when="FIRST_COMPLETED").done
+        except TimeoutError:
+            pass
+        if client.nthreads():
+            alone_since = None
+        elif alone_since is None:
+            alone_since = time.monotonic()
+        elif time.monotonic() - alone_since > WORKER_TIMEOUT:
+            raise BatchError(
+                f"no Dask worker has been connected to {client.scheduler.address} for {WORKER_TIMEOUT:g} s; "
+                "the batch cannot go on"
+            )
+
+
+def _chunk_results(future: Any, chunk: list[Case]) -> list[CaseResult]:
+    """The results of a finished chunk task; a failed task (a lost worker) gives error results."""
+    try:
+        return future.result()
+    except Exception as err:  # KilledWorker, a crash in the task: the chunk's cases are recorded as errors
+        ids = f"{chunk[0].id!r} to {chunk[-1].id!r}" if len(chunk) > 1 else repr(chunk[0].id)
+        message = f"the Dask task planning cases {ids} failed: {type(err).__name__}: {err}"
+        logger.warning("%s", message)
+        return [CaseResult(case.id, "error", None, " ".join(message.split())) for case in chunk]
+    finally:
+        future.release()
