@@ -6,7 +6,10 @@ twin of a robot. Visualization (:mod:`planner.replay`, :mod:`planner.plot`) is o
 never imported here.
 """
 
+from planner.batch import CaseResult, plan_many, random_cases  # issue 13; Dask and tqdm load only when used
+from planner.batch_files import load_batch, read_cases
 from planner.errors import (
+    BatchError,
     InvalidConfigurationError,
     InvalidOptionError,
     InvalidPoseError,
@@ -23,6 +26,8 @@ from planner.robot import Robot
 
 __all__ = [
     "STATUSES",
+    "BatchError",
+    "CaseResult",
     "InvalidConfigurationError",
     "InvalidOptionError",
     "InvalidPoseError",
@@ -34,8 +39,12 @@ __all__ = [
     "PoeRobot",
     "Robot",
     "RobotError",
+    "load_batch",
     "load_plan",
     "plan",
+    "plan_many",
+    "random_cases",
+    "read_cases",
     "report_baxter",
     "save_plan",
 ]

@@ -262,18 +262,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--goal-file", metavar="FILE", help="read the goal from a file (JSON or text; a saved .json plan works)"
     )
     p.add_argument("--out", "-o", metavar="FILE", help="write the plan to FILE (.json, .csv or .npz)")
-    opts = p.add_argument_group("planner options (default: the planner's own defaults)")
-    opts.add_argument("--mode", choices=("default", "report"), help="step rule (default: 'default')")
-    opts.add_argument("--tau", type=_float_value, help="report mode: ScLERP fraction per step τ in (0, 1]")
-    opts.add_argument("--beta", type=_float_value, help="report mode: joint step gain β in (0, 1]")
-    opts.add_argument("--position-tolerance", type=_float_value, metavar="M", help="position tolerance, m (eq. 8)")
-    opts.add_argument("--rotation-tolerance", type=_float_value, metavar="PHI", help="rotation tolerance (eq. 9)")
-    opts.add_argument("--max-iterations", type=int, metavar="N", help="iteration bound")
-    opts.add_argument("--max-joint-step", type=_float_value, metavar="RAD", help="largest joint move per step")
-    opts.add_argument(
-        "--path-tolerance", type=_float_value, metavar="M", help="how far the tip may stray from the screw path, m"
-    )
-    opts.add_argument("--max-time", type=_float_value, metavar="S", help="wall-time bound of the loop, s")
+    _plan_option_arguments(p)
     _view_arguments(p)
     p.set_defaults(func=_cmd_plan)
 
@@ -299,6 +288,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("robots", "list the example robots", "List the robots of the installed example-robot-data "
             "package usable as --robot NAME (with their default tip frame).")
     p.set_defaults(func=_cmd_robots)
+
+    _add_batch_command(add)
     return parser
 
 
@@ -315,6 +306,21 @@ def _robot_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--package-dir", action="append", metavar="DIR", help="folder package:// meshes resolve against (URDF only)"
     )
+
+
+def _plan_option_arguments(p: argparse.ArgumentParser) -> None:
+    opts = p.add_argument_group("planner options (default: the planner's own defaults)")
+    opts.add_argument("--mode", choices=("default", "report"), help="step rule (default: 'default')")
+    opts.add_argument("--tau", type=_float_value, help="report mode: ScLERP fraction per step τ in (0, 1]")
+    opts.add_argument("--beta", type=_float_value, help="report mode: joint step gain β in (0, 1]")
+    opts.add_argument("--position-tolerance", type=_float_value, metavar="M", help="position tolerance, m (eq. 8)")
+    opts.add_argument("--rotation-tolerance", type=_float_value, metavar="PHI", help="rotation tolerance (eq. 9)")
+    opts.add_argument("--max-iterations", type=int, metavar="N", help="iteration bound")
+    opts.add_argument("--max-joint-step", type=_float_value, metavar="RAD", help="largest joint move per step")
+    opts.add_argument(
+        "--path-tolerance", type=_float_value, metavar="M", help="how far the tip may stray from the screw path, m"
+    )
+    opts.add_argument("--max-time", type=_float_value, metavar="S", help="wall-time bound of the loop, s")
 
 
 def _view_arguments(p: argparse.ArgumentParser) -> None:
@@ -560,6 +566,153 @@ def _cmd_robots(args: argparse.Namespace) -> int:
     print(f"example robots ({len(names)}); '*' marks those with a default tip (others need --tip):")
     rows = [(("*" if n in DEFAULT_TIPS else " ") + " " + n, DEFAULT_TIPS.get(n, "")) for n in names]
     print(_table(rows, indent=2))
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------------------- batch (issue 13)
+_BATCH_EPILOG = """\
+cases files (see planner.batch_files): numbers in rad or m, poses in the base frame
+  .csv    header row; columns id (optional), q0 and goal, each a cell of numbers separated by
+          spaces or commas (quoted: "0.1, 0.2"), or one number per cell: q0_0..q0_{n-1} and
+          goal_0..goal_6 (x,y,z,qw,qx,qy,qz) or goal_0..goal_15 (row-major 4x4); '#' comments
+  .jsonl  one object per line: {"id": "a1", "q0": [...], "goal": [7 or 16 numbers, or 4x4]}
+  .npz    arrays q0 (k,n), goal (k,4,4) | (k,7) | (k,16), optional id (k,)
+  A bad row is recorded with its error (status "error") and the others are planned.
+results folder (--out DIR): manifest.json, results.csv (one row per case, appended as cases
+finish), results.parquet (at the end, when pyarrow is installed), paths/part-*.npz (--keep-paths).
+A killed batch loses at most the cases in flight; --resume finishes it without redoing cases.
+load it in Python with planner.load_batch(DIR).
+
+exit codes:
+  0    every case reached its goal
+  1    some cases did not reach it or raised (the table records why)
+  2    bad input (unreadable cases file, a folder holding another batch, bad option, ...)
+  3    internal error;  130 interrupted (the results so far are kept: --resume)
+"""
+
+
+def _positive_int(text: str) -> int:
+    """Argparse type: a whole number >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number >= 1")
+    return value
+
+
+def _add_batch_command(add: Any) -> None:
+    p = add(
+        "batch",
+        "plan many cases (a cases file or random ones), in parallel on Dask if asked",
+        "Plan every case of a cases file (or N random reachable cases: issue 5's protocol) with the same "
+        "options, in this process, on N local worker processes or on a Dask cluster, and write a results "
+        "table (and joint paths) that a killed batch can resume.",
+    )
+    p.epilog = _BATCH_EPILOG
+    _robot_arguments(p)
+    src = p.add_argument_group("cases (one of)")
+    src.add_argument("cases", nargs="?", metavar="CASES", help="cases file: .csv, .jsonl or .npz (formats below)")
+    src.add_argument("--random", type=_positive_int, metavar="N", help="N random reachable cases instead of a file")
+    src.add_argument("--seed", type=_seed, default=0, help="seed of --random (default 0)")
+    src.add_argument(
+        "--margin",
+        type=_float_value,
+        default=0.05,
+        help="--random: fraction of each joint range left out on each side (default 0.05)",
+    )
+    run = p.add_argument_group("running")
+    where = run.add_mutually_exclusive_group()
+    where.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=1,
+        help="1: plan in this process (default); N: a local Dask cluster of N worker processes",
+    )
+    where.add_argument("--scheduler", metavar="ADDR", help="plan on an existing Dask cluster (tcp://host:8786)")
+    run.add_argument("--chunk-size", type=_positive_int, default=None, metavar="K", help="cases per Dask task (20)")
+    run.add_argument("--dashboard", metavar="ADDR", help="with --workers: serve the Dask dashboard (needs bokeh)")
+    run.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    out = p.add_argument_group("results")
+    out.add_argument("--out", "-o", metavar="DIR", help="results folder (new or empty, or with --resume)")
+    out.add_argument("--resume", action="store_true", help="finish the batch in --out, skipping finished cases")
+    out.add_argument("--keep-paths", action="store_true", help="store every joint path (paths/part-*.npz)")
+    out.add_argument(
+        "--flush-seconds",
+        type=_float_value,
+        default=2.0,
+        metavar="S",
+        help="longest time finished cases wait before they are written with their paths (default 2)",
+    )
+    _plan_option_arguments(p)
+    p.set_defaults(func=_cmd_batch)
+
+
+def _cmd_batch(args: argparse.Namespace) -> int:
+    from planner import batch, batch_files
+
+    if (args.cases is None) == (args.random is None):
+        raise UsageError("give a cases file or --random N (one of them)")
+    if (args.resume or args.keep_paths) and args.out is None:
+        raise UsageError(f"{'--resume' if args.resume else '--keep-paths'} needs --out DIR")
+    if not (math.isfinite(args.flush_seconds) and args.flush_seconds >= 0):
+        raise UsageError(f"--flush-seconds {args.flush_seconds!r}: expected a number of seconds >= 0")
+    robot = _load_robot(args)
+    options = _plan_options(args)
+    if args.random is not None:
+        cases = batch.random_cases(robot, args.random, args.seed, margin=args.margin)
+        source: dict[str, Any] = {"random": args.random, "seed": args.seed, "margin": args.margin, "stream": robot.name}
+        described = f"{args.random} random (seed {args.seed}, margin {args.margin:g})"
+    else:
+        cases = batch_files.read_cases(args.cases)
+        source = batch_files.cases_fingerprint(args.cases)
+        described = f"{len(cases)} from {args.cases}"
+    batch.check_options(robot, **options)  # before any folder is written or cluster started
+    running: dict[str, Any] = {
+        "workers": args.workers,
+        "scheduler": args.scheduler,
+        "progress": not args.quiet,
+        "dashboard_address": args.dashboard,
+    }
+    if args.chunk_size is not None:
+        running["chunk_size"] = args.chunk_size
+    run = batch_files.run_batch(
+        robot,
+        cases,
+        args.out,
+        cases_source=source,
+        resume=args.resume,
+        keep_paths=args.keep_paths,
+        flush_seconds=args.flush_seconds,
+        **running,
+        **options,
+    )
+    on = (
+        f"Dask scheduler {args.scheduler}"
+        if args.scheduler
+        else (f"{args.workers} local Dask workers" if args.workers > 1 else "this process")
+    )
+    now = run.summary
+    print(f"cases        : {described}")
+    print(f"planned      : {now.cases} now on {on}" + (f", {run.done_before} done before" if run.done_before else ""))
+    if run.folder is not None:
+        total = batch_files.load_batch(run.folder).summary()
+        for path in run.written:
+            print(f"written      : {path}{'/' if path.is_dir() else ''}")
+    else:
+        total = now
+    print(f"statuses     : {', '.join(f'{k} {v}' for k, v in sorted(total.statuses.items())) or 'none'}")
+    print(f"plan time    : median {1e3 * total.median_plan_time:.4g} ms")
+    print(f"throughput   : {now.throughput:.4g} plans/s ({now.cases} plans in {now.wall_time:.3g} s)")
+    not_reached = total.cases - total.converged
+    if not_reached:
+        where = f"; see {run.folder / 'results.csv'}" if run.folder is not None else ""
+        _error(
+            f"{not_reached} of {total.cases} cases did not reach the goal ({total.errors} raised){where}",
+            kind="not all reached",
+        )
+        return EXIT_NOT_REACHED
     return EXIT_OK
 
 
