@@ -194,6 +194,7 @@ class BatchSummary:
         median_plan_time: median ``Plan.elapsed`` of the planned cases, s (nan when none).
         wall_time: wall time of the run, s.
         throughput: cases per second of wall time (nan when ``wall_time`` is 0).
+        first_errors: ``(id, error)`` of the first few cases that raised.
     """
 
     cases: int
@@ -201,6 +202,7 @@ class BatchSummary:
     median_plan_time: float
     wall_time: float
     throughput: float
+    first_errors: tuple[tuple[Any, str], ...] = ()
 
     @property
     def converged(self) -> int:
@@ -224,20 +226,27 @@ class BatchSummary:
 class Tally:
     """Running totals of a batch, without keeping its results: ``add`` each, then ``summary``."""
 
+    #: How many errors the summary quotes.
+    KEEP_ERRORS = 5
+
     def __init__(self) -> None:
         """An empty tally."""
         self._statuses: Counter[str] = Counter()
         self._times = array("d")
+        self._errors: list[tuple[Any, str]] = []
 
-    def add(self, status: str, elapsed: float = math.nan) -> None:
-        """Count one case with its status and plan time (s; nan when it did not plan)."""
+    def add(self, status: str, elapsed: float = math.nan, case_id: Any = None, error: str | None = None) -> None:
+        """Count one case with its status, plan time (s; nan when it did not plan) and error, if any."""
         self._statuses[status] += 1
         if math.isfinite(elapsed):
             self._times.append(elapsed)
+        if error and len(self._errors) < self.KEEP_ERRORS:
+            self._errors.append((case_id, error))
 
     def add_result(self, result: CaseResult) -> None:
         """Count one :class:`CaseResult`."""
-        self.add(result.status, math.nan if result.plan is None else float(result.plan.elapsed))
+        elapsed = math.nan if result.plan is None else float(result.plan.elapsed)
+        self.add(result.status, elapsed, result.id, result.error)
 
     def summary(self, wall_time: float) -> BatchSummary:
         """The :class:`BatchSummary` of what was added, over ``wall_time`` seconds."""
@@ -248,6 +257,7 @@ class Tally:
             median_plan_time=float(np.median(self._times)) if len(self._times) else math.nan,
             wall_time=wall_time,
             throughput=cases / wall_time if wall_time > 0 else math.nan,
+            first_errors=tuple(self._errors),
         )
 
 
@@ -665,30 +675,88 @@ def _dask_results(
             raise BatchError(
                 f"cannot send the robot and options to the Dask workers: {type(err).__name__}: {err}"
             ) from err
-        token = uuid.uuid4().hex[:12]
         chunks = _chunks(cases, chunk_size)
-        pending: dict[Any, tuple[int, list[Case]]] = {}
-        finished: dict[int, list[CaseResult]] = {}
-        submitted = yielded = 0
+        queue = _OrderedChunks(client, work_future)
+        stack.callback(queue.cancel)
+        yielded = 0
         exhausted = False
-        stack.callback(lambda: client.cancel(list(pending)) if pending else None)
         while True:
-            while not exhausted and submitted - yielded < window:
+            while not exhausted and queue.submitted - yielded < window:
                 chunk = next(chunks, None)
                 if chunk is None:
                     exhausted = True
                     break
-                future = client.submit(_plan_chunk, work_future, chunk, key=f"planner-{token}-{submitted}", pure=False)
-                pending[future] = (submitted, chunk)
-                submitted += 1
-            while yielded in finished:
-                yield from finished.pop(yielded)
+                queue.submit(chunk)
+            while yielded in queue.ready:
+                yield from queue.ready.pop(yielded)
                 yielded += 1
-            if exhausted and yielded == submitted:
+            if exhausted and yielded == queue.submitted:
                 return
-            for future in _first_done(distributed, client, list(pending)):
-                index, chunk = pending.pop(future)
-                finished[index] = _chunk_results(future, chunk)
+            for future in _first_done(distributed, client, list(queue.pending)):
+                queue.collect(future)
+
+
+class _OrderedChunks:
+    """Chunks of cases on Dask, their results gathered per chunk; a failed chunk task is retried case by case.
+
+    Attributes:
+        pending: the Dask futures not collected yet → (chunk number, offset in the chunk, cases).
+        ready: chunk number → its results, once every case of the chunk has one.
+        submitted: number of chunks submitted.
+    """
+
+    def __init__(self, client: Any, work_future: Any) -> None:
+        """Submit to ``client``; ``work_future`` is the scattered :class:`_Work`."""
+        self._client = client
+        self._work = work_future
+        self._token = uuid.uuid4().hex[:12]
+        self._slots: dict[int, list[CaseResult | None]] = {}
+        self.pending: dict[Any, tuple[int, int, list[Case]]] = {}
+        self.ready: dict[int, list[CaseResult]] = {}
+        self.submitted = 0
+
+    def submit(self, chunk: list[Case]) -> None:
+        """Send a chunk of cases to the workers as one task."""
+        self._slots[self.submitted] = [None] * len(chunk)
+        self._send(self.submitted, 0, chunk)
+        self.submitted += 1
+
+    def _send(self, number: int, offset: int, cases: list[Case]) -> None:
+        key = f"planner-{self._token}-{number}-{offset}-{len(cases)}"
+        future = self._client.submit(_plan_chunk, self._work, cases, key=key, pure=False)
+        self.pending[future] = (number, offset, cases)
+
+    def collect(self, future: Any) -> None:
+        """Take the results of a finished task.
+
+        A failed task (a lost worker, a case that cannot be sent) is resubmitted case by case, so that
+        only a case that fails on its own is recorded as an error.
+        """
+        number, offset, cases = self.pending.pop(future)
+        try:
+            results = future.result()
+        except Exception as err:  # KilledWorker, a task that cannot be deserialised, ...
+            ids = f"cases {cases[0].id!r} to {cases[-1].id!r}" if len(cases) > 1 else f"case {cases[0].id!r}"
+            message = " ".join(f"the Dask task planning {ids} failed: {type(err).__name__}: {err}".split())
+            if len(cases) > 1:
+                logger.warning("%s; planning them one by one", message)
+                for j, case in enumerate(cases):
+                    self._send(number, offset + j, [case])
+                return
+            logger.warning("%s", message)
+            results = [CaseResult(cases[0].id, "error", None, message)]
+        finally:
+            future.release()
+        slots = self._slots[number]
+        slots[offset : offset + len(results)] = results
+        if all(slot is not None for slot in slots):
+            self.ready[number] = self._slots.pop(number)  # type: ignore[assignment]
+
+    def cancel(self) -> None:
+        """Cancel the tasks not collected yet."""
+        if self.pending:
+            self._client.cancel(list(self.pending))
+            self.pending.clear()
 
 
 def _connect(
@@ -749,16 +817,3 @@ def _first_done(distributed: Any, client: Any, futures: Sequence[Any]) -> set[An
                 f"no Dask worker has been connected to {client.scheduler.address} for {WORKER_TIMEOUT:g} s; "
                 "the batch cannot go on"
             )
-
-
-def _chunk_results(future: Any, chunk: list[Case]) -> list[CaseResult]:
-    """The results of a finished chunk task; a failed task (a lost worker) gives error results."""
-    try:
-        return future.result()
-    except Exception as err:  # KilledWorker, a crash in the task: the chunk's cases are recorded as errors
-        ids = f"{chunk[0].id!r} to {chunk[-1].id!r}" if len(chunk) > 1 else repr(chunk[0].id)
-        message = f"the Dask task planning cases {ids} failed: {type(err).__name__}: {err}"
-        logger.warning("%s", message)
-        return [CaseResult(case.id, "error", None, " ".join(message.split())) for case in chunk]
-    finally:
-        future.release()

@@ -126,6 +126,7 @@ _MANIFEST = "manifest.json"
 _TABLE = "results.csv"
 _PARQUET = "results.parquet"
 _PATHS = "paths"
+_LOCK = ".lock"
 _PART_RE = re.compile(r"part-(\d{6})\.npz")
 #: Manifest entries a resume must match.
 _IDENTITY = ("format", "version", "robot", "options", "cases", "keep_paths", "columns")
@@ -370,6 +371,7 @@ class BatchWriter:
         self._paths: dict[int, np.ndarray] = {}
         self._last_flush = self._last_fsync = time.monotonic()
         self._file: IO[str] | None = open(folder / _TABLE, "a", encoding="utf-8", newline="")  # noqa: SIM115
+        self._lock: IO[bytes] | None = None
         self.written = 0
 
     @classmethod
@@ -403,6 +405,19 @@ class BatchWriter:
             folder.mkdir(parents=True, exist_ok=True)
         except OSError as err:
             raise PlanFileError(f"cannot create results folder {str(folder)!r}: {err}") from err
+        lock = _lock_folder(folder)
+        try:
+            writer = cls._start(folder, manifest, resume, part_size, flush_seconds)
+        except BaseException:
+            lock.close()
+            raise
+        writer._lock = lock
+        return writer
+
+    @classmethod
+    def _start(
+        cls, folder: Path, manifest: dict[str, Any], resume: bool, part_size: int, flush_seconds: float
+    ) -> BatchWriter:
         if (folder / _MANIFEST).is_file():
             if not resume:
                 done = len(_table_rows(folder / _TABLE, _read_manifest(folder)["columns"])[0])
@@ -411,7 +426,7 @@ class BatchWriter:
                     "(resume=True) to finish it, or choose another folder"
                 )
             return cls._reopen(folder, manifest, part_size, flush_seconds)
-        leftovers = sorted(p.name for p in folder.iterdir())
+        leftovers = sorted(p.name for p in folder.iterdir() if p.name != _LOCK)
         if leftovers:
             raise BatchError(
                 f"results folder {str(folder)!r} is not empty and holds no batch manifest ({', '.join(leftovers[:5])}"
@@ -513,10 +528,16 @@ class BatchWriter:
         try:
             self.flush()
             os.fsync(self._file.fileno())
-        finally:
             self._file.close()
             self._file = None
-        write_parquet(self.folder)
+            write_parquet(self.folder)
+        finally:
+            if self._file is not None:
+                self._file.close()
+                self._file = None
+            if self._lock is not None:
+                self._lock.close()  # releases the folder's lock
+                self._lock = None
 
     def __enter__(self) -> BatchWriter:
         """The writer itself."""
@@ -525,6 +546,28 @@ class BatchWriter:
     def __exit__(self, *exc: object) -> None:
         """Close (the buffered results are complete ones: they are kept even on an error)."""
         self.close()
+
+
+def _lock_folder(folder: Path) -> IO[bytes]:
+    """Hold an exclusive lock on ``folder/.lock`` (released on close, or when the process dies).
+
+    Raises:
+        BatchError: another process holds it (a batch is running into this folder).
+    """
+    try:
+        handle = open(folder / _LOCK, "ab")  # noqa: SIM115 - held open while the batch runs
+    except OSError as err:
+        raise PlanFileError(f"cannot write into results folder {str(folder)!r}: {err}") from err
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX: no lock
+        return handle
+    try:
+        fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as err:
+        handle.close()
+        raise BatchError(f"results folder {str(folder)!r} is in use by another running batch") from err
+    return handle
 
 
 def _short(value: Any, limit: int = 160) -> str:
@@ -703,8 +746,9 @@ class BatchResults:
     def summary(self, wall_time: float = math.nan) -> BatchSummary:
         """Counts by status and median plan time of the table (throughput over ``wall_time`` if given)."""
         tally = Tally()
-        for status, elapsed in zip(self.table["status"], self.table["elapsed"], strict=True):
-            tally.add(str(status), float(elapsed))
+        columns = (self.table[name] for name in ("id", "status", "elapsed", "error"))
+        for case_id, status, elapsed, error in zip(*columns, strict=True):
+            tally.add(str(status), float(elapsed), case_id, error or None)
         return tally.summary(wall_time)
 
 

@@ -689,13 +689,13 @@ def _cmd_batch(args: argparse.Namespace) -> int:
         **options,
     )
     on = (
-        f"Dask scheduler {args.scheduler}"
+        f"on the Dask cluster at {args.scheduler}"
         if args.scheduler
-        else (f"{args.workers} local Dask workers" if args.workers > 1 else "this process")
+        else (f"on {args.workers} local Dask workers" if args.workers > 1 else "in this process")
     )
     now = run.summary
     print(f"cases        : {described}")
-    print(f"planned      : {now.cases} now on {on}" + (f", {run.done_before} done before" if run.done_before else ""))
+    print(f"planned      : {now.cases} now {on}" + (f", {run.done_before} done before" if run.done_before else ""))
     if run.folder is not None:
         total = batch_files.load_batch(run.folder).summary()
         for path in run.written:
@@ -705,6 +705,8 @@ def _cmd_batch(args: argparse.Namespace) -> int:
     print(f"statuses     : {', '.join(f'{k} {v}' for k, v in sorted(total.statuses.items())) or 'none'}")
     print(f"plan time    : median {1e3 * total.median_plan_time:.4g} ms")
     print(f"throughput   : {now.throughput:.4g} plans/s ({now.cases} plans in {now.wall_time:.3g} s)")
+    for case_id, error in total.first_errors:
+        print(f"error        : case {case_id}: {error}")
     not_reached = total.cases - total.converged
     if not_reached:
         where = f"; see {run.folder / 'results.csv'}" if run.folder is not None else ""
