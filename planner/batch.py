@@ -770,6 +770,8 @@ def _connect(
             processes=True,
             host="127.0.0.1",
             dashboard_address=dashboard_address,
+            # no dashboard: the scheduler's HTTP server (health checks only) on a free loopback port, not 8787
+            scheduler_kwargs=None if dashboard_address else {"dashboard": False, "dashboard_address": "127.0.0.1:0"},
         )
         stack.callback(cluster.close)
         client = distributed.Client(cluster)
