@@ -1,0 +1,227 @@
+#!/usr/bin/env python3
+"""Benchmark of many plans at once: plans/s of a serial loop, plan_many and Dask; memory over a long batch.
+
+Every method plans the same cases (issue 5's protocol, :func:`planner.batch.random_cases`: q_start
+and q_goal uniform inside the limits shrunk by 5 %, goal FK(q_goal)), with the planner's
+default options, and keeps the whole plans (paths included):
+
+* ``serial loop`` — ``[plan(robot, q0, goal) for ...]``, the reference;
+* ``plan_many(workers=1)`` — in this process (target: within 10 % of the loop);
+* ``stdlib pool of 2`` — ``multiprocessing.Pool(2)``, the robot sent once per process, chunks of
+  20: what two processes give without Dask;
+* ``Dask 1 worker, chunk 1`` / ``chunk 20`` and ``Dask 2 workers, chunk 20`` — ``plan_many`` on
+  a running ``LocalCluster`` of single-threaded worker processes (target: 2 workers ≥ 1.6× one);
+* ``plan_many(workers=2), start included`` — the whole call, the cluster's start and stop included.
+
+Rates are medians over ``--repeats`` rounds; in each round the methods run one after the other
+on the same cases, so slow drifts of a shared machine hit them alike. Then ``--memory-cases``
+cases (default 10,000) go through ``plan_many`` on the 2-worker cluster into a results folder
+with paths (:func:`planner.batch_files.run_batch`'s writer), and the resident memory (RSS) of
+the driver and of each worker is printed every tenth of the way: flat means the window of
+chunks in flight bounds it.
+
+Run ``python scripts/benchmark_batch.py --help`` (``--quick`` for a short smoke run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import multiprocessing
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import psutil
+
+from planner.batch import Case, plan_many, random_cases
+from planner.batch_files import BatchWriter, batch_manifest
+from planner.plan import plan
+from planner.robot import Robot
+
+_POOL_ROBOT: Any = None
+
+
+def _pool_init(robot: Robot) -> None:
+    global _POOL_ROBOT
+    _POOL_ROBOT = robot
+
+
+def _pool_plan(case: tuple[np.ndarray, np.ndarray]) -> Any:
+    return plan(_POOL_ROBOT, case[0], case[1])
+
+
+def timed(run: Callable[[], int], expected: int) -> float:
+    """Wall time (s) of ``run()``, which must return ``expected`` (the number of plans made)."""
+    started = time.perf_counter()
+    count = run()
+    wall = time.perf_counter() - started
+    if count != expected:
+        raise RuntimeError(f"{count} plans made; expected {expected}")
+    return wall
+
+
+def local_cluster(n: int) -> tuple[Any, Any]:
+    import distributed
+
+    cluster = distributed.LocalCluster(
+        n_workers=n,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+        scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
+        silence_logs=False,  # main() sets the level once (a cluster restores its own when it closes)
+    )
+    return cluster, distributed.Client(cluster)
+
+
+def machine_line() -> str:
+    import dask
+    import pinocchio
+
+    load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
+    versions = f"numpy {np.__version__}, pinocchio {pinocchio.__version__}, dask {dask.__version__}"
+    return (
+        f"{platform.machine()} {platform.system()}, {os.cpu_count()} CPUs, load average {load}; "
+        f"Python {platform.python_version()}, {versions}"
+    )
+
+
+def rate_table(
+    robot: Robot, cases: list[Case], repeats: int, clients: dict[int, Any]
+) -> list[tuple[str, float, float]]:
+    """(method, median plans/s, median wall s) per method."""
+    pairs = [(c.q0, c.goal) for c in cases]
+    n = len(cases)
+
+    def serial() -> float:
+        return timed(lambda: len([plan(robot, q0, goal) for q0, goal in pairs]), n)
+
+    def one() -> float:
+        return timed(lambda: len(list(plan_many(robot, cases, progress=False))), n)
+
+    def pool() -> float:  # the processes' start is not timed, as the running clusters' is not
+        with multiprocessing.get_context("spawn").Pool(2, initializer=_pool_init, initargs=(robot,)) as workers:
+            workers.map(_pool_plan, pairs[:2], chunksize=1)
+            return timed(lambda: len(workers.map(_pool_plan, pairs, chunksize=20)), n)
+
+    def dask(count: int, chunk: int) -> Callable[[], float]:
+        client = clients[count]
+        return lambda: timed(
+            lambda: len(list(plan_many(robot, cases, scheduler=client, chunk_size=chunk, progress=False))), n
+        )
+
+    def started_cluster() -> float:
+        return timed(lambda: len(list(plan_many(robot, cases, workers=2, progress=False))), n)
+
+    methods: list[tuple[str, Callable[[], float]]] = [
+        ("serial loop over plan()", serial),
+        ("plan_many(workers=1)", one),
+        ("stdlib pool of 2, chunk 20", pool),
+        ("Dask 1 worker, chunk 1", dask(1, 1)),
+        ("Dask 1 worker, chunk 20", dask(1, 20)),
+        ("Dask 2 workers, chunk 20", dask(2, 20)),
+        ("plan_many(workers=2), start incl.", started_cluster),
+    ]
+    walls: dict[str, list[float]] = {name: [] for name, _ in methods}
+    for r in range(repeats):
+        for name, run in methods:
+            wall = run()
+            walls[name].append(wall)
+            print(f"  round {r + 1}: {name:<36} {n / wall:8.1f} plans/s", file=sys.stderr, flush=True)
+    return [(name, n / statistics.median(w), statistics.median(w)) for name, w in walls.items()]
+
+
+def memory_run(robot: Robot, count: int, seed: int, client: Any) -> list[tuple[int, float, list[float]]]:
+    """(cases done, driver RSS MB, worker RSS MB...) every tenth of ``count`` cases through plan_many + writer."""
+    cases = random_cases(robot, count, seed=seed + 1)
+
+    def worker_rss() -> float:
+        return psutil.Process().memory_info().rss / 1e6
+
+    samples = []
+    step = max(1, count // 10)
+    with tempfile.TemporaryDirectory() as folder:
+        manifest = batch_manifest(robot, {}, {"random": count, "seed": seed + 1}, count, keep_paths=True)
+        with BatchWriter.open(folder, manifest) as writer:
+            for k, result in enumerate(plan_many(robot, cases, scheduler=client, progress=False), start=1):
+                writer.add(k - 1, cases[k - 1], result)
+                if k % step == 0 or k == count:
+                    workers = sorted(client.run(worker_rss).values())
+                    samples.append((k, psutil.Process().memory_info().rss / 1e6, workers))
+    return samples
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument("--robot", default="baxter", help="example robot (default baxter, left arm)")
+    p.add_argument("--cases", type=int, default=300, help="cases per rate measurement (default 300)")
+    p.add_argument("--repeats", type=int, default=3, help="rounds of the rate measurements (default 3)")
+    p.add_argument("--memory-cases", type=int, default=10_000, help="cases of the memory run (default 10000; 0: none)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the cases (default 0)")
+    p.add_argument("--quick", action="store_true", help="60 cases, 1 round, 1000 memory cases")
+    args = p.parse_args(argv)
+    if args.quick:
+        args.cases, args.repeats, args.memory_cases = 60, 1, 1000
+    if args.cases < 1 or args.repeats < 1 or args.memory_cases < 0:
+        p.error("--cases and --repeats must be >= 1, --memory-cases >= 0")
+
+    logging.getLogger("distributed").setLevel(logging.WARNING)
+    robot = Robot.from_example(args.robot)
+    cases = random_cases(robot, args.cases, seed=args.seed)
+    print(f"machine: {machine_line()}")
+    print(f"cases  : {args.cases} random {robot.name} cases (seed {args.seed}), {args.repeats} round(s), plans kept")
+    started = time.perf_counter()
+    clusters = {n: local_cluster(n) for n in (1, 2)}
+    try:
+        clients = {n: client for n, (_, client) in clusters.items()}
+        rows = rate_table(robot, cases, args.repeats, clients)
+        print()
+        serial_rate = rows[0][1]
+        rates = {name: rate for name, rate, _ in rows}
+        print(f"{'method':<36}{'plans/s':>9}{'x serial':>10}{'median s':>10}")
+        print("-" * 65)
+        for name, rate, wall in rows:
+            print(f"{name:<36}{rate:>9.1f}{rate / serial_rate:>10.2f}{wall:>10.2f}")
+        one, two = rates["plan_many(workers=1)"], rates["Dask 2 workers, chunk 20"]
+        dask_one = rates["Dask 1 worker, chunk 20"]
+        print()
+        print(f"plan_many(workers=1) / serial loop      : {one / serial_rate:.2f}  (target >= 0.90)")
+        print(f"Dask 2 workers / plan_many(workers=1)   : {two / one:.2f}  (target >= 1.6)")
+        print(f"Dask 2 workers / Dask 1 worker          : {two / dask_one:.2f}")
+        print(f"Dask chunk 20 / chunk 1 (1 worker)      : {dask_one / rates['Dask 1 worker, chunk 1']:.2f}")
+        print(f"stdlib pool of 2 / serial loop          : {rates['stdlib pool of 2, chunk 20'] / serial_rate:.2f}")
+        if args.memory_cases:
+            print()
+            print(f"memory over {args.memory_cases} cases (plan_many on 2 Dask workers, paths written to a folder):")
+            samples = memory_run(robot, args.memory_cases, args.seed, clients[2])
+            print(f"{'cases':>8}{'driver MB':>11}{'worker MB':>22}")
+            for k, driver, workers in samples:
+                print(f"{k:>8}{driver:>11.1f}{'  '.join(f'{w:.1f}' for w in workers):>22}")
+            first, last = samples[min(1, len(samples) - 1)], samples[-1]
+            print(
+                f"growth from {first[0]} to {last[0]} cases: driver {last[1] - first[1]:+.1f} MB, workers "
+                f"{', '.join(f'{b - a:+.1f}' for a, b in zip(first[2], last[2], strict=True))} MB"
+            )
+    finally:
+        for cluster, client in clusters.values():
+            client.close()
+            cluster.close()
+    print(
+        f"\ntotal {time.perf_counter() - started:.0f} s; machine after: load average "
+        f"{', '.join(f'{v:.2f}' for v in os.getloadavg())} (a shared machine: rates are noisy, ratios are same-run)"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
