@@ -30,6 +30,7 @@ A results folder (:class:`BatchWriter`, :func:`load_batch`)::
     DIR/results.parquet    the same table, rewritten when a run ends (when pyarrow is importable)
     DIR/paths/part-NNNNNN.npz   joint paths of a group of finished cases (with keep_paths):
                            ``index`` (k,) and ``case_<index>`` (m+1, n) per case
+    DIR/.lock              held (flock) by the process writing the folder: a second one is refused
 
 Crash safety: a part file is written to a temporary name, fsynced and renamed into place
 *before* the rows that name it are appended to ``results.csv``; each row group is written with
@@ -46,6 +47,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import dataclasses
 import hashlib
 import io
 import json
@@ -329,11 +331,23 @@ def batch_manifest(
 
 
 def _manifest_value(value: Any, name: str) -> Any:
-    """An option as JSON: numbers, strings, lists, dicts, arrays as plan files store them; else its repr."""
+    """An option as JSON, for the manifest.
+
+    Numbers, strings, lists, dicts and arrays as plan files store them; a dataclass (e.g. a scene)
+    by its type and fields; anything else by its repr.
+    """
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        fields_ = {f.name: _manifest_value(getattr(value, f.name), f"{name}.{f.name}") for f in fields(value)}
+        return {"__dataclass__": type(value).__qualname__, **fields_}
     try:
         return pio._encode_free(value, f"option {name}")
     except PlanFileError:
-        return {"__repr__": repr(value)}
+        text = repr(value)
+        if " at 0x" in text:
+            logger.warning(
+                "option %s is recorded by a repr with an address (%s): a resume will not match it", name, text
+            )
+        return {"__repr__": text}
 
 
 def _json_identity(value: Any) -> str:

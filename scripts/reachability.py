@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import json
 import platform
 import sys
 import time
@@ -140,6 +141,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--path-tolerance", type=float, default=PlanOptions().path_tolerance, help="m (planner default)")
     p.add_argument("--max-goals", type=int, default=5000, help="refuse grids larger than this (a bound on run time)")
     p.add_argument("--out", default="reachability.png", help="PNG file to write (default reachability.png)")
+    p.add_argument("--json", metavar="PATH", help="also write the goals, classes and statuses as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
     if not (args.spacing > 0 and args.extent >= 0):
@@ -193,6 +195,16 @@ def main(argv: list[str] | None = None) -> int:
     )
     draw(offsets, classes, start, Path(args.out), title)
     print(f"figure written to {args.out}")
+    if args.json:
+        doc = {
+            "q0": q0.tolist(),
+            "start": start.tolist(),
+            "path_tolerance": args.path_tolerance,
+            "offsets": offsets.tolist(),
+            "classes": classes,
+            "statuses": [r.status for r in results],
+        }
+        Path(args.json).write_text(json.dumps(doc, indent=1))
     return 0
 
 

@@ -9,6 +9,7 @@ resumed folders are compared with uninterrupted runs.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import re
 
@@ -265,3 +266,18 @@ def test_cases_fingerprint_follows_the_content(tmp_path):
     assert cases_fingerprint(a) == cases_fingerprint(b)
     b.write_text("q0,goal\n\n")
     assert cases_fingerprint(a) != cases_fingerprint(b)
+
+
+def test_manifest_records_dataclass_options_by_value(baxter_left):
+    @dataclasses.dataclass(frozen=True)
+    class Sphere:  # stands for a scene object: a dataclass of numbers and arrays
+        center: np.ndarray
+        radius: float
+
+    def manifest(sphere):
+        return batch_manifest(baxter_left, {"scene": sphere}, {}, 1, False)["options"]["scene"]
+
+    a, b = manifest(Sphere(np.array([0.5, 0.0, 0.2]), 0.1)), manifest(Sphere(np.array([0.5, 0.0, 0.2]), 0.1))
+    assert a == b and json.loads(json.dumps(a)) == a
+    assert a["radius"] == 0.1 and a["center"]["__ndarray__"] == [0.5, 0.0, 0.2]
+    assert manifest(Sphere(np.array([0.5, 0.0, 0.3]), 0.1)) != a
