@@ -536,13 +536,17 @@ def plan_many(
         _check_whole("window", window)
     if scheduler is not None and workers != 1:
         raise InvalidOptionError(f"workers = {workers} and scheduler = {scheduler!r}: give one or the other")
+    if dashboard_address is not None and workers == 1:
+        raise InvalidOptionError(
+            f"dashboard_address = {dashboard_address!r} needs workers > 1 (a LocalCluster started here)"
+        )
     check_options(robot, **options)
     total = _count(cases)
     if workers == 1 and scheduler is None:
         results = (_plan_case(robot, case, options, keep_paths) for case in as_cases(cases))
     else:
         distributed = _require_distributed()
-        if dashboard_address is not None and scheduler is None:
+        if dashboard_address is not None:
             _require_bokeh()
         work = _Work(robot, _picklable(options), keep_paths)
         results = _dask_results(

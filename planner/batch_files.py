@@ -884,6 +884,7 @@ def run_batch(
         for k, v in plan_many_options.items()
         if k not in ("workers", "scheduler", "progress", "chunk_size", "window", "dashboard_address")
     }
+    plan_many(robot, [], keep_paths=keep_paths, **plan_many_options)  # bad arguments raise before any folder is made
     writer = None
     if folder is not None:
         manifest = batch_manifest(robot, options, cases_source or {}, len(cases), keep_paths)

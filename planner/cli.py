@@ -656,6 +656,8 @@ def _cmd_batch(args: argparse.Namespace) -> int:
         raise UsageError("give a cases file or --random N (one of them)")
     if (args.resume or args.keep_paths) and args.out is None:
         raise UsageError(f"{'--resume' if args.resume else '--keep-paths'} needs --out DIR")
+    if args.dashboard and args.workers == 1:
+        raise UsageError("--dashboard needs --workers N (N > 1): the dashboard is the local cluster's")
     if not (math.isfinite(args.flush_seconds) and args.flush_seconds >= 0):
         raise UsageError(f"--flush-seconds {args.flush_seconds!r}: expected a number of seconds >= 0")
     robot = _load_robot(args)

@@ -10,6 +10,8 @@ from __future__ import annotations
 import io
 import pickle
 import statistics
+import subprocess
+import sys
 import time
 import zlib
 from collections import Counter
@@ -19,7 +21,7 @@ import pinocchio as pin
 import psutil
 import pytest
 
-from planner import InvalidOptionError, plan
+from planner import InvalidOptionError, MissingExtraError, plan
 from planner.batch import Case, PlanSummary, Tally, as_cases, plan_many, random_cases
 from planner.errors import BatchError
 
@@ -170,6 +172,23 @@ def test_bad_options_fail_before_planning(baxter_left, cases):
 
     with pytest.raises(InvalidOptionError, match="position_tolerance .* cannot be pickled"):
         plan_many(baxter_left, cases, workers=2, position_tolerance=LocalFloat(1e-3))
+
+
+def test_one_worker_needs_no_dask_and_more_need_the_extra(baxter_left, cases, monkeypatch):
+    script = (
+        "import sys; import numpy as np; from planner import Robot; from planner.batch import plan_many, random_cases\n"
+        "robot = Robot.from_example('baxter'); cases = random_cases(robot, 2, 0)\n"
+        "assert [r.error for r in plan_many(robot, cases, progress=False)] == [None, None]\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed', 'tqdm')))"
+    )
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"
+    monkeypatch.setitem(sys.modules, "distributed", None)  # as if dask[distributed] were not installed
+    with pytest.raises(MissingExtraError, match=r"pip install 'sclerp-planner\[batch\]'"):
+        plan_many(baxter_left, cases, workers=2)
+    with pytest.raises(MissingExtraError, match="sclerp-planner"):
+        plan_many(baxter_left, cases, scheduler="tcp://127.0.0.1:1")
 
 
 def test_progress_bar_on_a_terminal_only(baxter_left, cases, monkeypatch):
