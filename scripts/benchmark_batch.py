@@ -82,6 +82,15 @@ def local_cluster(n: int) -> tuple[Any, Any]:
     return cluster, distributed.Client(cluster)
 
 
+def quiet_dask_logs() -> None:
+    """Dask's own loggers at WARNING (they log every start and stop at INFO)."""
+    import distributed  # noqa: F401 - configures its loggers
+
+    for name in list(logging.root.manager.loggerDict):
+        if name.split(".")[0] == "distributed":
+            logging.getLogger(name).setLevel(logging.WARNING)
+
+
 def machine_line() -> str:
     import dask
     import pinocchio
@@ -175,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.cases < 1 or args.repeats < 1 or args.memory_cases < 0:
         p.error("--cases and --repeats must be >= 1, --memory-cases >= 0")
 
-    logging.getLogger("distributed").setLevel(logging.WARNING)
+    quiet_dask_logs()
     robot = Robot.from_example(args.robot)
     cases = random_cases(robot, args.cases, seed=args.seed)
     print(f"machine: {machine_line()}")
