@@ -10,11 +10,13 @@ default options, and keeps the whole plans (paths included):
 * ``stdlib pool of 2`` — ``multiprocessing.Pool(2)``, the robot sent once per process, chunks of
   20: what two processes give without Dask;
 * ``Dask 1 worker, chunk 1`` / ``chunk 20`` and ``Dask 2 workers, chunk 20`` — ``plan_many`` on
-  a running ``LocalCluster`` of single-threaded worker processes (target: 2 workers ≥ 1.6× one);
+  a ``LocalCluster`` of single-threaded worker processes, started before the timed call and
+  closed after it (target: 2 workers ≥ 1.6× one);
 * ``plan_many(workers=2), start included`` — the whole call, the cluster's start and stop included.
 
 Rates are medians over ``--repeats`` rounds; in each round the methods run one after the other
-on the same cases, so slow drifts of a shared machine hit them alike. Then ``--memory-cases``
+on the same cases, so slow drifts of a shared machine hit them alike, and no cluster is alive
+while the in-process methods run. Then ``--memory-cases``
 cases (default 10,000) go through ``plan_many`` on the 2-worker cluster into a results folder
 with paths (:func:`planner.batch_files.run_batch`'s writer), and the resident memory (RSS) of
 the driver and of each worker is printed every tenth of the way: flat means the window of
@@ -26,6 +28,7 @@ Run ``python scripts/benchmark_batch.py --help`` (``--quick`` for a short smoke 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import multiprocessing
 import os
@@ -34,7 +37,7 @@ import statistics
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -67,7 +70,9 @@ def timed(run: Callable[[], int], expected: int) -> float:
     return wall
 
 
-def local_cluster(n: int) -> tuple[Any, Any]:
+@contextlib.contextmanager
+def local_cluster(n: int) -> Iterator[Any]:
+    """A client of a running LocalCluster of ``n`` single-threaded worker processes, closed after use."""
     import distributed
 
     cluster = distributed.LocalCluster(
@@ -77,13 +82,19 @@ def local_cluster(n: int) -> tuple[Any, Any]:
         host="127.0.0.1",
         dashboard_address=None,
         scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
-        silence_logs=False,  # main() sets the level once (a cluster restores its own when it closes)
     )
-    return cluster, distributed.Client(cluster)
+    client = distributed.Client(cluster)
+    try:
+        client.submit(sum, [1, 2]).result()  # the workers are up
+        yield client
+    finally:
+        client.close()
+        cluster.close()
 
 
 def quiet_dask_logs() -> None:
-    """Dask's own loggers at WARNING (they log every start and stop at INFO)."""
+    """Dask's own loggers at WARNING (they log every start and stop at INFO), here and in the workers."""
+    os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "warning")  # read when dask is imported, also by workers
     import distributed  # noqa: F401 - configures its loggers
 
     for name in list(logging.root.manager.loggerDict):
@@ -103,10 +114,12 @@ def machine_line() -> str:
     )
 
 
-def rate_table(
-    robot: Robot, cases: list[Case], repeats: int, clients: dict[int, Any]
-) -> list[tuple[str, float, float]]:
-    """(method, median plans/s, median wall s) per method."""
+def rate_table(robot: Robot, cases: list[Case], repeats: int) -> list[tuple[str, float, float]]:
+    """(method, median plans/s, median wall s) per method.
+
+    In each round the in-process methods run with no cluster alive; each Dask measurement gets a
+    cluster started before (not timed) and closed after it, except the last, which is timed whole.
+    """
     pairs = [(c.q0, c.goal) for c in cases]
     n = len(cases)
 
@@ -116,16 +129,19 @@ def rate_table(
     def one() -> float:
         return timed(lambda: len(list(plan_many(robot, cases, progress=False))), n)
 
-    def pool() -> float:  # the processes' start is not timed, as the running clusters' is not
+    def pool() -> float:  # the processes' start is not timed, as the clusters' is not
         with multiprocessing.get_context("spawn").Pool(2, initializer=_pool_init, initargs=(robot,)) as workers:
             workers.map(_pool_plan, pairs[:2], chunksize=1)
             return timed(lambda: len(workers.map(_pool_plan, pairs, chunksize=20)), n)
 
     def dask(count: int, chunk: int) -> Callable[[], float]:
-        client = clients[count]
-        return lambda: timed(
-            lambda: len(list(plan_many(robot, cases, scheduler=client, chunk_size=chunk, progress=False))), n
-        )
+        def run() -> float:
+            with local_cluster(count) as client:
+                return timed(
+                    lambda: len(list(plan_many(robot, cases, scheduler=client, chunk_size=chunk, progress=False))), n
+                )
+
+        return run
 
     def started_cluster() -> float:
         return timed(lambda: len(list(plan_many(robot, cases, workers=2, progress=False))), n)
@@ -190,41 +206,35 @@ def main(argv: list[str] | None = None) -> int:
     print(f"machine: {machine_line()}")
     print(f"cases  : {args.cases} random {robot.name} cases (seed {args.seed}), {args.repeats} round(s), plans kept")
     started = time.perf_counter()
-    clusters = {n: local_cluster(n) for n in (1, 2)}
-    try:
-        clients = {n: client for n, (_, client) in clusters.items()}
-        rows = rate_table(robot, cases, args.repeats, clients)
+    rows = rate_table(robot, cases, args.repeats)
+    print()
+    serial_rate = rows[0][1]
+    rates = {name: rate for name, rate, _ in rows}
+    print(f"{'method':<36}{'plans/s':>9}{'x serial':>10}{'median s':>10}")
+    print("-" * 65)
+    for name, rate, wall in rows:
+        print(f"{name:<36}{rate:>9.1f}{rate / serial_rate:>10.2f}{wall:>10.2f}")
+    one, two = rates["plan_many(workers=1)"], rates["Dask 2 workers, chunk 20"]
+    dask_one = rates["Dask 1 worker, chunk 20"]
+    print()
+    print(f"plan_many(workers=1) / serial loop      : {one / serial_rate:.2f}  (target >= 0.90)")
+    print(f"Dask 2 workers / plan_many(workers=1)   : {two / one:.2f}  (target >= 1.6)")
+    print(f"Dask 2 workers / Dask 1 worker          : {two / dask_one:.2f}")
+    print(f"Dask chunk 20 / chunk 1 (1 worker)      : {dask_one / rates['Dask 1 worker, chunk 1']:.2f}")
+    print(f"stdlib pool of 2 / serial loop          : {rates['stdlib pool of 2, chunk 20'] / serial_rate:.2f}")
+    if args.memory_cases:
         print()
-        serial_rate = rows[0][1]
-        rates = {name: rate for name, rate, _ in rows}
-        print(f"{'method':<36}{'plans/s':>9}{'x serial':>10}{'median s':>10}")
-        print("-" * 65)
-        for name, rate, wall in rows:
-            print(f"{name:<36}{rate:>9.1f}{rate / serial_rate:>10.2f}{wall:>10.2f}")
-        one, two = rates["plan_many(workers=1)"], rates["Dask 2 workers, chunk 20"]
-        dask_one = rates["Dask 1 worker, chunk 20"]
-        print()
-        print(f"plan_many(workers=1) / serial loop      : {one / serial_rate:.2f}  (target >= 0.90)")
-        print(f"Dask 2 workers / plan_many(workers=1)   : {two / one:.2f}  (target >= 1.6)")
-        print(f"Dask 2 workers / Dask 1 worker          : {two / dask_one:.2f}")
-        print(f"Dask chunk 20 / chunk 1 (1 worker)      : {dask_one / rates['Dask 1 worker, chunk 1']:.2f}")
-        print(f"stdlib pool of 2 / serial loop          : {rates['stdlib pool of 2, chunk 20'] / serial_rate:.2f}")
-        if args.memory_cases:
-            print()
-            print(f"memory over {args.memory_cases} cases (plan_many on 2 Dask workers, paths written to a folder):")
-            samples = memory_run(robot, args.memory_cases, args.seed, clients[2])
-            print(f"{'cases':>8}{'driver MB':>11}{'worker MB':>22}")
-            for k, driver, workers in samples:
-                print(f"{k:>8}{driver:>11.1f}{'  '.join(f'{w:.1f}' for w in workers):>22}")
-            first, last = samples[min(1, len(samples) - 1)], samples[-1]
-            print(
-                f"growth from {first[0]} to {last[0]} cases: driver {last[1] - first[1]:+.1f} MB, workers "
-                f"{', '.join(f'{b - a:+.1f}' for a, b in zip(first[2], last[2], strict=True))} MB"
-            )
-    finally:
-        for cluster, client in clusters.values():
-            client.close()
-            cluster.close()
+        print(f"memory over {args.memory_cases} cases (plan_many on 2 Dask workers, paths written to a folder):")
+        with local_cluster(2) as client:
+            samples = memory_run(robot, args.memory_cases, args.seed, client)
+        print(f"{'cases':>8}{'driver MB':>11}{'worker MB':>22}")
+        for k, driver, workers in samples:
+            print(f"{k:>8}{driver:>11.1f}{'  '.join(f'{w:.1f}' for w in workers):>22}")
+        first, last = samples[min(1, len(samples) - 1)], samples[-1]
+        print(
+            f"growth from {first[0]} to {last[0]} cases: driver {last[1] - first[1]:+.1f} MB, workers "
+            f"{', '.join(f'{b - a:+.1f}' for a, b in zip(first[2], last[2], strict=True))} MB"
+        )
     print(
         f"\ntotal {time.perf_counter() - started:.0f} s; machine after: load average "
         f"{', '.join(f'{v:.2f}' for v in os.getloadavg())} (a shared machine: rates are noisy, ratios are same-run)"
