@@ -197,8 +197,8 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.quick:
         args.cases, args.repeats, args.memory_cases = 60, 1, 1000
-    if args.cases < 1 or args.repeats < 1 or args.memory_cases < 0:
-        p.error("--cases and --repeats must be >= 1, --memory-cases >= 0")
+    if args.cases < 0 or args.repeats < 1 or args.memory_cases < 0:
+        p.error("--repeats must be >= 1, --cases and --memory-cases >= 0")
 
     quiet_dask_logs()
     robot = Robot.from_example(args.robot)
@@ -206,7 +206,19 @@ def main(argv: list[str] | None = None) -> int:
     print(f"machine: {machine_line()}")
     print(f"cases  : {args.cases} random {robot.name} cases (seed {args.seed}), {args.repeats} round(s), plans kept")
     started = time.perf_counter()
-    rows = rate_table(robot, cases, args.repeats)
+    if args.cases:
+        print_rates(rate_table(robot, cases, args.repeats))
+    if args.memory_cases:
+        print_memory(robot, args.memory_cases, args.seed)
+    print(
+        f"\ntotal {time.perf_counter() - started:.0f} s; machine after: load average "
+        f"{', '.join(f'{v:.2f}' for v in os.getloadavg())} (a shared machine: rates are noisy, ratios are same-run)"
+    )
+    return 0
+
+
+def print_rates(rows: list[tuple[str, float, float]]) -> None:
+    """The table of rates and the ratios the targets are about."""
     print()
     serial_rate = rows[0][1]
     rates = {name: rate for name, rate, _ in rows}
@@ -222,24 +234,24 @@ def main(argv: list[str] | None = None) -> int:
     print(f"Dask 2 workers / Dask 1 worker          : {two / dask_one:.2f}")
     print(f"Dask chunk 20 / chunk 1 (1 worker)      : {dask_one / rates['Dask 1 worker, chunk 1']:.2f}")
     print(f"stdlib pool of 2 / serial loop          : {rates['stdlib pool of 2, chunk 20'] / serial_rate:.2f}")
-    if args.memory_cases:
-        print()
-        print(f"memory over {args.memory_cases} cases (plan_many on 2 Dask workers, paths written to a folder):")
-        with local_cluster(2) as client:
-            samples = memory_run(robot, args.memory_cases, args.seed, client)
-        print(f"{'cases':>8}{'driver MB':>11}{'worker MB':>22}")
-        for k, driver, workers in samples:
-            print(f"{k:>8}{driver:>11.1f}{'  '.join(f'{w:.1f}' for w in workers):>22}")
-        first, last = samples[min(1, len(samples) - 1)], samples[-1]
-        print(
-            f"growth from {first[0]} to {last[0]} cases: driver {last[1] - first[1]:+.1f} MB, workers "
-            f"{', '.join(f'{b - a:+.1f}' for a, b in zip(first[2], last[2], strict=True))} MB"
-        )
+
+
+def print_memory(robot: Robot, count: int, seed: int) -> None:
+    """RSS of the driver and the workers along a batch of ``count`` cases on 2 Dask workers."""
+    print()
+    print(f"memory over {count} cases (plan_many on 2 Dask workers, paths written to a folder):")
+    started = time.perf_counter()
+    with local_cluster(2) as client:
+        samples = memory_run(robot, count, seed, client)
+    print(f"{'cases':>8}{'driver MB':>11}{'worker MB':>22}")
+    for k, driver, workers in samples:
+        print(f"{k:>8}{driver:>11.1f}{'  '.join(f'{w:.1f}' for w in workers):>22}")
+    first, last = samples[min(1, len(samples) - 1)], samples[-1]
     print(
-        f"\ntotal {time.perf_counter() - started:.0f} s; machine after: load average "
-        f"{', '.join(f'{v:.2f}' for v in os.getloadavg())} (a shared machine: rates are noisy, ratios are same-run)"
+        f"growth from {first[0]} to {last[0]} cases: driver {last[1] - first[1]:+.1f} MB, workers "
+        f"{', '.join(f'{b - a:+.1f}' for a, b in zip(first[2], last[2], strict=True))} MB "
+        f"({count / (time.perf_counter() - started):.1f} plans/s)"
     )
-    return 0
 
 
 if __name__ == "__main__":
