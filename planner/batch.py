@@ -6,14 +6,8 @@ in this process (``workers=1``, no Dask needed), on a ``dask.distributed.LocalCl
 single-threaded worker processes on 127.0.0.1 (``workers=N``), or on an existing Dask cluster
 (``scheduler="tcp://host:8786"``), so the same batch runs on many machines.
 
-On Dask the robot and the options go to each worker once (``Client.scatter(...,
-broadcast=True)``); cases travel in chunks of ``chunk_size`` (one Dask task per chunk: the
-per-task overhead of Dask is a few milliseconds, as much as a plan); at most ``window`` chunks
-are submitted or finished-but-not-yet-yielded at a time, so the memory of the driver and the
-scheduler stays flat however many cases there are, and results that finish out of order wait
-in that bounded buffer until their turn. A worker may run several threads (``dask worker
---nthreads 4``): each thread plans with its own copy of the robot, whose Pinocchio ``data`` is
-a workspace that must not be shared.
+How the Dask runs work (the robot sent once per worker, chunks of cases, a bounded window of
+chunks in flight, results put back in order) is :mod:`planner.batch_dask`.
 
 One bad case — a q0 of the wrong length, a goal that is not a rigid transform, an exception
 inside the planner — becomes a result with status ``"error"`` and its message; the batch goes
@@ -26,26 +20,20 @@ results folder of ``planner batch`` (written, resumed and loaded) is :mod:`plann
 from __future__ import annotations
 
 import contextlib
-import copy
 import logging
 import math
-import pickle
 import sys
-import threading
-import time
-import uuid
-import weakref
 import zlib
 from array import array
 from collections import Counter
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from planner import io as pio
-from planner.errors import BatchError, InvalidOptionError, InvalidPoseError, MissingExtraError, PlannerError
+from planner.errors import BatchError, InvalidOptionError, InvalidPoseError, PlannerError
 from planner.plan import plan
 from planner.result import Plan
 
@@ -61,6 +49,7 @@ __all__ = [
     "random_cases",
     "as_cases",
     "check_options",
+    "plan_case",
     "goal_matrix",
     "DEFAULT_CHUNK_SIZE",
     "RANDOM_MARGIN",
@@ -70,10 +59,6 @@ __all__ = [
 DEFAULT_CHUNK_SIZE = 20
 #: Fraction of each joint range left out on each side by :func:`random_cases` (issue 5's protocol).
 RANDOM_MARGIN = 0.05
-#: How long :func:`plan_many` waits for a Dask worker to be connected before giving up, s.
-WORKER_TIMEOUT = 60.0
-#: How often the Dask loop wakes up to check that workers are still connected, s.
-_POLL = 1.0
 
 
 # ---------------------------------------------------------------------------------------- values
@@ -474,8 +459,8 @@ def check_options(robot: Any, **options: Any) -> None:
         logger.debug("option check plan raised %s (ignored)", err)
 
 
-def _plan_case(robot: Any, case: Case, options: Mapping[str, Any], keep_paths: bool) -> CaseResult:
-    """Plan one case; anything it raises becomes an error result."""
+def plan_case(robot: Any, case: Case, options: Mapping[str, Any], keep_paths: bool = True) -> CaseResult:
+    """Plan one case with ``plan(robot, q0, goal, **options)``; anything it raises becomes an error result."""
     if case.error is not None:
         return CaseResult(case.id, "error", None, case.error)
     try:
@@ -528,7 +513,7 @@ def plan_many(
             and ``scheduler``, an invalid planning option, or one that does not pickle.
         MissingExtraError: Dask is needed but not installed (``pip install 'sclerp-planner[batch]'``).
         BatchError: (while iterating) the scheduler cannot be reached, or no worker is connected
-            for :data:`WORKER_TIMEOUT` s.
+            for :data:`planner.batch_dask.WORKER_TIMEOUT` s.
     """
     _check_whole("workers", workers)
     _check_whole("chunk_size", chunk_size)
@@ -543,14 +528,12 @@ def plan_many(
     check_options(robot, **options)
     total = _count(cases)
     if workers == 1 and scheduler is None:
-        results = (_plan_case(robot, case, options, keep_paths) for case in as_cases(cases))
+        results = (plan_case(robot, case, options, keep_paths) for case in as_cases(cases))
     else:
-        distributed = _require_distributed()
-        if dashboard_address is not None:
-            _require_bokeh()
-        work = _Work(robot, _picklable(options), keep_paths)
-        results = _dask_results(
-            distributed, work, as_cases(cases), workers, scheduler, chunk_size, window, dashboard_address
+        from planner import batch_dask
+
+        results = batch_dask.plan_on_dask(
+            robot, as_cases(cases), options, keep_paths, workers, scheduler, chunk_size, window, dashboard_address
         )
     return _with_progress(results, total, progress)
 
@@ -585,241 +568,3 @@ def _stderr_is_terminal() -> bool:
         return sys.stderr is not None and sys.stderr.isatty()
     except (AttributeError, ValueError):
         return False
-
-
-# ---------------------------------------------------------------------------------------- Dask
-@dataclass(frozen=True, eq=False)
-class _Work:
-    """What every Dask worker needs once: the robot, the options and whether to keep paths."""
-
-    robot: Any
-    options: dict[str, Any]
-    keep_paths: bool
-
-
-_thread_local = threading.local()
-
-
-def _thread_robot(work: _Work) -> Any:
-    """This thread's own copy of ``work.robot`` (its Pinocchio ``data`` is a workspace: not shared)."""
-    copies = getattr(_thread_local, "robots", None)
-    if copies is None:
-        copies = _thread_local.robots = weakref.WeakKeyDictionary()
-    robot = copies.get(work)
-    if robot is None:
-        robot = copies[work] = copy.deepcopy(work.robot)
-    return robot
-
-
-def _plan_chunk(work: _Work, chunk: list[Case]) -> list[CaseResult]:
-    """The Dask task: plan a chunk of cases on a worker."""
-    robot = _thread_robot(work)
-    return [_plan_case(robot, case, work.options, work.keep_paths) for case in chunk]
-
-
-def _require_distributed() -> Any:
-    try:
-        import distributed
-    except ImportError as err:
-        raise MissingExtraError(
-            "planning with workers > 1 or on a Dask scheduler needs dask.distributed: "
-            "pip install 'sclerp-planner[batch]'"
-        ) from err
-    return distributed
-
-
-def _require_bokeh() -> None:
-    try:
-        import bokeh  # noqa: F401
-    except ImportError as err:
-        raise MissingExtraError("the Dask dashboard needs bokeh: pip install bokeh") from err
-
-
-def _picklable(options: Mapping[str, Any]) -> dict[str, Any]:
-    """The options as a dict, checked to pickle (they travel to the Dask workers)."""
-    for name, value in options.items():
-        try:
-            pickle.dumps(value)
-        except Exception as err:
-            raise InvalidOptionError(
-                f"option {name} = {value!r} cannot be pickled, so it cannot be sent to Dask workers: {err}"
-            ) from err
-    return dict(options)
-
-
-def _chunks(cases: Iterator[Case], size: int) -> Iterator[list[Case]]:
-    chunk: list[Case] = []
-    for case in cases:
-        chunk.append(case)
-        if len(chunk) == size:
-            yield chunk
-            chunk = []
-    if chunk:
-        yield chunk
-
-
-def _dask_results(
-    distributed: Any,
-    work: _Work,
-    cases: Iterator[Case],
-    workers: int,
-    scheduler: Any,
-    chunk_size: int,
-    window: int | None,
-    dashboard_address: str | None,
-) -> Iterator[CaseResult]:
-    """Plan ``cases`` on Dask in chunks, with at most ``window`` chunks in flight or buffered; yield in order."""
-    with contextlib.ExitStack() as stack:
-        client = _connect(distributed, stack, workers, scheduler, dashboard_address)
-        threads = _wait_for_workers(client)
-        window = window or max(4, 4 * threads)
-        try:
-            work_future = client.scatter(work, broadcast=True, hash=False)
-        except Exception as err:
-            raise BatchError(
-                f"cannot send the robot and options to the Dask workers: {type(err).__name__}: {err}"
-            ) from err
-        chunks = _chunks(cases, chunk_size)
-        queue = _OrderedChunks(client, work_future)
-        stack.callback(queue.cancel)
-        yielded = 0
-        exhausted = False
-        while True:
-            while not exhausted and queue.submitted - yielded < window:
-                chunk = next(chunks, None)
-                if chunk is None:
-                    exhausted = True
-                    break
-                queue.submit(chunk)
-            while yielded in queue.ready:
-                yield from queue.ready.pop(yielded)
-                yielded += 1
-            if exhausted and yielded == queue.submitted:
-                return
-            for future in _first_done(distributed, client, list(queue.pending)):
-                queue.collect(future)
-
-
-class _OrderedChunks:
-    """Chunks of cases on Dask, their results gathered per chunk; a failed chunk task is retried case by case.
-
-    Attributes:
-        pending: the Dask futures not collected yet → (chunk number, offset in the chunk, cases).
-        ready: chunk number → its results, once every case of the chunk has one.
-        submitted: number of chunks submitted.
-    """
-
-    def __init__(self, client: Any, work_future: Any) -> None:
-        """Submit to ``client``; ``work_future`` is the scattered :class:`_Work`."""
-        self._client = client
-        self._work = work_future
-        self._token = uuid.uuid4().hex[:12]
-        self._slots: dict[int, list[CaseResult | None]] = {}
-        self.pending: dict[Any, tuple[int, int, list[Case]]] = {}
-        self.ready: dict[int, list[CaseResult]] = {}
-        self.submitted = 0
-
-    def submit(self, chunk: list[Case]) -> None:
-        """Send a chunk of cases to the workers as one task."""
-        self._slots[self.submitted] = [None] * len(chunk)
-        self._send(self.submitted, 0, chunk)
-        self.submitted += 1
-
-    def _send(self, number: int, offset: int, cases: list[Case]) -> None:
-        key = f"planner-{self._token}-{number}-{offset}-{len(cases)}"
-        future = self._client.submit(_plan_chunk, self._work, cases, key=key, pure=False)
-        self.pending[future] = (number, offset, cases)
-
-    def collect(self, future: Any) -> None:
-        """Take the results of a finished task.
-
-        A failed task (a lost worker, a case that cannot be sent) is resubmitted case by case, so that
-        only a case that fails on its own is recorded as an error.
-        """
-        number, offset, cases = self.pending.pop(future)
-        try:
-            results = future.result()
-        except Exception as err:  # KilledWorker, a task that cannot be deserialised, ...
-            ids = f"cases {cases[0].id!r} to {cases[-1].id!r}" if len(cases) > 1 else f"case {cases[0].id!r}"
-            message = " ".join(f"the Dask task planning {ids} failed: {type(err).__name__}: {err}".split())
-            if len(cases) > 1:
-                logger.warning("%s; planning them one by one", message)
-                for j, case in enumerate(cases):
-                    self._send(number, offset + j, [case])
-                return
-            logger.warning("%s", message)
-            results = [CaseResult(cases[0].id, "error", None, message)]
-        finally:
-            future.release()
-        slots = self._slots[number]
-        slots[offset : offset + len(results)] = results
-        if all(slot is not None for slot in slots):
-            self.ready[number] = self._slots.pop(number)  # type: ignore[assignment]
-
-    def cancel(self) -> None:
-        """Cancel the tasks not collected yet."""
-        if self.pending:
-            self._client.cancel(list(self.pending))
-            self.pending.clear()
-
-
-def _connect(
-    distributed: Any, stack: contextlib.ExitStack, workers: int, scheduler: Any, dashboard_address: str | None
-) -> Any:
-    """A Dask client: of a new LocalCluster, of the scheduler at an address, or the given one."""
-    if scheduler is None:
-        cluster = distributed.LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address=dashboard_address,
-            # no dashboard: the scheduler's HTTP server (health checks only) on a free loopback port, not 8787
-            scheduler_kwargs=None if dashboard_address else {"dashboard": False, "dashboard_address": "127.0.0.1:0"},
-        )
-        stack.callback(cluster.close)
-        client = distributed.Client(cluster)
-        stack.callback(client.close)
-        logger.info("started a LocalCluster of %d worker processes at %s", workers, cluster.scheduler_address)
-        return client
-    if isinstance(scheduler, str):
-        try:
-            client = distributed.Client(scheduler, timeout=WORKER_TIMEOUT)
-        except (OSError, TimeoutError, ValueError) as err:
-            raise BatchError(f"cannot connect to the Dask scheduler at {scheduler!r}: {err}") from err
-        stack.callback(client.close)
-        return client
-    if not isinstance(scheduler, distributed.Client):
-        raise InvalidOptionError(f"scheduler {scheduler!r} is neither an address (tcp://...) nor a distributed.Client")
-    return scheduler
-
-
-def _wait_for_workers(client: Any) -> int:
-    """Wait (at most :data:`WORKER_TIMEOUT` s) for a worker; return the number of worker threads."""
-    try:
-        client.wait_for_workers(1, timeout=WORKER_TIMEOUT)
-    except TimeoutError as err:
-        raise BatchError(
-            f"no Dask worker joined the scheduler {client.scheduler.address} within {WORKER_TIMEOUT:g} s; "
-            "start some with 'dask worker ADDRESS'"
-        ) from err
-    return sum(client.nthreads().values())
-
-
-def _first_done(distributed: Any, client: Any, futures: Sequence[Any]) -> set[Any]:
-    """Wait for at least one of ``futures``, checking that workers are connected; bounded by WORKER_TIMEOUT."""
-    alone_since = None
-    while True:
-        try:
-            return distributed.wait(futures, timeout=_POLL, return_when="FIRST_COMPLETED").done
-        except TimeoutError:
-            pass
-        if client.nthreads():
-            alone_since = None
-        elif alone_since is None:
-            alone_since = time.monotonic()
-        elif time.monotonic() - alone_since > WORKER_TIMEOUT:
-            raise BatchError(
-                f"no Dask worker has been connected to {client.scheduler.address} for {WORKER_TIMEOUT:g} s; "
-                "the batch cannot go on"
-            )
