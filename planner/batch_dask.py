@@ -10,7 +10,7 @@ are submitted or finished-but-not-yet-yielded at a time, so the memory of the dr
 scheduler stays flat however many cases there are, and results that finish out of order wait
 in that bounded buffer until their turn. A worker may run several threads (``dask worker
 --nthreads 4``): each thread plans with its own copy of the robot, whose Pinocchio ``data`` is a
-workspace that must not be shared. A chunk task that fails (a lost worker, a case that cannot
+workspace that must not be shared (and so do the options). A chunk task that fails (a lost worker, a case that cannot
 be sent) is retried case by case, so that only a case that fails on its own is an error.
 
 Dask is imported here only, and this module only when a batch needs it.
@@ -82,21 +82,25 @@ class _Work:
 _thread_local = threading.local()
 
 
-def _thread_robot(work: _Work) -> Any:
-    """This thread's own copy of ``work.robot`` (its Pinocchio ``data`` is a workspace: not shared)."""
-    copies = getattr(_thread_local, "robots", None)
+def _thread_copy(work: _Work) -> _Work:
+    """This thread's own copy of ``work``.
+
+    The robot's Pinocchio ``data`` is a workspace, and options such as a scene may hold collision
+    objects that are workspaces too: threads must not share them.
+    """
+    copies = getattr(_thread_local, "works", None)
     if copies is None:
-        copies = _thread_local.robots = weakref.WeakKeyDictionary()
-    robot = copies.get(work)
-    if robot is None:
-        robot = copies[work] = copy.deepcopy(work.robot)
-    return robot
+        copies = _thread_local.works = weakref.WeakKeyDictionary()
+    mine = copies.get(work)
+    if mine is None:
+        mine = copies[work] = copy.deepcopy(work)
+    return mine
 
 
 def _plan_chunk(work: _Work, chunk: list[Case]) -> list[CaseResult]:
     """The Dask task: plan a chunk of cases on a worker."""
-    robot = _thread_robot(work)
-    return [plan_case(robot, case, work.options, work.keep_paths) for case in chunk]
+    mine = _thread_copy(work)
+    return [plan_case(mine.robot, case, mine.options, mine.keep_paths) for case in chunk]
 
 
 def _require_distributed() -> Any:
