@@ -7,6 +7,7 @@ scheduler and two real ``dask worker`` processes started here on 127.0.0.1.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import os
 import signal
@@ -194,35 +195,34 @@ def _free_port() -> int:
 
 @pytest.fixture
 def dask_cluster(request):
-    """``dask scheduler`` and two ``dask worker`` processes (one with two threads) on 127.0.0.1."""
+    """``python -m dask scheduler`` and two ``dask worker`` processes (one with two threads) on 127.0.0.1."""
     distributed = pytest.importorskip("distributed", reason="needs the [batch] extra (dask[distributed])")
-    address = f"tcp://127.0.0.1:{_free_port()}"
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
     processes: list[subprocess.Popen] = []
 
+    def signal_group(p, sig):  # each runs in its own session: its group is it and its children
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(p.pid, sig)
+
     def stop():
-        for p in processes:  # each started in its own session: its group is it and its children
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGTERM)
+        for p in processes:
+            signal_group(p, signal.SIGTERM)
         for p in processes:
             try:
                 p.wait(timeout=20)
             except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
+                signal_group(p, signal.SIGKILL)
                 p.wait(timeout=10)
 
     request.addfinalizer(stop)
-    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL, "start_new_session": True}
-    host = ["--host", "127.0.0.1", "--no-dashboard", "--dashboard-address", "127.0.0.1:0"]
-    processes.append(
-        subprocess.Popen(
-            ["dask", "scheduler", "--port", address.rsplit(":", 1)[1], *host, "--idle-timeout", "300"], **quiet
-        )
-    )
-    for threads in ("1", "2"):
+    dask = [sys.executable, "-m", "dask"]
+    local = ["--host", "127.0.0.1", "--no-dashboard", "--dashboard-address", "127.0.0.1:0"]
+    commands = [[*dask, "scheduler", "--port", str(port), *local, "--idle-timeout", "300"]]
+    commands += [[*dask, "worker", address, "--nthreads", n, *local, "--death-timeout", "60"] for n in ("1", "2")]
+    for command in commands:
         processes.append(
-            subprocess.Popen(
-                ["dask", "worker", address, "--nthreads", threads, *host, "--death-timeout", "60"], **quiet
-            )
+            subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
         )
     with distributed.Client(address, timeout=60) as client:
         client.wait_for_workers(2, timeout=90)
