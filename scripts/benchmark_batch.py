@@ -181,6 +181,7 @@ def memory_run(robot: Robot, count: int, seed: int, client: Any) -> list[tuple[i
                 if k % step == 0 or k == count:
                     workers = sorted(client.run(worker_rss).values())
                     samples.append((k, psutil.Process().memory_info().rss / 1e6, workers))
+                    print(f"  {k} cases: driver {samples[-1][1]:.1f} MB", file=sys.stderr, flush=True)
     return samples
 
 
