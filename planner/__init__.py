@@ -11,7 +11,10 @@ never imported here.
 # First, in the `planner` command only: Ctrl-C while it starts (these imports take ~1 s) exits
 # with one line, not a traceback (importing planner._signals installs that; see its docstring).
 from planner import _signals  # noqa: F401
+from planner.batch import CaseResult, plan_many, random_cases  # issue 13; Dask and tqdm load only when used
+from planner.batch_files import load_batch, read_cases
 from planner.errors import (
+    BatchError,
     CollisionError,
     InvalidConfigurationError,
     InvalidOptionError,
@@ -35,6 +38,8 @@ from planner.trajectory_io import load_trajectory, save_trajectory  # issue 10 (
 
 __all__ = [
     "STATUSES",
+    "BatchError",
+    "CaseResult",
     "CollisionError",
     "InvalidConfigurationError",
     "InvalidOptionError",
@@ -49,8 +54,12 @@ __all__ = [
     "RobotError",
     "Scene",
     "SceneError",
+    "load_batch",
     "load_plan",
     "plan",
+    "plan_many",
+    "random_cases",
+    "read_cases",
     "report_baxter",
     "save_plan",
     # issue 10

@@ -240,8 +240,6 @@ def _locks(text: str) -> dict[str, float]:
 # ---------------------------------------------------------------------------------- the parser
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``planner`` command (subcommands plan, info, replay, robots)."""
-    from planner.plan import COUNT_RANGES, OPTION_RANGES, PlanOptions
-
     parser = _Parser(
         prog=PROG,
         description="ScLERP motion planning for URDF robot arms (screw-linear interpolation on Pinocchio).",
@@ -308,35 +306,7 @@ def build_parser() -> argparse.ArgumentParser:
         "7 or 16 numbers)",
     )
     p.add_argument("--out", "-o", metavar="FILE", help="write the plan to FILE (.json, .csv or .npz)")
-    d = PlanOptions()
-    opts = p.add_argument_group("planner options (defaults: the planner's, shown here; report mode in brackets)")
-    opts.add_argument("--mode", choices=("default", "report"), help="step rule (default: default)")
-    low, high, _ = OPTION_RANGES["max_joint_step"]
-    most = COUNT_RANGES["max_iterations"][1]
-    for flag, kind, metavar, text in (
-        ("--tau", _float_value, None, f"report mode: ScLERP fraction per step τ in (0, 1] ({d.tau:g})"),
-        ("--beta", _float_value, None, f"report mode: joint step gain β in (0, 1] ({d.beta:g})"),
-        ("--position-tolerance", _float_value, "M", f"position tolerance, m (eq. 8; default {d.position_tolerance:g} "
-         "[0.01])"),
-        ("--rotation-tolerance", _float_value, "PHI", "rotation tolerance (eq. 9 distance, at most √2; default "
-         f"{d.rotation_tolerance:g} [0.01])"),
-        ("--max-iterations", int, "N", f"iteration bound, 1 to {most} (default {d.max_iterations} [2000])"),
-        ("--max-joint-step", _float_value, "RAD", f"largest joint move per step, rad or m, {low:g} to {high:.4g} "
-         f"(default {d.max_joint_step:g})"),
-        ("--path-tolerance", _float_value, "M", "how far the tip may stray from the screw path, m; inf: no limit "
-         f"(default {d.path_tolerance:g})"),
-        ("--max-time", _float_value, "S", "wall-time bound of the plan, s (default: none, inf)"),
-        ("--collision-margin", _float_value, "M", "distance every checked pair of bodies keeps, m, at and between "
-         f"the path's configurations (default {d.collision_margin:g})"),
-    ):
-        opts.add_argument(flag, type=kind, metavar=metavar, help=text)
-    opts.add_argument(
-        "--no-self-collision",
-        dest="self_collision",
-        action="store_false",
-        default=None,
-        help="do not check the robot against itself (default: checked when the URDF has collision geometry)",
-    )
+    _plan_option_arguments(p)
     p.add_argument(
         "--scene",
         metavar="FILE",
@@ -403,6 +373,8 @@ def build_parser() -> argparse.ArgumentParser:
             "one the link at the end of its longest chain (a --tip to try).")
     p.add_argument("--arms", action="store_true", help="list only the arms")
     p.set_defaults(func=_cmd_robots)
+
+    _add_batch_command(add)
     return parser
 
 
@@ -424,6 +396,41 @@ def _robot_arguments(p: argparse.ArgumentParser) -> None:
         metavar="FILE",
         help="SRDF whose <disable_collisions> pairs are not checked (default: the example robot's own SRDF; "
         "for a URDF, pairs computed as 'planner srdf' does)",
+    )
+
+
+def _plan_option_arguments(p: argparse.ArgumentParser) -> None:
+    """The planner options of plan and batch (planner.plan.PlanOptions, its ranges in the help)."""
+    from planner.plan import COUNT_RANGES, OPTION_RANGES, PlanOptions
+
+    d = PlanOptions()
+    opts = p.add_argument_group("planner options (defaults: the planner's, shown here; report mode in brackets)")
+    opts.add_argument("--mode", choices=("default", "report"), help="step rule (default: default)")
+    low, high, _ = OPTION_RANGES["max_joint_step"]
+    most = COUNT_RANGES["max_iterations"][1]
+    for flag, kind, metavar, text in (
+        ("--tau", _float_value, None, f"report mode: ScLERP fraction per step τ in (0, 1] ({d.tau:g})"),
+        ("--beta", _float_value, None, f"report mode: joint step gain β in (0, 1] ({d.beta:g})"),
+        ("--position-tolerance", _float_value, "M", f"position tolerance, m (eq. 8; default {d.position_tolerance:g} "
+         "[0.01])"),
+        ("--rotation-tolerance", _float_value, "PHI", "rotation tolerance (eq. 9 distance, at most √2; default "
+         f"{d.rotation_tolerance:g} [0.01])"),
+        ("--max-iterations", int, "N", f"iteration bound, 1 to {most} (default {d.max_iterations} [2000])"),
+        ("--max-joint-step", _float_value, "RAD", f"largest joint move per step, rad or m, {low:g} to {high:.4g} "
+         f"(default {d.max_joint_step:g})"),
+        ("--path-tolerance", _float_value, "M", "how far the tip may stray from the screw path, m; inf: no limit "
+         f"(default {d.path_tolerance:g})"),
+        ("--max-time", _float_value, "S", "wall-time bound of the plan, s (default: none, inf)"),
+        ("--collision-margin", _float_value, "M", "distance every checked pair of bodies keeps, m, at and between "
+         f"the path's configurations (default {d.collision_margin:g})"),
+    ):
+        opts.add_argument(flag, type=kind, metavar=metavar, help=text)
+    opts.add_argument(
+        "--no-self-collision",
+        dest="self_collision",
+        action="store_false",
+        default=None,
+        help="do not check the robot against itself (default: checked when the URDF has collision geometry)",
     )
 
 
@@ -517,8 +524,10 @@ def _configuration(value: Any, seed: int, robot: Any, option: str) -> np.ndarray
 
 
 def _goals(args: argparse.Namespace, robot: Any = None) -> list[np.ndarray]:
-    """The goal poses: one (--goal once, --goal-file, FK of --goal-q with the robot) or a task's
-    waypoints (--goal repeated, --waypoints)."""
+    """The goal poses: one (--goal, --goal-file, --goal-q: FK with the robot), or a task's.
+
+    A task's come from --goal repeated or --waypoints.
+    """
     from planner import io as pio
 
     if args.goal_q is not None:
@@ -954,6 +963,158 @@ def _print_timing(traj: Any) -> None:
         print(f"                   {line}")
     print(f"check            : {_one_line(check.message)}")
     print(f"timing time      : {traj.info.get('elapsed', float('nan')):.3g} s")
+
+
+# ---------------------------------------------------------------------------------- batch (issue 13)
+_BATCH_EPILOG = """\
+cases files (see planner.batch_files): numbers in rad or m, poses in the base frame
+  .csv    header row; columns id (optional), q0 and goal, each a cell of numbers separated by
+          spaces or commas (quoted: "0.1, 0.2"), or one number per cell: q0_0..q0_{n-1} and
+          goal_0..goal_6 (x,y,z,qw,qx,qy,qz) or goal_0..goal_15 (row-major 4x4); '#' comments
+  .jsonl  one object per line: {"id": "a1", "q0": [...], "goal": [7 or 16 numbers, or 4x4]}
+  .npz    arrays q0 (k,n), goal (k,4,4) | (k,7) | (k,16), optional id (k,)
+  A bad row is recorded with its error (status "error") and the others are planned.
+results folder (--out DIR): manifest.json, results.csv (one row per case, appended as cases
+finish), results.parquet (at the end, when pyarrow is installed), paths/part-*.npz (--keep-paths).
+A killed batch loses at most the cases in flight; --resume finishes it without redoing cases.
+load it in Python with planner.load_batch(DIR).
+
+exit codes:
+  0    every case reached its goal
+  1    some cases did not reach it or raised (the table records why)
+  2    bad input (unreadable cases file, a folder holding another batch, bad option, ...)
+  3    internal error;  130 interrupted (the results so far are kept: --resume)
+"""
+
+
+def _positive_int(text: str) -> int:
+    """Argparse type: a whole number >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number >= 1")
+    return value
+
+
+def _add_batch_command(add: Any) -> None:
+    p = add(
+        "batch",
+        "plan many cases (a cases file or random ones), in parallel on Dask if asked",
+        "Plan every case of a cases file (or N random reachable cases: issue 5's protocol) with the same "
+        "options, in this process, on N local worker processes or on a Dask cluster, and write a results "
+        "table (and joint paths) that a killed batch can resume.",
+    )
+    p.epilog = _BATCH_EPILOG
+    _robot_arguments(p)
+    src = p.add_argument_group("cases (one of)")
+    src.add_argument("cases", nargs="?", metavar="CASES", help="cases file: .csv, .jsonl or .npz (formats below)")
+    src.add_argument("--random", type=_positive_int, metavar="N", help="N random reachable cases instead of a file")
+    src.add_argument("--seed", type=_seed, default=0, help="seed of --random (default 0)")
+    src.add_argument(
+        "--margin",
+        type=_float_value,
+        default=0.05,
+        help="--random: fraction of each joint range left out on each side (default 0.05)",
+    )
+    run = p.add_argument_group("running")
+    where = run.add_mutually_exclusive_group()
+    where.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=1,
+        help="1: plan in this process (default); N: a local Dask cluster of N worker processes",
+    )
+    where.add_argument("--scheduler", metavar="ADDR", help="plan on an existing Dask cluster (tcp://host:8786)")
+    run.add_argument("--chunk-size", type=_positive_int, default=None, metavar="K", help="cases per Dask task (20)")
+    run.add_argument("--dashboard", metavar="ADDR", help="with --workers: serve the Dask dashboard (needs bokeh)")
+    run.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    out = p.add_argument_group("results")
+    out.add_argument("--out", "-o", metavar="DIR", help="results folder (new or empty, or with --resume)")
+    out.add_argument("--resume", action="store_true", help="finish the batch in --out, skipping finished cases")
+    out.add_argument("--keep-paths", action="store_true", help="store every joint path (paths/part-*.npz)")
+    out.add_argument(
+        "--flush-seconds",
+        type=_float_value,
+        default=2.0,
+        metavar="S",
+        help="longest time finished cases wait before they are written with their paths (default 2)",
+    )
+    _plan_option_arguments(p)
+    p.set_defaults(func=_cmd_batch)
+
+
+def _cmd_batch(args: argparse.Namespace) -> int:
+    from planner import batch, batch_files
+
+    if (args.cases is None) == (args.random is None):
+        raise UsageError("give a cases file or --random N (one of them)")
+    if (args.resume or args.keep_paths) and args.out is None:
+        raise UsageError(f"{'--resume' if args.resume else '--keep-paths'} needs --out DIR")
+    if args.dashboard and args.workers == 1:
+        raise UsageError("--dashboard needs --workers N (N > 1): the dashboard is the local cluster's")
+    if not (math.isfinite(args.flush_seconds) and args.flush_seconds >= 0):
+        raise UsageError(f"--flush-seconds {args.flush_seconds!r}: expected a number of seconds >= 0")
+    robot = _load_robot(args)
+    options = _plan_options(args)
+    if args.random is not None:
+        accept = batch.collision_free(robot, options)  # the starts the plans' checks accept
+        cases = batch.random_cases(robot, args.random, args.seed, margin=args.margin, accept=accept)
+        source: dict[str, Any] = {"random": args.random, "seed": args.seed, "margin": args.margin, "stream": robot.name}
+        described = f"{args.random} random (seed {args.seed}, margin {args.margin:g})"
+    else:
+        cases = batch_files.read_cases(args.cases)
+        source = batch_files.cases_fingerprint(args.cases)
+        described = f"{len(cases)} from {args.cases}"
+    batch.check_options(robot, **options)  # before any folder is written or cluster started
+    running: dict[str, Any] = {
+        "workers": args.workers,
+        "scheduler": args.scheduler,
+        "progress": not args.quiet,
+        "dashboard_address": args.dashboard,
+    }
+    if args.chunk_size is not None:
+        running["chunk_size"] = args.chunk_size
+    run = batch_files.run_batch(
+        robot,
+        cases,
+        args.out,
+        cases_source=source,
+        resume=args.resume,
+        keep_paths=args.keep_paths,
+        flush_seconds=args.flush_seconds,
+        **running,
+        **options,
+    )
+    on = (
+        f"on the Dask cluster at {args.scheduler}"
+        if args.scheduler
+        else (f"on {args.workers} local Dask workers" if args.workers > 1 else "in this process")
+    )
+    now = run.summary
+    print(f"cases        : {described}")
+    print(f"planned      : {now.cases} now {on}" + (f", {run.done_before} done before" if run.done_before else ""))
+    if run.folder is not None:
+        total = batch_files.load_batch(run.folder).summary()
+        for path in run.written:
+            print(f"written      : {path}{'/' if path.is_dir() else ''}")
+    else:
+        total = now
+    print(f"statuses     : {', '.join(f'{k} {v}' for k, v in sorted(total.statuses.items())) or 'none'}")
+    print(f"plan time    : median {1e3 * total.median_plan_time:.4g} ms")
+    print(f"throughput   : {now.throughput:.4g} plans/s ({now.cases} plans in {now.wall_time:.3g} s)")
+    for case_id, error in total.first_errors:
+        print(f"error        : case {case_id}: {error}")
+    not_reached = total.cases - total.converged
+    if not_reached:
+        where = f"; see {run.folder / 'results.csv'}" if run.folder is not None else ""
+        _error(
+            f"{not_reached} of {total.cases} cases did not reach the goal ({total.errors} raised){where}",
+            kind="not all reached",
+        )
+        return EXIT_NOT_REACHED
+    return EXIT_OK
 
 
 # ---------------------------------------------------------------------------------- printing

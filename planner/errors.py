@@ -80,3 +80,7 @@ class SceneError(PlannerError, ValueError):
 
 class CollisionError(PlannerError):
     """The collision model cannot be built or queried: unreadable geometry, a name clash, a bad SRDF."""
+
+
+class BatchError(PlannerError):
+    """A batch of plans cannot run or go on: a results folder that does not match, lost Dask workers."""

@@ -41,8 +41,8 @@ from planner.avoidance import CollisionAvoidance, plan_avoidance
 from planner.collision import MotionCheck
 from planner.errors import InvalidConfigurationError, InvalidOptionError, shorten
 from planner.ik import solve_ik, tip_error, tip_kinematics
-from planner.position_limits import PositionLimits
 from planner.path import ScrewTargets, beyond_curve, curve_distance, path_deviation, screw_length, screw_positions
+from planner.position_limits import PositionLimits
 from planner.reach import reach_bound
 from planner.result import Plan
 from planner.step import SingularJacobianError, StepResult, limited_step, report_step
