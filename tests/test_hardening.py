@@ -412,18 +412,21 @@ def _wait_until_numpy_is_loaded(pid: int, timeout: float = 60.0) -> None:
 def _signal_outcomes(argv, signum, delays):
     """(delay, returncode, stderr) for the command stopped by ``signum`` after each delay (if still running)."""
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    command = [sys.executable, "-m", "planner.cli", *argv]
+    complete = subprocess.run(command, capture_output=True, env=env, timeout=120, check=True).stdout
     outcomes = []
     for delay in delays:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "planner.cli", *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env
-        )
+        proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
         _wait_until_numpy_is_loaded(proc.pid)
         time.sleep(delay)
         running = proc.poll() is None
         if running:
             proc.send_signal(signum)
         out, err = proc.communicate(timeout=120)
-        if running:
+        # A signal that lands while the interpreter shuts down (its work and output done, Python's
+        # default handlers back) ends it silently: the command had ended before the signal.
+        ended = proc.returncode == -signum and not err and out == complete
+        if running and not ended:
             outcomes.append((delay, proc.returncode, err.decode()))
     return outcomes
 
