@@ -4,19 +4,29 @@
 Protocol (TRAC-IK style random reachable goals, made into path planning). For each arm a
 seeded set of N cases is drawn: q_start and q_goal uniform inside the URDF limits shrunk by
 5 % of each range on each side (continuous joints: [−π, π]); the goal is FK(q_goal), so it is
-reachable, and the start is q_start. Every method gets the same cases, in the same order
-(the methods take turns case by case, so slow drifts of the machine hit them alike).
+reachable, and the start is q_start. Both configurations are rejection-sampled to be free of
+self-collision with the planner's margin (``robot.collisions(q, margin=0.01)`` empty: URDF
+collision geometry minus the SRDF's pairs; issue 9), so every case has a collision-free start
+and goal; a robot without collision geometry keeps the plain draws. Every method gets the same
+cases, in the same order (the methods take turns case by case, so slow drifts of the machine
+hit them alike).
 
 A plan succeeds when its last configuration is within 1 mm (report eq. 8) and an eq. (9)
 quaternion distance of 1e-3 of the goal, every configuration is within the joint limits
-(slack 1e-9) and no joint moves more than 0.1 rad between consecutive configurations.
-These are checked here from the returned joint path alone (FK by Pinocchio, quaternion by
-Pinocchio), not read from the method's own report.
+(slack 1e-9), no joint moves more than 0.1 rad between consecutive configurations, and the
+path does not collide with the robot itself. These are checked here from the returned joint
+path alone (FK by Pinocchio, quaternion by Pinocchio), not read from the method's own report;
+self-collision by the script's own coal check (``scripts/collision_audit.py``: its own geometry
+model from the URDF and SRDF, the path sampled so that no joint moves more than 0.005 rad
+between samples, ``pin.computeCollisions`` with security margin 0), for every path that meets
+the other criteria (the column ``coll`` counts those that collide).
 
 Methods:
-    * ``default`` — ``planner.plan.plan(robot, q_start, goal)`` (the default mode);
+    * ``default`` — ``planner.plan.plan(robot, q_start, goal)`` (the default mode; it avoids
+      self-collision, the default ``self_collision=True``, margin 0.01 m);
     * ``report`` — ``plan(..., mode="report")``, the report's rule, with the benchmark's
-      tolerances (1 mm, 1e-3) instead of the mode's default 1 cm / 1e-2;
+      tolerances (1 mm, 1e-3) instead of the mode's default 1 cm / 1e-2 (it does not avoid
+      collisions; it checks its path afterwards and ends ``collision`` if it finds one);
     * ``default@0.1`` — the default mode with ``max_joint_step`` at the protocol's own bound
       on a joint's move between configurations, 0.1 rad (less 1e-9 for rounding; the
       default, 0.05 rad, is half of it);
@@ -45,7 +55,6 @@ import math
 import os
 import platform
 import sys
-import tempfile
 import time
 import timeit
 import zlib
@@ -57,8 +66,10 @@ from typing import Any
 
 import numpy as np
 import pinocchio as pin
+from collision_audit import MARGIN, CollisionAudit
 
 from planner.errors import PlannerError
+from planner.io import atomic_write
 from planner.path import path_deviation
 from planner.plan import plan
 from planner.robot import Robot
@@ -70,6 +81,7 @@ ROTATION_TOLERANCE = 1e-3  # eq. (9) metric
 MAX_JOINT_STEP = 0.1  # rad (or m) between consecutive configurations
 LIMIT_SLACK = 1e-9  # rad or m
 LIMIT_MARGIN = 0.05  # fraction of each joint range left out on each side when drawing cases
+MAX_DRAWS = 1000  # draws allowed for one collision-free configuration
 #: plan() options of the planner's methods (the tolerances are added to each).
 PLANNER_OPTIONS: dict[str, dict[str, Any]] = {
     "report": {"mode": "report"},
@@ -110,6 +122,7 @@ class CaseResult:
     loop_time_s: float = math.nan  # the method's own timing of its loop (Plan.elapsed), s
     cpu_time_s: float = math.nan  # CPU time of this thread over the call (time.thread_time), s
     steps: int = 0  # every step the method computed: kept or not, tracking, reconfiguration and IK
+    collides: bool | None = None  # the path collides (dense coal check); None: not checked
 
 
 @dataclass(frozen=True)
@@ -136,6 +149,7 @@ class MethodResult:
     median_rotation_error: float
     limit_violations: int
     jumps: int
+    collisions: int  # paths meeting every other criterion that collide (dense coal check)
     largest_joint_step: float
     deviation_median_mm: float
     deviation_max_mm: float
@@ -162,15 +176,38 @@ class BenchmarkResult:
 # ------------------------------------------------------------------------------------ cases
 
 
-def make_cases(robot: Robot, arm: str, n: int, seed: int) -> list[Case]:
-    """Draw ``n`` seeded cases for ``arm`` (the seed is mixed with the arm name)."""
+def make_cases(robot: Robot, arm: str, n: int, seed: int, accept: Any = None, max_draws: int = MAX_DRAWS) -> list[Case]:
+    """Draw ``n`` seeded cases for ``arm`` (the seed is mixed with the arm name).
+
+    q_start, then q_goal, uniform inside the limits shrunk by ``LIMIT_MARGIN``; with ``accept``
+    (``accept(q) -> bool``), each is redrawn until accepted (rejection sampling). The draws are
+    those of ``planner.batch.random_cases(robot, n, seed, LIMIT_MARGIN, accept, stream=arm)``.
+
+    Raises:
+        PlannerError: ``accept`` rejected ``max_draws`` draws in a row.
+    """
     rng = np.random.default_rng([seed, zlib.crc32(arm.encode())])
+
+    def draw(index: int, which: str) -> np.ndarray:
+        for _ in range(max_draws):
+            q = robot.random_configuration(rng, margin=LIMIT_MARGIN)
+            if accept is None or accept(q):
+                return q
+        raise PlannerError(f"{max_draws} draws in a row were rejected for case {index}'s {which} configuration")
+
     cases = []
     for i in range(n):
-        q_start = robot.random_configuration(rng, margin=LIMIT_MARGIN)
-        q_goal = robot.random_configuration(rng, margin=LIMIT_MARGIN)
+        q_start = draw(i, "start")
+        q_goal = draw(i, "goal")
         cases.append(Case(i, q_start, q_goal, robot.fk(q_goal)))
     return cases
+
+
+def self_collision_free(robot: Robot, margin: float = MARGIN) -> Any:
+    """``accept(q)`` for :func:`make_cases`: no self-collision pair closer than ``margin`` (m); None without geometry."""
+    if not robot.collision_model.has_geometry:
+        return None
+    return lambda q: not robot.collisions(q, margin=margin)
 
 
 def measure_fk_jacobian(robot: Robot, seed: int, configs: int = 100, repeats: int = 7) -> float:
@@ -194,22 +231,36 @@ def _quat(R: np.ndarray) -> np.ndarray:
     return np.asarray(pin.Quaternion(R).coeffs())  # (x, y, z, w); the metric is order-free
 
 
-def score(robot: Robot, case: Case, path: np.ndarray, status: str, time_s: float, iterations: int) -> CaseResult:
-    """Check a joint path against the success criteria (independently of the method)."""
+def score(
+    robot: Robot,
+    case: Case,
+    path: np.ndarray,
+    status: str,
+    time_s: float,
+    iterations: int,
+    audit: CollisionAudit | None = None,
+) -> CaseResult:
+    """Check a joint path against the success criteria (independently of the method).
+
+    With ``audit``, a path that meets the other criteria is also checked for collisions
+    (:meth:`CollisionAudit.first_collision`) and fails when it collides.
+    """
     path = np.atleast_2d(np.asarray(path, dtype=float))
     final = robot.fk(path[-1])
     e_p = float(np.linalg.norm(final[:3, 3] - case.goal[:3, 3]))
     qa, qb = _quat(final[:3, :3]), _quat(case.goal[:3, :3])
     e_r = float(min(np.linalg.norm(qa - qb), np.linalg.norm(qa + qb)))
     finite = np.all(np.isfinite(path))
-    violation = not finite or bool(
-        np.any(path < robot.lower - LIMIT_SLACK) or np.any(path > robot.upper + LIMIT_SLACK)
-    )
+    violation = not finite or bool(np.any(path < robot.lower - LIMIT_SLACK) or np.any(path > robot.upper + LIMIT_SLACK))
     step = float(np.max(np.abs(np.diff(path, axis=0)))) if len(path) > 1 else 0.0
     if not finite:
         step = math.inf
     jump = step > MAX_JOINT_STEP
     success = finite and e_p <= POSITION_TOLERANCE and e_r <= ROTATION_TOLERANCE and not violation and not jump
+    collides = None
+    if success and audit is not None:
+        collides = audit.first_collision(path) is not None
+        success = not collides
     deviation = math.nan
     if success:
         positions = np.array([robot.fk(q)[:3, 3] for q in path])
@@ -226,6 +277,7 @@ def score(robot: Robot, case: Case, path: np.ndarray, status: str, time_s: float
         jump=jump,
         success=success,
         deviation_mm=deviation,
+        collides=collides,
     )
 
 
@@ -262,6 +314,7 @@ def summarize(arm: str, method: str, per_case: list[CaseResult], fk_jacobian_us:
         median_rotation_error=_median([r.rotation_error for r in per_case]),
         limit_violations=sum(r.limit_violation for r in per_case),
         jumps=sum(r.jump for r in per_case),
+        collisions=sum(bool(r.collides) for r in per_case),
         largest_joint_step=max(r.max_joint_step for r in per_case),
         deviation_median_mm=_median(deviations),
         deviation_max_mm=max(deviations) if deviations else math.nan,
@@ -315,7 +368,8 @@ def run_arm(
         (in ``methods`` order), the FK + Jacobian time (µs) and the pink settings used (or {}).
     """
     robot = Robot.from_example(arm)
-    cases = make_cases(robot, arm, n, seed)
+    cases = make_cases(robot, arm, n, seed, accept=self_collision_free(robot))
+    audit = CollisionAudit(robot) if robot.collision_model.has_geometry else None
     driver = None
     pink_settings: dict[str, Any] = {}
     if "pink" in methods:
@@ -338,7 +392,7 @@ def run_arm(
             else:
                 path, status, elapsed, iterations, loop_time, steps = _run_planner(robot, case, method)
             cpu = time.thread_time() - cpu_started
-            scored = score(robot, case, path, status, elapsed, iterations)
+            scored = score(robot, case, path, status, elapsed, iterations, audit)
             per_case[method].append(replace(scored, loop_time_s=loop_time, cpu_time_s=cpu, steps=steps))
         if (case.index + 1) % max(1, n // 10) == 0:
             fkj_samples.append(measure_fk_jacobian(robot, seed))
@@ -374,6 +428,8 @@ def run_benchmark(
         "max_joint_step_rad": MAX_JOINT_STEP,
         "limit_slack": LIMIT_SLACK,
         "limit_margin": LIMIT_MARGIN,
+        "cases_collision_free": f"self-collision, margin {MARGIN} m (planner's checker; SRDF pairs removed)",
+        "collision_check": "the script's own coal model (collision_audit.py), joints sampled every 0.005 rad",
         "planner_options": {
             method: dict(options, position_tolerance=POSITION_TOLERANCE, rotation_tolerance=ROTATION_TOLERANCE)
             for method, options in PLANNER_OPTIONS.items()
@@ -405,6 +461,7 @@ def format_table(bench: BenchmarkResult) -> str:
     header = (
         f"{'arm':<7} {'method':<11} {'succ%':>6} {'med ms':>8} {'cpu ms':>7} {'p95 ms':>8} {'med it':>7} {'us/it':>7} "
         f"{'FK+J us':>7} {'ratio':>6} {'us/step':>7} {'ratio':>6} {'e_p mm':>8} {'e_r':>8} {'viol':>5} {'jumps':>5} "
+        f"{'coll':>5} "
         f"{'max step':>8} "
         f"{'dev med':>7} {'dev max':>7} {'fail/ok t':>9}"
     )
@@ -416,7 +473,7 @@ def format_table(bench: BenchmarkResult) -> str:
             f"{r.median_iterations:>7.0f} {r.us_per_iteration:>7.1f} {r.fk_jacobian_us:>7.2f} "
             f"{r.iteration_cost_ratio:>6.1f} {r.us_per_step:>7.1f} {r.step_cost_ratio:>6.1f} "
             f"{r.median_position_error_mm:>8.3g} {r.median_rotation_error:>8.2g} "
-            f"{r.limit_violations:>5d} {r.jumps:>5d} {r.largest_joint_step:>8.3g} "
+            f"{r.limit_violations:>5d} {r.jumps:>5d} {r.collisions:>5d} {r.largest_joint_step:>8.3g} "
             f"{r.deviation_median_mm:>7.2f} {r.deviation_max_mm:>7.1f} {r.failure_success_time_ratio:>9.2f}"
         )
     lines.append("")
@@ -484,19 +541,10 @@ def to_json(bench: BenchmarkResult, per_case: bool = True) -> dict[str, Any]:
 
 
 def write_json(path: str | os.PathLike, doc: dict[str, Any]) -> Path:
-    """Write ``doc`` to ``path`` atomically (temporary file in the same folder, then rename)."""
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(doc, f, indent=1)
-            f.write("\n")
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return target
+    """Write ``doc`` to ``path`` atomically (``planner.io.atomic_write``), creating missing folders."""
+    text = json.dumps(doc, indent=1) + "\n"
+    atomic_write(path, lambda f: f.write(text.encode("utf-8")), what="benchmark JSON", make_parents=True)
+    return Path(path)
 
 
 # ------------------------------------------------------------------------------------ main

@@ -19,6 +19,22 @@ Settings are copied from pink's own arm examples (stephane-caron/pink, ``example
 The solver is ``"daqp"`` (the panda example's choice; the UR5 example takes ``quadprog`` if
 installed, else the first available solver, which is daqp here).
 
+With barriers (``barrier_settings_for``; pink's ``examples/barriers/kukas_self_collision.py``,
+the example that uses ``SelfCollisionBarrier``): ``FrameTask(tip, position_cost=50.0,
+orientation_cost=10.0)`` (``lm_damping`` left at its default, 0), ``PostureTask(cost=1e-3)``,
+``SelfCollisionBarrier(n_collision_pairs=len(collision_model.collisionPairs), gain=20.0,
+safe_displacement_gain=1.0, d_min=0.05)``, ``dt = 1/50 s`` (``RateLimiter(frequency=50.0)``),
+``solve_ik(configuration, tasks, dt, solver=solver, barriers=barriers, safety_break=False)``
+with the default limits, the solver ``osqp`` if installed, else the first available (daqp
+here); the ``pink.Configuration`` gets the collision model and a ``pin.GeometryData`` with
+``enable_contact = True`` (as the example's ``pink.utils.process_collision_pairs`` makes it).
+The collision model is the caller's: a ``pin.GeometryModel`` of the driver's reduced model,
+with its collision pairs (e.g. ``collision_audit.CollisionAudit.geometry_copy()``: the URDF's
+geometry, the SRDF's pairs removed, scene obstacles attached to the universe). One change, in
+the benchmark (``d_min`` is an argument): ``d_min`` is set to the distance the benchmark's
+cases keep (the planner's margin, 0.01 m) rather than the example's 0.05 m, so that goals
+drawn 1–5 cm from an obstacle stay reachable for pink.
+
 Stopping rule (ours, not pink's): after every step the tip pose is compared with the goal;
 the loop ends ``converged`` when the position error ‖p − p_goal‖ ≤ ``position_tolerance``
 (m) and the report's eq. (9) metric φ = min(‖Q − Q_goal‖, ‖Q + Q_goal‖) ≤
@@ -38,7 +54,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-__all__ = ["PinkSettings", "PinkResult", "PinkDriver", "settings_for"]
+__all__ = ["PinkSettings", "PinkResult", "PinkDriver", "settings_for", "barrier_settings_for"]
 
 
 @dataclass(frozen=True)
@@ -59,6 +75,10 @@ class PinkSettings:
         max_iterations: bound on the number of IK steps.
         stall_iterations: stop after this many steps without improvement.
         stall_improvement: smallest decrease of e_p + φ that counts as an improvement.
+        barrier_gain: SelfCollisionBarrier gain; 0 = no barrier.
+        safe_displacement_gain: SelfCollisionBarrier's safe-displacement cost gain.
+        barrier_d_min: SelfCollisionBarrier's d_min, the distance every pair keeps, m.
+        safety_break: ``solve_ik``'s ``safety_break`` (raise when the configuration leaves the limits).
     """
 
     example: str = "examples/arm_ur5.py"
@@ -74,6 +94,10 @@ class PinkSettings:
     max_iterations: int = 2000
     stall_iterations: int = 200
     stall_improvement: float = 1e-6
+    barrier_gain: float = 0.0
+    safe_displacement_gain: float = 0.0
+    barrier_d_min: float = 0.0
+    safety_break: bool = True
 
 
 def settings_for(arm: str, **overrides: Any) -> PinkSettings:
@@ -82,6 +106,32 @@ def settings_for(arm: str, **overrides: Any) -> PinkSettings:
         base = PinkSettings(example="examples/arm_panda.py", damping_task_cost=1e-3)
     else:
         base = PinkSettings()
+    return PinkSettings(**{**base.__dict__, **overrides})
+
+
+def barrier_settings_for(d_min: float = 0.05, **overrides: Any) -> PinkSettings:
+    """The settings of pink's ``examples/barriers/kukas_self_collision.py`` (see the module docstring).
+
+    Args:
+        d_min: the barrier's minimum distance between collision pairs, m (the example's: 0.05).
+        **overrides: other fields, e.g. the tolerances.
+    """
+    import qpsolvers
+
+    solver = "osqp" if "osqp" in qpsolvers.available_solvers else qpsolvers.available_solvers[0]
+    base = PinkSettings(
+        example="examples/barriers/kukas_self_collision.py",
+        position_cost=50.0,
+        orientation_cost=10.0,
+        lm_damping=0.0,
+        posture_cost=1e-3,
+        dt=1.0 / 50.0,
+        solver=solver,
+        barrier_gain=20.0,
+        safe_displacement_gain=1.0,
+        barrier_d_min=float(d_min),
+        safety_break=False,
+    )
     return PinkSettings(**{**base.__dict__, **overrides})
 
 
@@ -130,9 +180,11 @@ class PinkDriver:
         robot: a :class:`planner.robot.Robot` (uses ``model``, ``tip``, ``tip_frame_id``,
             ``to_pinocchio``, ``fk``).
         settings: the pink settings.
+        collision_model: with ``settings.barrier_gain > 0``, the ``pin.GeometryModel`` (with
+            its collision pairs) of a model with the same joints as ``robot.model``.
     """
 
-    def __init__(self, robot: Any, settings: PinkSettings) -> None:
+    def __init__(self, robot: Any, settings: PinkSettings, collision_model: pin.GeometryModel | None = None) -> None:
         """Copy the model (pink attaches its limits to it) and find the base pose."""
         import pink  # noqa: F401  (fail early when the extra is missing)
 
@@ -140,6 +192,9 @@ class PinkDriver:
         self.settings = settings
         self.model = pin.Model(robot.model)
         self.data = self.model.createData()
+        if settings.barrier_gain > 0.0 and collision_model is None:
+            raise ValueError("a barrier (barrier_gain > 0) needs a collision_model with collision pairs")
+        self.collision_model = collision_model
         self.frame = robot.model.frames[robot.tip_frame_id].name
         if self.model.getFrameId(self.frame) != robot.tip_frame_id:
             raise ValueError(f"frame name {self.frame!r} is not unique in the reduced model")
@@ -174,7 +229,25 @@ class PinkDriver:
         oMgoal = self.oMbase @ goal
         goal_p = oMgoal[:3, 3].copy()
         goal_Q = _quat_wxyz(oMgoal[:3, :3])
-        configuration = pink.Configuration(self.model, self.data, self.robot.to_pinocchio(np.asarray(q0, float)))
+        barriers = []
+        collision: dict[str, Any] = {}
+        if s.barrier_gain > 0.0:
+            from pink.barriers import SelfCollisionBarrier
+
+            collision_data = pin.GeometryData(self.collision_model)
+            collision_data.enable_contact = True
+            collision = {"collision_model": self.collision_model, "collision_data": collision_data}
+            barriers.append(
+                SelfCollisionBarrier(
+                    n_collision_pairs=len(self.collision_model.collisionPairs),
+                    gain=s.barrier_gain,
+                    safe_displacement_gain=s.safe_displacement_gain,
+                    d_min=s.barrier_d_min,
+                )
+            )
+        configuration = pink.Configuration(
+            self.model, self.data, self.robot.to_pinocchio(np.asarray(q0, float)), **collision
+        )
         frame_task = FrameTask(
             self.frame, position_cost=s.position_cost, orientation_cost=s.orientation_cost, lm_damping=s.lm_damping
         )
@@ -205,7 +278,9 @@ class PinkDriver:
             if iteration == s.max_iterations:
                 break
             try:
-                velocity = pink.solve_ik(configuration, tasks, s.dt, solver=s.solver)
+                velocity = pink.solve_ik(
+                    configuration, tasks, s.dt, solver=s.solver, barriers=barriers, safety_break=s.safety_break
+                )
             except PinkError as err:  # NoSolutionFound, NotWithinConfigurationLimits
                 status, message = "solver_error", f"{type(err).__name__} at iteration {iteration}: {err}"
                 break
