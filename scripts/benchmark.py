@@ -204,7 +204,7 @@ def make_cases(robot: Robot, arm: str, n: int, seed: int, accept: Any = None, ma
 
 
 def self_collision_free(robot: Robot, margin: float = MARGIN) -> Any:
-    """``accept(q)`` for :func:`make_cases`: no self-collision pair closer than ``margin`` (m); None without geometry."""
+    """``accept(q)`` for :func:`make_cases`: no self-collision pair closer than ``margin`` (m); None if no geometry."""
     if not robot.collision_model.has_geometry:
         return None
     return lambda q: not robot.collisions(q, margin=margin)
@@ -345,10 +345,15 @@ def _run_planner(robot: Robot, case: Case, method: str) -> tuple[np.ndarray, str
         elapsed = time.perf_counter() - started
         return case.q_start[None, :], f"error:{type(err).__name__}", elapsed, 0, math.nan, 0
     elapsed = time.perf_counter() - started
+    path = np.asarray(result.path)
+    return path, result.status, elapsed, result.iterations, result.elapsed, computed_steps(result)
+
+
+def computed_steps(result: Any) -> int:
+    """Every step a :class:`planner.Plan`'s loops computed: tracking, reconfiguration and IK (kept or not)."""
     extra = result.extra
     steps = sum(extra.get(k, 0) for k in ("tracking_iterations", "reconfiguration_iterations", "ik_iterations"))
-    path = np.asarray(result.path)
-    return path, result.status, elapsed, result.iterations, result.elapsed, steps or result.iterations
+    return steps or result.iterations
 
 
 def run_arm(
@@ -510,15 +515,15 @@ def format_table(bench: BenchmarkResult) -> str:
     return "\n".join(lines)
 
 
-def _json_value(value: Any) -> Any:
+def to_json_value(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return None if math.isnan(value) else ("inf" if value > 0 else "-inf")
     if isinstance(value, dict):
-        return {k: _json_value(v) for k, v in value.items()}
+        return {k: to_json_value(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_json_value(v) for v in value]
+        return [to_json_value(v) for v in value]
     if isinstance(value, (np.floating, np.integer, np.bool_)):
-        return _json_value(value.item())
+        return to_json_value(value.item())
     return value
 
 
@@ -530,7 +535,7 @@ def to_json(bench: BenchmarkResult, per_case: bool = True) -> dict[str, Any]:
         if not per_case:
             d.pop("per_case")
         results.append(d)
-    return _json_value(
+    return to_json_value(
         {
             "settings": bench.settings,
             "fk_jacobian_us": bench.fk_jacobian_us,

@@ -33,7 +33,10 @@ with its collision pairs (e.g. ``collision_audit.CollisionAudit.geometry_copy()`
 geometry, the SRDF's pairs removed, scene obstacles attached to the universe). One change, in
 the benchmark (``d_min`` is an argument): ``d_min`` is set to the distance the benchmark's
 cases keep (the planner's margin, 0.01 m) rather than the example's 0.05 m, so that goals
-drawn 1–5 cm from an obstacle stay reachable for pink.
+drawn 1–5 cm from an obstacle stay reachable for pink. The benchmark may also limit the
+barrier to the closest pairs (``pairs``; pink's ``n_collision_pairs``), because pink builds the
+barrier's Jacobian in a Python loop over its pairs: over all of Baxter's 439 pairs that loop
+costs about 35× one step's distance computations.
 
 Stopping rule (ours, not pink's): after every step the tip pose is compared with the goal;
 the loop ends ``converged`` when the position error ‖p − p_goal‖ ≤ ``position_tolerance``
@@ -78,6 +81,8 @@ class PinkSettings:
         barrier_gain: SelfCollisionBarrier gain; 0 = no barrier.
         safe_displacement_gain: SelfCollisionBarrier's safe-displacement cost gain.
         barrier_d_min: SelfCollisionBarrier's d_min, the distance every pair keeps, m.
+        barrier_pairs: SelfCollisionBarrier's ``n_collision_pairs``, the closest pairs it
+            constrains at each step; 0 = every pair of the collision model (as the example).
         safety_break: ``solve_ik``'s ``safety_break`` (raise when the configuration leaves the limits).
     """
 
@@ -97,6 +102,7 @@ class PinkSettings:
     barrier_gain: float = 0.0
     safe_displacement_gain: float = 0.0
     barrier_d_min: float = 0.0
+    barrier_pairs: int = 0
     safety_break: bool = True
 
 
@@ -109,11 +115,12 @@ def settings_for(arm: str, **overrides: Any) -> PinkSettings:
     return PinkSettings(**{**base.__dict__, **overrides})
 
 
-def barrier_settings_for(d_min: float = 0.05, **overrides: Any) -> PinkSettings:
+def barrier_settings_for(d_min: float = 0.05, pairs: int = 0, **overrides: Any) -> PinkSettings:
     """The settings of pink's ``examples/barriers/kukas_self_collision.py`` (see the module docstring).
 
     Args:
         d_min: the barrier's minimum distance between collision pairs, m (the example's: 0.05).
+        pairs: how many of the closest pairs the barrier constrains; 0 = all (the example's).
         **overrides: other fields, e.g. the tolerances.
     """
     import qpsolvers
@@ -130,6 +137,7 @@ def barrier_settings_for(d_min: float = 0.05, **overrides: Any) -> PinkSettings:
         barrier_gain=20.0,
         safe_displacement_gain=1.0,
         barrier_d_min=float(d_min),
+        barrier_pairs=int(pairs),
         safety_break=False,
     )
     return PinkSettings(**{**base.__dict__, **overrides})
@@ -237,9 +245,10 @@ class PinkDriver:
             collision_data = pin.GeometryData(self.collision_model)
             collision_data.enable_contact = True
             collision = {"collision_model": self.collision_model, "collision_data": collision_data}
+            pairs = len(self.collision_model.collisionPairs)
             barriers.append(
                 SelfCollisionBarrier(
-                    n_collision_pairs=len(self.collision_model.collisionPairs),
+                    n_collision_pairs=min(s.barrier_pairs, pairs) if s.barrier_pairs > 0 else pairs,
                     gain=s.barrier_gain,
                     safe_displacement_gain=s.safe_displacement_gain,
                     d_min=s.barrier_d_min,
