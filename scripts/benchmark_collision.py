@@ -253,8 +253,31 @@ class CountingFilter:
 # ------------------------------------------------------------------------------------ running
 
 
-def run_planner(robot: Robot, case: Case, scene: Scene | None, checked: bool) -> tuple[Any, str, float, float]:
-    """Plan one case: ``(plan or None, status, wall s, CPU s)``; ``checked`` = collision-aware with ``scene``."""
+@dataclass(frozen=True)
+class MethodRun:
+    """What one method returned on one case, and what it cost.
+
+    Attributes:
+        path: the joint path (m+1, n).
+        status: the method's own status (``error:<type>`` when the planner raised).
+        wall_s: wall time of the call, s.
+        cpu_s: CPU time of the thread over the call, s.
+        iterations: the method's iterations (kept steps).
+        steps: every step it computed (the planner: tracking, reconfiguration and IK; pink: its iterations).
+        collision: the planner's ``extra["collision"]`` (seconds, queries, ...), or {}.
+    """
+
+    path: np.ndarray
+    status: str
+    wall_s: float
+    cpu_s: float
+    iterations: int
+    steps: int
+    collision: dict[str, Any]
+
+
+def run_planner(robot: Robot, case: Case, scene: Scene | None, checked: bool) -> MethodRun:
+    """Plan one case with the planner; ``checked``: collision-aware (self and ``scene``), else no collision check."""
     options: dict[str, Any] = {"position_tolerance": POSITION_TOLERANCE, "rotation_tolerance": ROTATION_TOLERANCE}
     if checked:
         options.update(scene=scene, collision_margin=MARGIN)
@@ -264,24 +287,33 @@ def run_planner(robot: Robot, case: Case, scene: Scene | None, checked: bool) ->
     try:
         result = plan(robot, case.q_start, case.goal, **options)
     except PlannerError as err:
-        return None, f"error:{type(err).__name__}", time.perf_counter() - started, time.thread_time() - cpu
-    return result, result.status, time.perf_counter() - started, time.thread_time() - cpu
+        wall, cpu = time.perf_counter() - started, time.thread_time() - cpu
+        return MethodRun(case.q_start[None, :], f"error:{type(err).__name__}", wall, cpu, 0, 0, {})
+    wall, cpu = time.perf_counter() - started, time.thread_time() - cpu
+    collision = dict(result.extra.get("collision", {}))
+    return MethodRun(result.path, result.status, wall, cpu, result.iterations, computed_steps(result), collision)
 
 
-def judge(robot: Robot, case: Case, method: str, audit: CollisionAudit, run: Callable[[], tuple]) -> Outcome:
-    """Run one method on one case and check its path (issue 5's criteria, then the dense collision check)."""
-    path, status, wall, cpu, iterations, steps, extra = run()
-    scored = score(robot, case, path, status, wall, iterations)
-    scored = CaseResult(**{**asdict(scored), "cpu_time_s": cpu, "steps": steps})
+def run_pink(driver: Any, case: Case) -> MethodRun:
+    """Drive pink (with its barrier) to the case's goal."""
+    cpu = time.thread_time()
+    res = driver.run(case.q_start, case.goal)
+    cpu = time.thread_time() - cpu
+    return MethodRun(res.path, res.status, res.elapsed, cpu, res.iterations, res.iterations, {})
+
+
+def judge(robot: Robot, case: Case, method: str, audit: CollisionAudit, run: MethodRun) -> Outcome:
+    """Check one method's path on one case: issue 5's criteria, then the dense collision check."""
+    scored = score(robot, case, run.path, run.status, run.wall_s, run.iterations)
+    scored = CaseResult(**{**asdict(scored), "cpu_time_s": run.cpu_s, "steps": run.steps})
     checkable = math.isfinite(scored.max_joint_step) and scored.max_joint_step <= MAX_JOINT_STEP
-    audited = audit.audit(path) if checkable else None
-    collision = extra.get("collision", {}) if extra else {}
+    audited = audit.audit(run.path) if checkable else None
     return Outcome(
         method=method,
         score=scored,
         audit=audited,
-        collision_seconds=float(collision.get("seconds", math.nan)),
-        collision_queries=int(collision.get("queries", 0)),
+        collision_seconds=float(run.collision.get("seconds", math.nan)),
+        collision_queries=int(run.collision.get("queries", 0)),
         success=scored.success and audited is not None and not audited.collides,
     )
 
@@ -313,26 +345,15 @@ def run_arm(
         )
         driver = PinkDriver(robot, settings, collision_model=audit.geometry_copy())
 
-    def runner(case: Case, method: str) -> Callable[[], tuple]:
-        def run() -> tuple:
-            if method == "pink-barrier":
-                assert driver is not None
-                cpu = time.thread_time()
-                res = driver.run(case.q_start, case.goal)
-                cpu = time.thread_time() - cpu
-                return res.path, res.status, res.elapsed, cpu, res.iterations, res.iterations, {}
-            result, status, wall, cpu = run_planner(robot, case, scene, checked=method == "planner")
-            if result is None:
-                return case.q_start[None, :], status, wall, cpu, 0, 0, {}
-            return result.path, status, wall, cpu, result.iterations, computed_steps(result), result.extra
-
-        return run
-
     fkj = [measure_fk_jacobian(robot, seed)]
     outcomes: dict[str, list[Outcome]] = {m: [] for m in methods}
     for case in cases:
         for method in methods:
-            outcomes[method].append(judge(robot, case, method, audit, runner(case, method)))
+            if method == "pink-barrier":
+                run = run_pink(driver, case)
+            else:
+                run = run_planner(robot, case, scene, checked=method == "planner")
+            outcomes[method].append(judge(robot, case, method, audit, run))
         if (case.index + 1) % max(1, n // 10) == 0:
             fkj.append(measure_fk_jacobian(robot, seed))
         if progress is not None:
