@@ -224,6 +224,28 @@ def measure_fk_jacobian(robot: Robot, seed: int, configs: int = 100, repeats: in
     return float(np.median(times) / (10 * configs) * 1e6)
 
 
+class FkJacobianTimer:
+    """One ``robot.fk_jacobian`` timed at the start, after every tenth of ``n`` cases and at the end.
+
+    The median of those samples (:meth:`finish`, µs) saw the same machine load as the plans.
+    """
+
+    def __init__(self, robot: Robot, seed: int, n: int) -> None:
+        """Take the first sample."""
+        self.robot, self.seed, self.every = robot, seed, max(1, n // 10)
+        self.samples = [measure_fk_jacobian(robot, seed)]
+
+    def case_done(self, index: int) -> None:
+        """Call after case ``index`` (0-based)."""
+        if (index + 1) % self.every == 0:
+            self.samples.append(measure_fk_jacobian(self.robot, self.seed))
+
+    def finish(self) -> float:
+        """Take the last sample; the median of all, µs."""
+        self.samples.append(measure_fk_jacobian(self.robot, self.seed))
+        return float(np.median(self.samples))
+
+
 # ------------------------------------------------------------------------------------ scoring
 
 
@@ -383,9 +405,7 @@ def run_arm(
         settings = settings_for(arm, position_tolerance=POSITION_TOLERANCE, rotation_tolerance=ROTATION_TOLERANCE)
         driver = PinkDriver(robot, settings)
         pink_settings = asdict(settings)
-    # FK + Jacobian is timed at the start, after every tenth of the cases and at the end
-    # (median), so it sees the same machine load as the plans.
-    fkj_samples = [measure_fk_jacobian(robot, seed)]
+    fkj = FkJacobianTimer(robot, seed, n)
     per_case: dict[str, list[CaseResult]] = {m: [] for m in methods}
     for case in cases:
         for method in methods:
@@ -399,12 +419,10 @@ def run_arm(
             cpu = time.thread_time() - cpu_started
             scored = score(robot, case, path, status, elapsed, iterations, audit)
             per_case[method].append(replace(scored, loop_time_s=loop_time, cpu_time_s=cpu, steps=steps))
-        if (case.index + 1) % max(1, n // 10) == 0:
-            fkj_samples.append(measure_fk_jacobian(robot, seed))
+        fkj.case_done(case.index)
         if progress is not None:
             progress(arm, case.index + 1, n)
-    fkj_samples.append(measure_fk_jacobian(robot, seed))
-    fkj_us = float(np.median(fkj_samples))
+    fkj_us = fkj.finish()
     return [summarize(arm, m, per_case[m], fkj_us) for m in methods], fkj_us, pink_settings
 
 

@@ -86,9 +86,9 @@ from benchmark import (
     ROTATION_TOLERANCE,
     Case,
     CaseResult,
+    FkJacobianTimer,
     computed_steps,
     make_cases,
-    measure_fk_jacobian,
     score,
     to_json_value,
     write_json,
@@ -345,7 +345,7 @@ def run_arm(
         )
         driver = PinkDriver(robot, settings, collision_model=audit.geometry_copy())
 
-    fkj = [measure_fk_jacobian(robot, seed)]
+    fkj = FkJacobianTimer(robot, seed, n)
     outcomes: dict[str, list[Outcome]] = {m: [] for m in methods}
     for case in cases:
         for method in methods:
@@ -354,12 +354,10 @@ def run_arm(
             else:
                 run = run_planner(robot, case, scene, checked=method == "planner")
             outcomes[method].append(judge(robot, case, method, audit, run))
-        if (case.index + 1) % max(1, n // 10) == 0:
-            fkj.append(measure_fk_jacobian(robot, seed))
+        fkj.case_done(case.index)
         if progress is not None:
             progress(arm, case.index + 1, n)
-    fkj.append(measure_fk_jacobian(robot, seed))
-    fkj_us = float(np.median(fkj))
+    fkj_us = fkj.finish()
     summaries = [summarize(arm, m, outcomes[m], fkj_us) for m in methods]
     return ArmRun(
         arm=arm,
