@@ -35,8 +35,10 @@ the benchmark (``d_min`` is an argument): ``d_min`` is set to the distance the b
 cases keep (the planner's margin, 0.01 m) rather than the example's 0.05 m, so that goals
 drawn 1–5 cm from an obstacle stay reachable for pink. The benchmark may also limit the
 barrier to the closest pairs (``pairs``; pink's ``n_collision_pairs``), because pink builds the
-barrier's Jacobian in a Python loop over its pairs: over all of Baxter's 439 pairs that loop
-costs about 35× one step's distance computations.
+barrier's Jacobian in a Python loop over its pairs: over all of Baxter's 439 pairs (tabletop
+scene) that loop took about 35× as long as the step's distance computations (profiled), and on
+8 Baxter cases the 20 closest pairs gave the same successes (8 of 8) and the same smallest
+clearance (10.4 mm) as all pairs, for a tenth of the CPU time.
 
 Stopping rule (ours, not pink's): after every step the tip pose is compared with the goal;
 the loop ends ``converged`` when the position error ‖p − p_goal‖ ≤ ``position_tolerance``
