@@ -126,6 +126,8 @@ class Outcome:
             nan for pink or a plan that raised.
         collision_queries: the planner's distance computations (``extra["collision"]["queries"]``).
         success: converged and no collision.
+        closest_pair: the planner's ``Plan.closest_pair`` (for a ``collision`` stop: the pair that
+            blocked it); ``()`` for pink or when collisions were not checked.
     """
 
     method: str
@@ -134,6 +136,7 @@ class Outcome:
     collision_seconds: float
     collision_queries: int
     success: bool
+    closest_pair: tuple[str, ...] = ()
 
     @property
     def converged(self) -> bool:
@@ -199,6 +202,7 @@ class ArmRun:
     fk_jacobian_us: float
     summaries: list[MethodSummary]
     targets: Targets | None
+    diagnosis: list[str]
     outcomes: dict[str, list[Outcome]] = field(repr=False)
 
 
@@ -265,6 +269,7 @@ class MethodRun:
         iterations: the method's iterations (kept steps).
         steps: every step it computed (the planner: tracking, reconfiguration and IK; pink: its iterations).
         collision: the planner's ``extra["collision"]`` (seconds, queries, ...), or {}.
+        closest_pair: the planner's ``Plan.closest_pair``, or ().
     """
 
     path: np.ndarray
@@ -274,6 +279,7 @@ class MethodRun:
     iterations: int
     steps: int
     collision: dict[str, Any]
+    closest_pair: tuple[str, ...] = ()
 
 
 def run_planner(robot: Robot, case: Case, scene: Scene | None, checked: bool) -> MethodRun:
@@ -291,7 +297,8 @@ def run_planner(robot: Robot, case: Case, scene: Scene | None, checked: bool) ->
         return MethodRun(case.q_start[None, :], f"error:{type(err).__name__}", wall, cpu, 0, 0, {})
     wall, cpu = time.perf_counter() - started, time.thread_time() - cpu
     collision = dict(result.extra.get("collision", {}))
-    return MethodRun(result.path, result.status, wall, cpu, result.iterations, computed_steps(result), collision)
+    steps = computed_steps(result)
+    return MethodRun(result.path, result.status, wall, cpu, result.iterations, steps, collision, result.closest_pair)
 
 
 def run_pink(driver: Any, case: Case) -> MethodRun:
@@ -315,6 +322,7 @@ def judge(robot: Robot, case: Case, method: str, audit: CollisionAudit, run: Met
         collision_seconds=float(run.collision.get("seconds", math.nan)),
         collision_queries=int(run.collision.get("queries", 0)),
         success=scored.success and audited is not None and not audited.collides,
+        closest_pair=tuple(run.closest_pair),
     )
 
 
@@ -369,6 +377,7 @@ def run_arm(
         fk_jacobian_us=fkj_us,
         summaries=summaries,
         targets=targets(outcomes) if {"no-check", "planner"} <= set(methods) else None,
+        diagnosis=diagnose(outcomes, scene.names if scene is not None else (), robot.n),
         outcomes=outcomes,
     )
 
@@ -442,6 +451,38 @@ def targets(outcomes: dict[str, list[Outcome]]) -> Targets:
     )
 
 
+def _by_body(pairs: Sequence[tuple[str, ...]], obstacles: Sequence[str]) -> str:
+    """``self 20, scene 28 (table 10, block 8)`` for body pairs (an obstacle is always the second body)."""
+    scene = Counter(p[1] for p in pairs if len(p) == 2 and p[1] in obstacles)
+    own = len(pairs) - sum(scene.values())
+    detail = f" ({', '.join(f'{k} {v}' for k, v in scene.most_common())})" if scene else ""
+    return f"self {own}, scene {sum(scene.values())}{detail}"
+
+
+def diagnose(outcomes: dict[str, list[Outcome]], obstacles: Sequence[str], n: int) -> list[str]:
+    """Where the no-check paths collide, and what stopped the collision-aware planner (one line each)."""
+    lines = []
+    off, on = outcomes.get("no-check"), outcomes.get("planner")
+    if off is not None:
+        hits = [o.audit for o in off if o.audit is not None and o.audit.collides]
+        hand = sum(max(a.collision_joints) == n for a in hits)
+        first = _by_body([a.collision_pair for a in hits], obstacles)
+        lines.append(
+            f"no-check paths that collide: {len(hits)}; first pair: {first}"
+            f"; {hand} of them with a body carried by the last joint (hand, gripper: the screw path itself may be "
+            "blocked)"
+        )
+    if on is not None:
+        stops = [i for i, o in enumerate(on) if o.score.status == "collision"]
+        pairs = [on[i].closest_pair for i in stops]
+        both = sum(off is not None and off[i].collides for i in stops)
+        lines.append(
+            f"the planner's 'collision' stops: {len(stops)}, {both} of them where the no-check path collides; "
+            f"closest pair: {_by_body(pairs, obstacles)}"
+        )
+    return lines
+
+
 # ------------------------------------------------------------------------------------ output
 
 
@@ -495,6 +536,7 @@ def format_arm(run: ArmRun) -> str:
     for s in run.summaries:
         failed = ", ".join(f"{k} {v}" for k, v in s.failure_statuses.items()) or "none"
         lines.append(f"  {s.method:<12} {failed}")
+    lines += run.diagnosis
     t = run.targets
     if t is not None:
         clean = t.clean_solved / t.clean_cases if t.clean_cases else math.nan
@@ -504,7 +546,9 @@ def format_arm(run: ArmRun) -> str:
             f"  collisions in the planner's converged plans: {t.planner_converged_collisions} (target 0: "
             f"{_verdict(t.planner_converged_collisions == 0)})",
             f"  success: planner {100 * t.planner_success:.1f} % vs pink-barrier {100 * t.pink_success:.1f} % "
-            f"(target >=: {_verdict(not t.pink_success > t.planner_success)})",
+            f"(target >=: {_verdict(t.planner_success >= t.pink_success)})"
+            if math.isfinite(t.pink_success)
+            else "  success against pink-barrier: pink-barrier not run",
             f"  clean cases (no-check converges, its path touches nothing): {t.clean_cases}; the planner solves "
             f"{t.clean_solved} = {100 * clean:.1f} % (target >= 90 %: {_verdict(clean >= 0.9)}); "
             f"of the {t.clean_margin_cases} that also keep the margin: {t.clean_margin_solved} = "

@@ -61,6 +61,8 @@ class PathAudit:
         collision_pair: the first colliding pair's body names (``("", "")`` when none).
         collision_at: where it first collides, as a fractional index into the path
             (``i + t``: a fraction t of the way from configuration i to i + 1); nan when none.
+        collision_joints: the planned joint (1..n) carrying each body of that pair, 0 for a
+            fixed body or an obstacle; ``(0, 0)`` when none.
         margin_violation: a pair is closer than the margin at some sample.
         min_distance: the smallest distance of any pair along the path, m (coal's distance;
             negative: penetration); exact over the dense samples when below the audit's ``cap``,
@@ -72,6 +74,7 @@ class PathAudit:
     collides: bool
     collision_pair: tuple[str, str]
     collision_at: float
+    collision_joints: tuple[int, int]
     margin_violation: bool
     min_distance: float
     min_pair: tuple[str, str]
@@ -207,6 +210,8 @@ class CollisionAudit:
                 geometry.addCollisionPair(pin.CollisionPair(i, o))
         self.geometry_model = geometry
         self.pair_names = [(names[cp.first], names[cp.second]) for cp in geometry.collisionPairs]
+        joints = [g.parentJoint for g in geometry.geometryObjects]
+        self.pair_joints = [(joints[cp.first], joints[cp.second]) for cp in geometry.collisionPairs]
         self.obstacle_pairs = len(moving) * len(self.scene_names)
         self._contact = pin.GeometryData(geometry)  # security margin 0
         self._margin = pin.GeometryData(geometry)  # security margin = margin
@@ -314,16 +319,15 @@ class CollisionAudit:
         """Check a joint path (m+1, n) densely; see the module docstring."""
         samples, where = dense_path(path, self.max_joint_change)
         if self.n_pairs == 0:
-            return PathAudit(len(samples), False, ("", ""), math.nan, False, math.inf, ("", ""))
+            return PathAudit(len(samples), False, ("", ""), math.nan, (0, 0), False, math.inf, ("", ""))
         collides, violation = False, False
-        first_pair, first_at = ("", ""), math.nan
+        first, first_at = -1, math.nan
         best, best_pair = math.inf, -1
         for q, at in zip(samples, where):
             sample = self.check(q)
             violation |= sample.within_margin
             if sample.contact >= 0 and not collides:
-                collides, first_at = True, float(at)
-                first_pair = self.pair_names[sample.contact]
+                collides, first, first_at = True, sample.contact, float(at)
             if sample.pair >= 0 and sample.distance < best:
                 best, best_pair = sample.distance, sample.pair
         if best_pair < 0:  # nothing within cap anywhere: the clearance at the path's own configurations
@@ -334,8 +338,9 @@ class CollisionAudit:
         return PathAudit(
             samples=len(samples),
             collides=collides,
-            collision_pair=first_pair,
+            collision_pair=self.pair_names[first] if collides else ("", ""),
             collision_at=first_at,
+            collision_joints=self.pair_joints[first] if collides else (0, 0),
             margin_violation=violation,
             min_distance=best,
             min_pair=self.pair_names[best_pair] if best_pair >= 0 else ("", ""),
