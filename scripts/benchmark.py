@@ -348,7 +348,7 @@ def summarize(arm: str, method: str, per_case: list[CaseResult], fk_jacobian_us:
         median_failure_time_ms=t_fail,
         failure_success_time_ratio=t_fail / t_ok if ok and failed else math.nan,
         statuses=dict(Counter(r.status for r in per_case).most_common()),
-        failure_statuses=dict(Counter(r.status for r in failed).most_common()),
+        failure_statuses=dict(Counter(r.status + (" (collides)" if r.collides else "") for r in failed).most_common()),
         per_case=per_case,
     )
 
