@@ -16,12 +16,16 @@ planned-joint configurations ``q`` (n,) like ``robot.fk`` takes, in the robot's 
 normals, how far each body can move along a joint-space segment, and whether a whole segment
 keeps a margin (conservative advancement, guaranteed between samples).
 
+By default the robot's collision meshes are replaced by their convex hulls
+(:func:`build_collision_model`): conservative, and ~100× cheaper to measure.
+
 Bodies are named by their URDF *link* (a link with several collision elements appears in
 several pairs under the same name) and obstacles by their scene name. Distances are coal's:
-signed for pairs of convex shapes (boxes, spheres, cylinders, capsules: a negative value is
-the penetration depth, from GJK/EPA); a mesh is a triangle surface, so for a pair with a mesh
-the distance is to its triangles (negative, but not the depth, when a shape crosses them) and
-two meshes in contact report 0.
+signed for pairs of convex shapes (boxes, spheres, cylinders, capsules, convex hulls: a
+negative value is the penetration depth, from GJK/EPA); a triangle mesh (a scene's mesh
+obstacle, or the robot's with ``convex=False``) is a surface, so for a pair with one the
+distance is to its triangles (negative, but not the depth, when a shape crosses them; a shape
+wholly inside a closed mesh is not in contact) and two meshes in contact report 0.
 """
 
 from __future__ import annotations
@@ -224,7 +228,10 @@ def _urdf_geometry(robot: Robot) -> pin.GeometryModel:
 
 
 def _convex_hulls(gm: pin.GeometryModel) -> int:
-    """Replace every triangle mesh of ``gm`` by its convex hull (qhull via coal); return how many."""
+    """Replace every triangle mesh of ``gm`` by its convex hull (qhull via coal); return how many.
+
+    A mesh qhull cannot wrap (flat or degenerate) stays a triangle mesh, with a warning.
+    """
     import coal
 
     count = 0
@@ -234,7 +241,8 @@ def _convex_hulls(gm: pin.GeometryModel) -> int:
             try:
                 mesh.buildConvexHull(True, "Qt")
             except (RuntimeError, ValueError) as err:
-                raise CollisionError(f"cannot build the convex hull of collision mesh {g.name!r}: {err}") from err
+                logger.warning("collision mesh %s kept as triangles: no convex hull (%s)", g.name, err)
+                continue
             g.geometry = mesh.convex
             count += 1
     return count
@@ -279,10 +287,7 @@ class _ChainBounds:
     the geometry's bounding sphere (c, ρ) in joint k's frame. For j = k (revolute) the distance
     from the axis itself is used: ‖c − (c·a)a‖ + ρ. Integrating over the straight segment gives
     ‖x(q_b) − x(q_a)‖ ≤ Σ_j r_j |q_b,j − q_a,j| for every point of the path.
-
-    These static radii hold in every configuration. :meth:`tight` gives smaller ones valid near
-    a configuration q_a (within a span m of it): a point's distance from axis j depends only
-    on the joints after j, so it is at most its distance at q_a plus Σ_{i=j+1..k} r_i m_i.
+    The radii hold in every configuration, so the bound holds between any two configurations.
     """
 
     def __init__(self, model: pin.Model, geometries: Sequence[pin.GeometryObject]) -> None:
@@ -299,7 +304,8 @@ class _ChainBounds:
         self.prismatic = np.zeros(n, dtype=bool)
         axes = np.zeros((n, 3))
         for i in range(1, model.njoints):
-            S = pin.getJointJacobian(model, data, i, pin.LOCAL)[:, model.idx_vs[i]]  # [v; ω] in joint i's frame
+            # [v; ω] in joint i's frame (a flat (6,) array for a one-joint model)
+            S = pin.getJointJacobian(model, data, i, pin.LOCAL).reshape(6, -1)[:, model.idx_vs[i]]
             self.prismatic[i - 1] = np.linalg.norm(S[3:]) < 1e-12
             axes[i - 1] = S[:3] if self.prismatic[i - 1] else S[3:]
         self.link_length = np.array([np.linalg.norm(model.jointPlacements[i].translation) for i in range(1, n + 1)])
@@ -310,8 +316,6 @@ class _ChainBounds:
         self.joint = np.array([g.parentJoint for g in geometries], dtype=int)
         self.reach = np.zeros(G)  # ‖c‖ + ρ in the joint frame
         self.own_radius = np.zeros(G)  # distance from the own (revolute) axis
-        self.centre = np.zeros((G, 3))  # bounding-sphere centre c in the joint frame
-        self.sphere_radius = np.zeros(G)  # ρ
         for gi, g in enumerate(geometries):
             k = self.joint[gi]
             if k == 0:
@@ -319,11 +323,10 @@ class _ChainBounds:
             centre, radius = _bounding_sphere(g.geometry)
             c = g.placement.act(centre)
             a = axes[k - 1]
-            self.centre[gi], self.sphere_radius[gi] = c, radius
             self.reach[gi] = np.linalg.norm(c) + radius
             self.own_radius[gi] = np.linalg.norm(c - np.dot(c, a) * a) + radius
-        self.axes = axes
         self.n = n
+        self.has_prismatic = bool(self.prismatic.any())
         self._radii = self.radii(self.limit_extent)
 
     def radii(self, extent: np.ndarray) -> np.ndarray:
@@ -343,41 +346,13 @@ class _ChainBounds:
 
     def matrix(self, *configurations: np.ndarray) -> np.ndarray:
         """Static radii (G, n) valid between any of ``configurations`` ((n,) or (m, n) arrays)."""
-        if self.prismatic.any():
+        if self.has_prismatic:
             reach = np.max([np.abs(np.atleast_2d(c)[:, self.prismatic]).max(axis=0) for c in configurations], axis=0)
             if np.any(reach > self.limit_extent[self.prismatic]):
                 extent = self.limit_extent.copy()
                 extent[self.prismatic] = np.maximum(extent[self.prismatic], reach)
                 return self.radii(extent)
         return self._radii
-
-    def axis_distances(self, data: pin.Data) -> np.ndarray:
-        """(G, n) bound on each geometry's distance from each revolute joint's axis at the pose in ``data``.
-
-        Needs ``pin.forwardKinematics`` done in ``data``; +inf for prismatic joints.
-        """
-        n = self.n
-        rot = np.empty((n + 1, 3, 3))
-        pos = np.empty((n + 1, 3))
-        for j in range(n + 1):
-            M = data.oMi[j]
-            rot[j], pos[j] = M.rotation, M.translation
-        centres = np.einsum("gij,gj->gi", rot[self.joint], self.centre) + pos[self.joint]
-        axes = np.einsum("jik,jk->ji", rot[1:], self.axes)
-        dist = np.linalg.norm(np.cross(centres[:, None, :] - pos[None, 1:, :], axes[None, :, :]), axis=2)
-        dist += self.sphere_radius[:, None]
-        dist[:, self.prismatic] = np.inf
-        return dist
-
-    @staticmethod
-    def tight(static: np.ndarray, axis_distance: np.ndarray, span: np.ndarray) -> np.ndarray:
-        """Radii (m, n) valid within ``span`` (m, n) of the pose ``axis_distance`` (m, n) was measured at.
-
-        r_j = min(static_j, d_j + Σ_{i>j} static_i span_i); ``static`` (m, n) the rows' static radii.
-        """
-        contribution = static * span
-        after = contribution.sum(axis=1, keepdims=True) - np.cumsum(contribution, axis=1)
-        return np.minimum(static, axis_distance + after)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -847,6 +822,11 @@ class CollisionChecker:
     def _distance(self, index: int) -> float:
         return pin.computeDistance(self._gm, self._gd, int(index)).min_distance
 
+    def _distances(self, indices: np.ndarray) -> np.ndarray:
+        """Coal distances [m] of the pairs ``indices`` at the placed configuration."""
+        compute, gm, gd = pin.computeDistance, self._gm, self._gd
+        return np.array([compute(gm, gd, i).min_distance for i in indices.tolist()])
+
     # ---------------------------------------------------------------- single configurations
     def collisions(self, q: Any, margin: float = 0.0) -> list[tuple[str, str]]:
         """Pairs closer than ``margin`` [m] at ``q`` (in contact or penetrating when 0); empty when free.
@@ -862,9 +842,11 @@ class CollisionChecker:
             for request in self._gd.collisionRequests:
                 request.security_margin = margin
             self._security_margin = margin
-        pin.computeCollisions(self._model, self._data, self._gm, self._gd, self.robot.to_pinocchio(q), False)
+        hit = pin.computeCollisions(self._model, self._data, self._gm, self._gd, self.robot.to_pinocchio(q), False)
         self._placed = q.tobytes()
         out: list[tuple[str, str]] = []
+        if not hit:
+            return out
         for i, result in enumerate(self._gd.collisionResults):
             if result.isCollision() and self.pair_names[i] not in out:
                 out.append(self.pair_names[i])
@@ -898,17 +880,19 @@ class CollisionChecker:
             idx = np.asarray(pairs, dtype=int).reshape(-1)
             if idx.size and (idx.min() < 0 or idx.max() >= P):
                 raise InvalidOptionError(f"pair indices {idx.tolist()} must be in 0..{P - 1}")
-        self._place(q)
         m = idx.size
-        dist = np.empty(m)
-        pa, pb, nrm = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
         gm, gd = self._gm, self._gd
-        for row, i in enumerate(idx):
-            res = pin.computeDistance(gm, gd, int(i))
-            dist[row] = res.min_distance
-            pa[row] = res.getNearestPoint1()
-            pb[row] = res.getNearestPoint2()
-            nrm[row] = res.normal
+        if pairs is None:  # all pairs: one C++ loop
+            pin.computeDistances(self._model, self._data, gm, gd, self.robot.to_pinocchio(q))
+            self._placed = q.tobytes()
+            results = list(gd.distanceResults)
+        else:
+            self._place(q)
+            results = [pin.computeDistance(gm, gd, i) for i in idx.tolist()]
+        dist = np.array([res.min_distance for res in results], dtype=float).reshape(m)
+        pa = np.array([res.getNearestPoint1() for res in results], dtype=float).reshape(m, 3)
+        pb = np.array([res.getNearestPoint2() for res in results], dtype=float).reshape(m, 3)
+        nrm = np.array([res.normal for res in results], dtype=float).reshape(m, 3)
         # Where coal gives no normal (meshes in contact), use the points, else the bodies' centres.
         weak = np.abs(np.linalg.norm(nrm, axis=1) - 1.0) > 1e-6
         for row in np.flatnonzero(weak):
@@ -964,16 +948,6 @@ class CollisionChecker:
             return self._weights
         return self._pair_weights(radii)
 
-    def _tight_weights(self, todo: np.ndarray, span: np.ndarray, radii: np.ndarray) -> np.ndarray:
-        """Pair weights (T, n) for pairs ``todo``, valid within ``span`` (T, n) of the pose last placed."""
-        dist = np.zeros((self._gm.ngeoms, self.robot.n))
-        dist[: radii.shape[0]] = self._bounds.axis_distances(self._data)
-        static = np.zeros_like(dist)
-        static[: radii.shape[0]] = radii
-        a, b = self._pairs[todo, 0], self._pairs[todo, 1]
-        tight = _ChainBounds.tight
-        return (tight(static[a], dist[a], span) + tight(static[b], dist[b], span)) * self._relative_mask[todo]
-
     def motion_clearance(
         self,
         q_a: Any,
@@ -988,8 +962,7 @@ class CollisionChecker:
         by at most B_p = Σ_j (r_aj + r_bj) |Δq_j| over the segment (the two bodies' displacement
         bounds), so from distances d₀ at t₀ and d₁ at t₁ it stays ≥ (d₀ + d₁ − B_p (t₁ − t₀))/2
         in between. A pair is first tried against its cached distance (from an earlier call, at
-        another configuration: the bound holds between any two configurations), with the
-        static radii, then with radii measured at q_a (see ``_ChainBounds.tight``); only pairs
+        another configuration: the bound holds between any two configurations); only pairs
         not certified that way are computed at the ends, then bisected where the bound is not
         enough, until the interval's B_p (t₁ − t₀) falls below ``resolution`` (then: not
         clear, ``reason="unresolved"``) or ``max_queries`` distance computations are spent.
@@ -1019,7 +992,7 @@ class CollisionChecker:
         if todo.size == 0:
             k = int(np.argmin(lower))
             return MotionCheck(True, float(lower[k]), self.pair_names[k], k, None, 0, "clear")
-        return self._advance(qa, qb, margin, resolution, max_queries, lower, todo)
+        return self._advance(qa, qb, margin, resolution, max_queries, W, lower, todo)
 
     def _advance(
         self,
@@ -1028,23 +1001,14 @@ class CollisionChecker:
         margin: float,
         resolution: float,
         max_queries: int,
+        W: np.ndarray,
         lower: np.ndarray,
         todo: np.ndarray,
     ) -> MotionCheck:
         """Conservative advancement for the pairs ``todo`` the cache did not certify."""
         dq = qb - qa
         A, D = self._anchor_q, self._anchor_d
-        # Tighter weights from the arm's pose at q_a, valid around it as far as the anchor and q_b.
-        self._place(qa)
-        radii = self._bounds.matrix(qa, qb, A[todo])
-        Wt = self._tight_weights(todo, np.maximum(np.abs(A[todo] - qa), np.abs(dq)), radii)
-        lower = lower.copy()
-        lower[todo] = D[todo] - np.einsum("pn,pn->p", Wt, np.maximum(np.abs(qa - A[todo]), np.abs(qb - A[todo])))
-        keep = lower[todo] < margin
-        todo, Wt = todo[keep], Wt[keep]
-        if todo.size == 0:
-            k = int(np.argmin(lower))
-            return MotionCheck(True, float(lower[k]), self.pair_names[k], k, None, 0, "clear")
+        Wt = W[todo]
         B = Wt @ np.abs(dq)  # motion bound of each pair over the whole segment
         # Lower bound at q_a from the cache (exact when cached at q_a), then the true distance at q_b.
         d0 = D[todo] - np.einsum("pn,pn->p", Wt, np.abs(qa - A[todo]))
@@ -1055,26 +1019,25 @@ class CollisionChecker:
 
         at_qa = np.all(A[todo] == qa, axis=1) & np.isfinite(D[todo])
         self._place(qb)
-        d1 = np.array([self._distance(p) for p in todo]) - DISTANCE_SLACK
+        d1 = self._distances(todo) - DISTANCE_SLACK
         queries += todo.size
         A[todo], D[todo] = qb, d1
         need = np.flatnonzero(((d0 < margin) | (d0 + d1 - B < 2 * margin)) & ~at_qa)
         if need.size:
             self._place(qa)
-            exact = np.array([self._distance(todo[i]) for i in need]) - DISTANCE_SLACK
+            d0[need] = self._distances(todo[need]) - DISTANCE_SLACK
             queries += need.size
-            d0[need] = exact
-            bad = need[exact < margin]
-            if bad.size:
-                i = bad[np.argmin(exact[exact < margin])]
-                return fail("violated", todo[i], d0[i], 0.0)
+        if np.any(d0 < margin):  # every d0 below the margin is exact here (cached at q_a, or just computed)
+            i = int(np.argmin(d0))
+            return fail("violated", todo[i], d0[i], 0.0)
         if np.any(d1 < margin):
             i = int(np.argmin(d1))
             return fail("violated", todo[i], d1[i], 1.0)
         best = lower.copy()
-        best[todo] = np.inf
+        certified = np.minimum(np.minimum(d0, d1), 0.5 * (d0 + d1 - B))
+        best[todo] = np.where(certified >= margin, certified, np.inf)
         # Intervals still to certify: (pair row, t0, t1, d0, d1).
-        intervals = [(i, 0.0, 1.0, d0[i], d1[i]) for i in range(todo.size)]
+        intervals = [(i, 0.0, 1.0, d0[i], d1[i]) for i in np.flatnonzero(certified < margin)]
         while intervals:
             split: dict[float, list[tuple[int, float, float, float, float]]] = {}
             for i, t0, t1, e0, e1 in intervals:

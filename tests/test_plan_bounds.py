@@ -53,12 +53,12 @@ goal = robot.fk(np.array([0.3, -0.3, 0.2, 1.1, -0.2, 0.8, 0.4]))
 
 
 def test_tiny_pose_steps_are_bounded_by_max_time():
-    """max_position_step = 1e-8 m: ~10⁸ screw-path targets, none of them stored; the time bound holds."""
+    """The smallest pose steps allowed (1e-4) on a long path: ~10⁴ targets made on demand; the time bound holds."""
     out = _run_bounded(
         PREAMBLE
         + """
 started = time.perf_counter()
-p = plan(robot, q0, goal, max_position_step=1e-8, max_rotation_step=1e-8, max_time=0.5)
+p = plan(robot, q0, goal, max_position_step=1e-4, max_rotation_step=1e-4, max_time=0.5, self_collision=False)
 print(json.dumps({"status": p.status, "elapsed": time.perf_counter() - started, "n": len(p.path)}))
 """,
         timeout=120,
@@ -67,12 +67,13 @@ print(json.dumps({"status": p.status, "elapsed": time.perf_counter() - started, 
 
 
 def test_tiny_joint_steps_never_make_an_unbounded_joint_line():
-    """max_joint_step = 1e-8 rad: a joint-space line of ~10⁸ steps is refused before it is made."""
+    """The smallest joint step allowed (1e-4 rad): a joint-space line longer than the iteration bound is refused
+    before it is made, and the time bound holds."""
     out = _run_bounded(
         PREAMBLE
         + """
 started = time.perf_counter()
-p = plan(robot, q0, goal, max_joint_step=1e-8, max_time=1.0)
+p = plan(robot, q0, goal, max_joint_step=1e-4, max_time=1.0, self_collision=False)
 print(json.dumps({"status": p.status, "elapsed": time.perf_counter() - started, "n": len(p.path),
                   "step": float(np.abs(np.diff(p.path, axis=0)).max()) if len(p.path) > 1 else 0.0}))
 """,
@@ -80,7 +81,7 @@ print(json.dumps({"status": p.status, "elapsed": time.perf_counter() - started, 
     )
     assert out["status"] != "converged"
     assert out["n"] <= 5001  # never more configurations than max_iterations allows
-    assert out["step"] <= 1e-8 + 1e-14  # (the joint line's rounding: q is ~1 rad, the step 1e-8)
+    assert out["step"] <= 1e-4 + 1e-12  # (the joint line's rounding: q is ~1 rad, the step 1e-4)
     assert out["elapsed"] < 10.0
 
 
@@ -91,7 +92,7 @@ def test_iteration_bound_holds_for_the_whole_plan(baxter_left):
     for _ in range(12):
         q0 = baxter_left.random_configuration(rng, margin=0.05)
         goal = baxter_left.fk(baxter_left.random_configuration(rng, margin=0.05))
-        p = plan(baxter_left, q0, goal, max_iterations=60)
+        p = plan(baxter_left, q0, goal, max_iterations=60, self_collision=False)
         assert len(p.path) - 1 <= 60
         assert float(np.abs(np.diff(p.path, axis=0)).max(initial=0.0)) <= 0.05 + 1e-12
         lengths.append(len(p.path) - 1)
@@ -108,13 +109,21 @@ def test_a_pass_stopped_within_the_tolerances_is_converged():
     q0 = np.clip(q_goal + rng.normal(size=6) * 0.2, robot.lower, robot.upper)
     q0[3] = robot.upper[3] - 0.2
     goal = robot.fk(q_goal)
-    strict = plan(robot, q0, goal, leave_path=False)
+    strict = plan(robot, q0, goal, leave_path=False, self_collision=False)
     T = robot.fk(strict.path[-1])
     e_p = float(np.linalg.norm(T[:3, 3] - goal[:3, 3]))
     e_r = float(np.linalg.norm(pin.log3(goal[:3, :3].T @ T[:3, :3])))  # angle θ; eq. (9) is 2 sin(θ/4) ≤ θ/2
     assert strict.status == "joint_limit" and e_p > 0.01
     for leave_path in (False, True):
-        loose = plan(robot, q0, goal, leave_path=leave_path, position_tolerance=e_p + 0.01, rotation_tolerance=e_r)
+        loose = plan(
+            robot,
+            q0,
+            goal,
+            leave_path=leave_path,
+            position_tolerance=e_p + 0.01,
+            rotation_tolerance=e_r,
+            self_collision=False,
+        )
         T = robot.fk(loose.path[-1])
         assert np.linalg.norm(T[:3, 3] - goal[:3, 3]) <= e_p + 0.01
         assert loose.status == "converged", loose.message
