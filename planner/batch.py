@@ -253,24 +253,29 @@ def collision_free(robot: Any, options: dict[str, Any] | None = None) -> Callabl
 
     With self-collision checks (the default of :func:`planner.plan`), a start closer than
     ``collision_margin`` to the robot's own body is an error (issue 9), and a goal there cannot
-    be reached: the filter accepts q when every pair is at least the margin apart. None (no
-    filter) when the options turn the checks off (``self_collision=False``) or the chain has no
-    collision model (its plans run unchecked and say so).
+    be reached: the filter accepts q when every checked pair (self, and ``options["scene"]``'s
+    obstacles) is at least the margin apart. None (no filter) when nothing is checked
+    (``self_collision=False`` and no scene) or the chain has no collision model (its plans run
+    unchecked and say so).
     """
     from planner.errors import CollisionError
     from planner.plan import PlanOptions
 
     options = dict(options or {})
-    if options.get("self_collision", True) is False:
+    scene = options.get("scene")
+    if options.get("self_collision", True) is False and scene is None:
         return None
     try:
         model = robot.collision_model
     except CollisionError:
         return None
-    if model is None or not getattr(model, "n_pairs", 1):
+    if model is None or (not getattr(model, "n_pairs", 1) and scene is None):
         return None
     margin = float(options.get("collision_margin", PlanOptions().collision_margin))
-    return lambda q: not robot.collisions(q, margin=margin)
+    if options.get("self_collision", True) is False:  # the scene only
+        checker = model.checker(scene, self_collision=False)
+        return lambda q: not checker.collisions(q, margin)
+    return lambda q: not robot.collisions(q, scene, margin=margin)
 
 
 def random_cases(

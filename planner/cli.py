@@ -1042,6 +1042,12 @@ def _add_batch_command(add: Any) -> None:
         help="longest time finished cases wait before they are written with their paths (default 2)",
     )
     _plan_option_arguments(p)
+    p.add_argument(
+        "--scene",
+        metavar="FILE",
+        help="world obstacles for every case: a JSON scene file (see planner.scene); --random cases are drawn "
+        "clear of them",
+    )
     p.set_defaults(func=_cmd_batch)
 
 
@@ -1056,8 +1062,11 @@ def _cmd_batch(args: argparse.Namespace) -> int:
         raise UsageError("--dashboard needs --workers N (N > 1): the dashboard is the local cluster's")
     if not (math.isfinite(args.flush_seconds) and args.flush_seconds >= 0):
         raise UsageError(f"--flush-seconds {args.flush_seconds!r}: expected a number of seconds >= 0")
+    scene = _scene(args)
     robot = _load_robot(args)
     options = _plan_options(args)
+    if scene is not None:
+        options["scene"] = scene
     if args.random is not None:
         accept = batch.collision_free(robot, options)  # the starts the plans' checks accept
         cases = batch.random_cases(robot, args.random, args.seed, margin=args.margin, accept=accept)

@@ -261,3 +261,27 @@ def test_robot_is_rebuilt_from_the_manifest(tmp_path, capsys, baxter_left):
 
     rebuilt = robot_from_spec(load_batch(tmp_path / "r").manifest["robot"])
     assert isinstance(rebuilt, Robot) and rebuilt.joint_names == baxter_left.joint_names
+
+
+def test_random_cases_with_a_scene(tmp_path, capsys, baxter_left):
+    """--scene: random starts and goals are drawn clear of the obstacles, and each case plans with them."""
+    from test_avoidance import DenseReference  # Pinocchio + coal straight, no planner code
+
+    from planner import Scene
+
+    table_pose = np.eye(4)
+    table_pose[:3, 3] = [0.7, 0.3, -0.3]
+    scene = Scene().add_box("table", [1.0, 1.6, 0.05], table_pose).add_sphere("ball", 0.08, [0.6, 0.7, 0.2])
+    scene.save(tmp_path / "scene.json")
+    argv = ["batch", "--random", 4, "--seed", 3, "--robot", "baxter", "--scene", tmp_path / "scene.json"]
+    code, out, err = run(capsys, *argv, "--out", tmp_path / "r", "--keep-paths", "--quiet")
+    assert code in (0, 1), err
+    batch = load_batch(tmp_path / "r")
+    reference = DenseReference(baxter_left, list(scene))
+    assert list(batch.table["index"]) == [0, 1, 2, 3] and set(batch.table["status"]) != {"error"}
+    for k in range(4):
+        path, goal = batch.path(k), batch.table["goal"][k]
+        assert reference.distance(path[0]) >= 0.01 - 1e-6  # the start keeps the margin from the obstacles
+        serial = plan(baxter_left, path[0], goal, scene=scene)
+        assert batch.table["status"][k] == serial.status
+        np.testing.assert_allclose(path, serial.path, atol=1e-12)
