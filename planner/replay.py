@@ -3,8 +3,9 @@
 The scene is the whole robot with its URDF visual geometry (meshes from the URDF's
 ``package://`` folders, e.g. Baxter's DAE files from example-robot-data), the planned joints
 moving along ``plan.path`` and the locked joints held at their values, the tip path as a line,
-the ideal ScLERP screw path (:func:`planner.path.screw_path`) as a second line, and triads
-for the start pose, the goal pose and the moving tip.
+the ideal ScLERP screw path (:func:`planner.path.screw_path`) as a second line, triads
+for the start pose, the goal pose and the moving tip, and — given a :class:`planner.Scene` —
+its obstacles, semi-transparent, under ``/planner/scene/<name>``.
 
 Two ways to show it:
 
@@ -18,8 +19,11 @@ Two ways to show it:
   request to it bounded by a timeout, and stopped on :meth:`LiveViewer.close`, at interpreter
   exit, or by itself within a second when its parent process dies.
 
-Frames: MeshCat's world is the full Pinocchio model's world frame. Plan poses are in the
-robot's base frame and are drawn at ``oMbase @ pose``.
+Frames: MeshCat's world is the full Pinocchio model's world frame. Plan poses and obstacle
+poses are in the robot's base frame and are drawn at ``oMbase @ pose``. Boxes, spheres and
+cylinders are three.js primitives (a scene cylinder's axis is its pose's z, three.js's is y:
+the drawn object carries the rotation between them); a mesh obstacle is drawn from the
+triangles coal reads (its scale applied), so the picture is the geometry that was checked.
 
 Speed: the animation has ``fps`` frames per second of motion. A timed trajectory
 (``trajectory=``, from :func:`planner.time_parameterize`) plays at its own, real speed. An
@@ -74,6 +78,7 @@ __all__ = [
     "save_html",
     "show",
     "scene_commands",
+    "obstacle_commands",
     "Scene",
     "remove_stale_workdirs",
 ]
@@ -90,6 +95,9 @@ MIN_UNTIMED_DURATION = 2.0
 #: Colours (0xRRGGBB) of the overlay lines.
 PATH_COLOR = 0xFF7F0E  # orange: the planned tip path
 SCREW_COLOR = 0x2CA02C  # green: the ideal ScLERP screw path
+#: Colour and opacity of the scene's obstacles.
+OBSTACLE_COLOR = 0x9467BD  # purple
+OBSTACLE_OPACITY = 0.45
 
 
 class ReplayError(PlannerError):
@@ -108,6 +116,7 @@ class ReplayFile:
         meshes: number of distinct mesh files embedded.
         mesh_uses: number of geometries drawn with those meshes (``mesh_uses - meshes`` copies saved).
         duration: animation length, s.
+        obstacles: number of scene obstacles drawn.
     """
 
     path: Path
@@ -117,6 +126,7 @@ class ReplayFile:
     meshes: int = 0
     mesh_uses: int = 0
     duration: float = 0.0
+    obstacles: int = 0
 
 
 @dataclass
@@ -133,6 +143,8 @@ class Scene:
         camera: ``(position, target)`` in MeshCat's world frame (z up), m.
         duration: animation length, s.
         timed: True when the frames follow a timed trajectory (real speed).
+        obstacles: number of scene obstacles drawn.
+        obstacle_meshes: how many of ``meshes`` are obstacle meshes (the others are the robot's).
     """
 
     commands: list[dict[str, Any]]
@@ -143,6 +155,8 @@ class Scene:
     camera: tuple[list[float], list[float]] = field(default_factory=lambda: ([2.0, 1.5, 1.2], [0.0, 0.0, 0.5]))
     duration: float = 0.0
     timed: bool = False
+    obstacles: int = 0
+    obstacle_meshes: int = 0
 
 
 # ---------------------------------------------------------------------------------- the scene
@@ -361,6 +375,107 @@ def _triad_command(path: str, scale: float) -> dict[str, Any]:
     return _line_command(path, pts, 0xFFFFFF, segments=True, colors=colors)
 
 
+def _binary_stl(vertices: np.ndarray, triangles: np.ndarray) -> bytes:
+    """A binary STL file of a triangle mesh: vertices (V, 3) [m], triangles (T, 3) vertex indices."""
+    corners = np.asarray(vertices, dtype=float)[np.asarray(triangles, dtype=int).reshape(-1, 3)]  # (T, 3, 3)
+    normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    lengths = np.linalg.norm(normals, axis=1, keepdims=True)
+    normals = np.divide(normals, lengths, out=np.zeros_like(normals), where=lengths > 0)
+    rows = np.zeros(len(corners), dtype=[("normal", "<f4", 3), ("corners", "<f4", (3, 3)), ("attr", "<u2")])
+    rows["normal"], rows["corners"] = normals, corners
+    header = b"planner scene obstacle".ljust(80, b" ")
+    return header + np.uint32(len(rows)).tobytes() + rows.tobytes()
+
+
+def _mesh_triangles(geometry: Any) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices (V, 3), triangles (T, 3)) of a coal BVH model."""
+    vertices = np.array(geometry.vertices(), dtype=float).reshape(-1, 3)
+    tri = geometry.tri_indices
+    triangles = np.array([[t[0], t[1], t[2]] for t in map(tri, range(geometry.num_tris))], dtype=np.int64)
+    return vertices, triangles.reshape(-1, 3)
+
+
+def _node_name(name: str, taken: set[str]) -> str:
+    """A MeshCat path segment for an obstacle name ('/' would start a new level), unique in ``taken``."""
+    base = name.replace("/", "_").strip() or "obstacle"
+    node, k = base, 1
+    while node in taken and k < 10_000:
+        k += 1
+        node = f"{base}_{k}"
+    taken.add(node)
+    return node
+
+
+def obstacle_commands(scene: Any, oMbase: np.ndarray, meshes: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """MeshCat commands drawing a scene's obstacles in the world frame, under ``/planner/scene``.
+
+    Each obstacle gets a ``set_object`` at ``/planner/scene/<name>`` (its geometry, a
+    semi-transparent material, and the object's own matrix: identity, or for a cylinder the
+    rotation taking three.js's y axis to the scene's z axis) and a ``set_transform`` of that
+    node to ``oMbase @ obstacle.pose`` (world frame). Mesh obstacles are embedded in ``meshes``
+    as binary STL of coal's (scaled) triangles, once per distinct mesh.
+
+    Args:
+        scene: a :class:`planner.Scene` (poses in the robot's base frame), or None.
+        oMbase: (4, 4) pose of the robot's base frame in the world frame.
+        meshes: the replay's mesh store, extended in place.
+
+    Returns:
+        The commands, in the scene's order (empty for None or an empty scene).
+    """
+    from planner.scene import Box, Cylinder, Mesh, Sphere
+
+    commands: list[dict[str, Any]] = []
+    taken: set[str] = set()
+    rgba = [((OBSTACLE_COLOR >> s) & 0xFF) / 255.0 for s in (16, 8, 0)] + [OBSTACLE_OPACITY]
+    for obstacle in scene or ():
+        path = f"{_ROOT}/scene/{_node_name(obstacle.name, taken)}"
+        gid = _uid(path, "geometry")
+        local = np.eye(4)
+        if isinstance(obstacle, Box):
+            w, h, d = (float(v) for v in obstacle.size)
+            geom: dict[str, Any] = {"uuid": gid, "type": "BoxGeometry", "width": w, "height": h, "depth": d}
+        elif isinstance(obstacle, Sphere):
+            geom = {
+                "uuid": gid,
+                "type": "SphereGeometry",
+                "radius": float(obstacle.radius),
+                "widthSegments": 32,
+                "heightSegments": 20,
+            }
+        elif isinstance(obstacle, Cylinder):
+            geom = {
+                "uuid": gid,
+                "type": "CylinderGeometry",
+                "radiusTop": float(obstacle.radius),
+                "radiusBottom": float(obstacle.radius),
+                "height": float(obstacle.length),
+                "radialSegments": 32,
+            }
+            local = _Y_TO_Z
+        elif isinstance(obstacle, Mesh):
+            data = _binary_stl(*_mesh_triangles(obstacle.geometry()))
+            digest = hashlib.sha256(data).hexdigest()[:20]
+            meshes.setdefault(digest, {"format": "stl", "data": data, "file": str(obstacle.path)})
+            geom = {"uuid": gid, "type": "_meshfile_geometry", "format": "stl", "data": {"$mesh": digest}}
+        else:
+            raise InvalidOptionError(f"obstacle {obstacle.name!r}: cannot draw a {type(obstacle).__name__}")
+        material = _phong(_uid(path, "material"), rgba)
+        material["depthWrite"] = False  # see the robot through it
+        obj = {"type": "Mesh", "name": obstacle.name, "geometry": gid, "material": material["uuid"],
+               "matrix": _matrix_list(local)}
+        commands.append(_set_object(path, _object_json(path, geom, material, obj)))
+        commands.append(_set_transform(path, np.asarray(oMbase, dtype=float) @ np.asarray(obstacle.pose)))
+    return commands
+
+
+def _check_scene(scene: Any) -> None:
+    from planner.scene import Scene as WorldScene
+
+    if scene is not None and not isinstance(scene, WorldScene):
+        raise InvalidOptionError(f"scene must be a planner.Scene or None, got {type(scene).__name__}")
+
+
 def _quat_xyzw(R: np.ndarray) -> list[float]:
     q = pin.Quaternion(np.asarray(R, dtype=float)).normalized()
     return [float(q.x), float(q.y), float(q.z), float(q.w)]
@@ -426,6 +541,7 @@ def scene_commands(
     autoplay: bool = True,
     screw_samples: int = 101,
     trajectory: Any = None,
+    scene: Any = None,
 ) -> Scene:
     """Build the MeshCat commands that draw and animate ``plan`` on ``robot``.
 
@@ -439,6 +555,7 @@ def scene_commands(
         screw_samples: points on the ideal screw path line.
         trajectory: a :class:`~planner.trajectory.Trajectory` of the plan: the replay follows its
             timing (real speed). None: the untimed speed (module docstring).
+        scene: a :class:`planner.Scene` whose obstacles are drawn (see :func:`obstacle_commands`).
 
     Returns:
         A :class:`Scene`.
@@ -449,6 +566,7 @@ def scene_commands(
     """
     _check_inputs(plan, robot, fps)
     _check_trajectory(plan, trajectory)
+    _check_scene(scene)
     if max_frames is not None and (not isinstance(max_frames, int) or max_frames < 2):
         raise InvalidOptionError(f"max_frames = {max_frames!r} must be an integer >= 2 or None")
     from planner.path import screw_path
@@ -504,6 +622,9 @@ def scene_commands(
     for k, (_, waypoint) in enumerate(legs[:-1]):  # a task's intermediate waypoints
         commands.append(_triad_command(f"{_ROOT}/waypoint_{k}", 0.7 * triad_scale))
         commands.append(_set_transform(f"{_ROOT}/waypoint_{k}", oMbase @ waypoint))
+    mesh_count = len(meshes)
+    commands += obstacle_commands(scene, oMbase, meshes)
+    mesh_uses += sum(1 for o in scene or () if o.kind == "mesh")
 
     # Camera: look at the middle of the tip path from the front-left, far enough to see the arm.
     pts = np.vstack([tip_world[:, :3, 3], goal_world[None, :3, 3]] + [placements[0, j, None, :3, 3] for j in moving])
@@ -560,6 +681,8 @@ def scene_commands(
         camera=(position.tolist(), target.tolist()),
         duration=float(frame_times[-1]),
         timed=trajectory is not None,
+        obstacles=len(scene or ()),
+        obstacle_meshes=len(meshes) - mesh_count,
     )
 
 
@@ -589,6 +712,7 @@ body {{ margin: 0; font-family: sans-serif; }}
 #planner-info .k {{ color: #555; }}
 #planner-info .path {{ color: #{path_color:06x}; font-weight: bold; }}
 #planner-info .screw {{ color: #{screw_color:06x}; font-weight: bold; }}
+#planner-info .obstacle {{ color: #{obstacle_color:06x}; font-weight: bold; }}
 #planner-error {{ color: #b00; white-space: pre-wrap; }}
 </style>
 </head>
@@ -601,7 +725,7 @@ body {{ margin: 0; font-family: sans-serif; }}
 &middot; <span class="k">final error</span> {pos_err:.3g} m, &phi; {rot_err:.3g}<br>
 <span class="path">&mdash;</span> planned tip path &nbsp; <span class="screw">&mdash;</span> ideal screw path
 &nbsp; triads: start, goal, tip (x red, y green, z blue)<br>
-<span class="k">Drag to orbit, scroll to zoom. Open Controls &rarr; Animations to play, pause and scrub.</span>
+{collision_html}<span class="k">Drag to orbit, scroll to zoom. Open Controls &rarr; Animations to play, pause and scrub.</span>
 <span id="planner-status">Loading&hellip;</span>
 <div id="planner-error"></div>
 </div>
@@ -690,6 +814,19 @@ _LOADER_JS = r"""
 """
 
 
+def _collision_html(plan: Plan, obstacles: int) -> str:
+    """The info panel's line on obstacles and clearance ('' when neither applies)."""
+    import html as _html
+
+    parts = []
+    if obstacles:
+        parts.append(f'<span class="obstacle">&#9632;</span> {obstacles} obstacle{"s" if obstacles > 1 else ""}')
+    if plan.collision_checked and np.isfinite(plan.min_clearance):
+        pair = " &ndash; ".join(_html.escape(name) for name in plan.closest_pair)
+        parts.append(f'<span class="k">min clearance</span> {plan.min_clearance:.3g} m ({pair})')
+    return " &middot; ".join(parts) + "<br>\n" if parts else ""
+
+
 def _json_for_script(value: Any) -> str:
     """JSON that is safe inside a ``<script>`` element (no ``</script>`` or ``<!--``)."""
     return json.dumps(value, separators=(",", ":"), allow_nan=False).replace("<", "\\u003c")
@@ -734,6 +871,7 @@ def save_html(
     autoplay: bool = True,
     title: str | None = None,
     trajectory: Any = None,
+    scene: Any = None,
 ) -> ReplayFile:
     """Write a self-contained HTML replay of ``plan`` (opens offline from ``file://``).
 
@@ -754,6 +892,8 @@ def save_html(
         title: page title; default names the robot, status and iterations.
         trajectory: the plan's :class:`~planner.trajectory.Trajectory`: play at its real speed
             (default: the untimed replay speed, see the module docstring).
+        scene: a :class:`planner.Scene`: draw its obstacles (semi-transparent, world frame =
+            ``oMbase @ pose``), under ``/planner/scene/<name>``.
 
     Returns:
         A :class:`ReplayFile` with the size written (also logged at INFO).
@@ -768,11 +908,13 @@ def save_html(
     target = Path(path)
     check_html_path(target)
     started = time.perf_counter()
-    scene = scene_commands(plan, robot, fps=fps, max_frames=max_frames, autoplay=autoplay, trajectory=trajectory)
+    built = scene_commands(
+        plan, robot, fps=fps, max_frames=max_frames, autoplay=autoplay, trajectory=trajectory, scene=scene
+    )
     viewer_js = (dist / "main.min.js").read_text(encoding="utf-8")
     if "</script" in viewer_js.lower():  # pragma: no cover - meshcat's bundle has none
         raise ReplayError("meshcat's main.min.js contains '</script' and cannot be inlined")
-    encoded = _encode_meshes(scene.meshes, compress)
+    encoded = _encode_meshes(built.meshes, compress)
     meshes_json = _json_for_script(encoded)
     title = title or (
         f"{getattr(robot, 'name', 'robot')}: {plan.status} in {plan.iterations} iterations ({plan.mode} mode)"
@@ -783,26 +925,28 @@ def save_html(
         title=_html.escape(title),
         path_color=PATH_COLOR,
         screw_color=SCREW_COLOR,
+        obstacle_color=OBSTACLE_COLOR,
+        collision_html=_collision_html(plan, built.obstacles),
         status=_html.escape(plan.status),
         iterations=plan.iterations,
         speed=_html.escape(
-            f"{scene.duration:.2f} s, real speed (timed trajectory)"
-            if scene.timed
-            else f"{scene.duration:.2f} s, untimed (fastest joint at {UNTIMED_JOINT_SPEED:g} rad/s)"
+            f"{built.duration:.2f} s, real speed (timed trajectory)"
+            if built.timed
+            else f"{built.duration:.2f} s, untimed (fastest joint at {UNTIMED_JOINT_SPEED:g} rad/s)"
         ),
         pos_err=plan.position_error,
         rot_err=plan.rotation_error,
         viewer_js=viewer_js,
         meshes_json=meshes_json,
-        commands_json=_json_for_script(scene.commands),
+        commands_json=_json_for_script(built.commands),
         loader_js=_LOADER_JS
         % {
-            "frames": scene.frames,
-            "fps": json.dumps(scene.fps),
-            "duration": json.dumps(scene.duration),
-            "timed": json.dumps(scene.timed),
+            "frames": built.frames,
+            "fps": json.dumps(built.fps),
+            "duration": json.dumps(built.duration),
+            "timed": json.dumps(built.timed),
             "autoplay": json.dumps(bool(autoplay)),
-            "camera": json.dumps(scene.camera),
+            "camera": json.dumps(built.camera),
         },
     )
     atomic_write(target, lambda f: f.write(page.encode("utf-8")), what="replay page", make_parents=True)
@@ -812,20 +956,21 @@ def save_html(
         "wrote %s: %.1f MB (%d frames, %d distinct meshes for %d uses, %.1f MB of meshes) in %.1f s",
         target,
         size / 1e6,
-        scene.frames,
-        len(scene.meshes),
-        scene.mesh_uses,
+        built.frames,
+        len(built.meshes),
+        built.mesh_uses,
         mesh_bytes / 1e6,
         time.perf_counter() - started,
     )
     return ReplayFile(
         path=target,
         size_bytes=size,
-        frames=scene.frames,
+        frames=built.frames,
         mesh_bytes=mesh_bytes,
-        meshes=len(scene.meshes),
-        mesh_uses=scene.mesh_uses,
-        duration=scene.duration,
+        meshes=len(built.meshes),
+        mesh_uses=built.mesh_uses,
+        duration=built.duration,
+        obstacles=built.obstacles,
     )
 
 
@@ -1017,19 +1162,27 @@ class LiveViewer:
         return self._request([b"url"]).decode()
 
     def display(
-        self, plan: Plan, robot: Any, *, fps: float = 30.0, max_frames: int | None = 3000, trajectory: Any = None
+        self,
+        plan: Plan,
+        robot: Any,
+        *,
+        fps: float = 30.0,
+        max_frames: int | None = 3000,
+        trajectory: Any = None,
+        scene: Any = None,
     ) -> Scene:
         """Replace the scene with a replay of ``plan`` on ``robot`` (at ``trajectory``'s speed); returns it.
 
-        The animation starts playing once the scene is sent (a browser that connects later
-        gets it from the server's state, at the start).
+        ``scene`` (a :class:`planner.Scene`) adds its obstacles. The animation starts playing
+        once the commands are sent (a browser that connects later gets them from the server's
+        state, at the start).
         """
-        scene = scene_commands(plan, robot, fps=fps, max_frames=max_frames, trajectory=trajectory)
-        for cmd in scene.commands:
+        built = scene_commands(plan, robot, fps=fps, max_frames=max_frames, trajectory=trajectory, scene=scene)
+        for cmd in built.commands:
             if cmd["type"] == "set_animation":
                 cmd = {**cmd, "options": {**cmd["options"], "play": True}}
-            self.send(cmd, scene.meshes)
-        return scene
+            self.send(cmd, built.meshes)
+        return built
 
     # -- lifetime ------------------------------------------------------------------------------
     @property
@@ -1092,6 +1245,7 @@ def show(
     log_path: str | os.PathLike | None = None,
     max_frames: int | None = 3000,
     trajectory: Any = None,
+    scene: Any = None,
 ) -> LiveViewer:
     """Replay ``plan`` in a live MeshCat viewer (server on 127.0.0.1) and return the viewer.
 
@@ -1109,6 +1263,7 @@ def show(
         log_path: file for the server's output (default ``/dev/null``).
         max_frames: at most this many animation frames.
         trajectory: the plan's :class:`~planner.trajectory.Trajectory`, to play at real speed.
+        scene: a :class:`planner.Scene` whose obstacles are drawn (as in :func:`save_html`).
 
     Raises:
         MissingExtraError: meshcat is not installed.
@@ -1116,10 +1271,11 @@ def show(
     """
     _check_inputs(plan, robot, fps)
     _check_trajectory(plan, trajectory)
+    _check_scene(scene)
     own = viewer is None
     viewer = viewer or LiveViewer(port=port, log_path=log_path)
     try:
-        viewer.display(plan, robot, fps=fps, max_frames=max_frames, trajectory=trajectory)
+        viewer.display(plan, robot, fps=fps, max_frames=max_frames, trajectory=trajectory, scene=scene)
     except BaseException:
         if own:
             viewer.close()
