@@ -9,6 +9,11 @@ Three figures, each saved as a PNG file by :func:`save_plots`:
   lower and upper limits;
 * ``errors``: position error (report eq. 8, m) and rotation error φ (eq. 9) per iteration,
   log scale, with the tolerances the plan ran with;
+* ``clearance`` (for a plan that was collision-checked, ``plan.collision_checked``): the
+  distance (m, coal) at each path configuration between the robot and each scene obstacle,
+  between the robot's own links (the self-collision pairs), and their minimum, with the
+  plan's ``collision_margin`` line and the closest pair named; the numbers are
+  :func:`clearance_along`'s;
 * ``timing`` (with a trajectory from :func:`planner.time_parameterize`): each joint's velocity
   and acceleration over time as a share of its limit (q̇ᵢ/vᵢ, q̈ᵢ/aᵢ), with the limits at ±1
   and the stops marked.
@@ -21,7 +26,9 @@ from __future__ import annotations
 
 import importlib.util
 import logging
+import math
 import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -33,11 +40,25 @@ from planner.result import Plan
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["save_plots", "path_figure", "joints_figure", "errors_figure", "timing_figure", "FIGURES"]
+__all__ = [
+    "save_plots",
+    "path_figure",
+    "joints_figure",
+    "errors_figure",
+    "clearance_figure",
+    "clearance_along",
+    "Clearance",
+    "timing_figure",
+    "FIGURES",
+]
 
-#: The figures :func:`save_plots` writes, by name, in order (``timing`` only with a trajectory).
+#: The figures :func:`save_plots` writes, by name, in order (``clearance`` only for a
+#: collision-checked plan, ``timing`` only with a trajectory).
 FIGURES = ("path", "joints", "errors")
 TIMED_FIGURES = (*FIGURES, "timing")
+ALL_FIGURES = (*FIGURES, "clearance", "timing")
+#: The curve of the robot's own pairs in :class:`Clearance` ``by_body``.
+SELF = "self-collision"
 
 _PLOT_HINT = "pip install 'sclerp-planner[plot]'"
 _PATH_COLOR = "#ff7f0e"
@@ -254,10 +275,150 @@ def timing_figure(trajectory: Any, *, samples: int = 2000):
     return fig
 
 
-def output_paths(out: str | os.PathLike, timed: bool = False) -> dict[str, Path]:
+@dataclass(frozen=True)
+class Clearance:
+    """Distances along a plan: at each of its path configurations (m+1 rows), from coal.
+
+    Attributes:
+        distance: (m+1,) smallest distance [m] over all checked pairs at each row (negative:
+            penetration).
+        pairs: (m+1,) the (body_a, body_b) names at each row's smallest distance.
+        by_body: smallest distance [m] (m+1,) per scene obstacle (robot links against it), and
+            per :data:`SELF` (the robot's self-collision pairs), in the scene's order.
+        margin: the plan's ``collision_margin`` [m] (nan when the plan does not record one).
+        obstacles: the obstacle names checked.
+        self_collision: whether the self-collision pairs were checked.
+    """
+
+    distance: np.ndarray
+    pairs: tuple[tuple[str, str], ...]
+    by_body: dict[str, np.ndarray]
+    margin: float
+    obstacles: tuple[str, ...]
+    self_collision: bool
+
+    @property
+    def index(self) -> int:
+        """The path row of the smallest distance."""
+        return int(np.argmin(self.distance))
+
+    @property
+    def min_distance(self) -> float:
+        """The smallest distance over the path's rows [m]."""
+        return float(self.distance[self.index])
+
+    @property
+    def closest_pair(self) -> tuple[str, str]:
+        """The pair at :attr:`min_distance`."""
+        return self.pairs[self.index]
+
+
+def clearance_along(plan: Plan, robot: Any, scene: Any = None) -> Clearance:
+    """Distances at each configuration of ``plan.path``: robot–obstacle and robot–robot pairs.
+
+    Uses a fresh ``robot.collision_model.checker(scene, self_collision)`` (the plan's own
+    ``self_collision`` option, default True): the pairs the planner checked.
+
+    Args:
+        plan: the plan.
+        robot: its :class:`planner.Robot` (with collision geometry).
+        scene: the :class:`planner.Scene` it was planned in, or None (self-collision only).
+
+    Raises:
+        InvalidOptionError: an empty plan, a robot without a collision model, or a checker with
+            no pairs (nothing to measure).
+    """
+    _check_plan(plan)
+    model = getattr(robot, "collision_model", None)
+    if model is None or not getattr(model, "has_geometry", False):
+        raise InvalidOptionError(f"robot {getattr(robot, 'name', robot)!r} has no collision geometry to measure")
+    options = plan.options if isinstance(plan.options, dict) else {}
+    self_collision = bool(options.get("self_collision", True))
+    checker = model.checker(scene, self_collision=self_collision)
+    if checker.n_pairs == 0:
+        raise InvalidOptionError("no collision pairs to measure (no scene and self-collision off)")
+    obstacles = tuple(checker.scene_names)
+    names = checker.pair_names
+    groups: dict[str, np.ndarray] = {}
+    for label in (*obstacles, SELF):
+        which = [i for i, (_, b) in enumerate(names) if (b == label if label != SELF else b not in obstacles)]
+        if which:
+            groups[label] = np.array(which, dtype=int)
+    path = np.asarray(plan.path, dtype=float)
+    distance = np.empty(len(path))
+    by_body = {label: np.empty(len(path)) for label in groups}
+    pairs = []
+    for k, q in enumerate(path):
+        d = np.asarray(checker.distances(q).distance, dtype=float)
+        i = int(np.argmin(d))
+        distance[k] = d[i]
+        pairs.append(tuple(names[i]))
+        for label, which in groups.items():
+            by_body[label][k] = d[which].min()
+    margin = options.get("collision_margin")
+    margin = float(margin) if isinstance(margin, (int, float)) and not isinstance(margin, bool) else math.nan
+    for a in (distance, *by_body.values()):
+        a.setflags(write=False)
+    return Clearance(distance, tuple(pairs), by_body, margin, obstacles, self_collision)
+
+
+def clearance_figure(plan: Plan, robot: Any, scene: Any = None, clearance: Clearance | None = None):
+    """The distance to each obstacle and between the robot's links along the plan, with the margin.
+
+    Args:
+        plan: a collision-checked plan.
+        robot: its robot.
+        scene: the scene it was planned in (None: self-collision only).
+        clearance: the numbers, if already computed (:func:`clearance_along`).
+
+    Returns:
+        A matplotlib Figure: distance [m] per path row, one line per obstacle and one for the
+        self-collision pairs, the minimum over all of them thick, the margin and zero lines,
+        the closest row marked and its pair named.
+    """
+    c = clearance if clearance is not None else clearance_along(plan, robot, scene)
+    steps = np.arange(len(c.distance))
+    fig = _figure(8.0, 5.0)
+    ax = fig.add_subplot()
+    # the minimum as a wide grey band under the curves (it coincides with one of them)
+    ax.plot(steps, c.distance, color="black", linewidth=6.0, alpha=0.25, label="minimum (all checked pairs)")
+    for k, (label, values) in enumerate(c.by_body.items()):
+        name = label if label == SELF else f"to {label}"
+        ax.plot(steps, values, color=f"C{k % 10}", linewidth=1.6, label=name)
+    if np.isfinite(c.margin):
+        ax.axhline(c.margin, color="#d62728", linestyle="--", linewidth=1.3, label=f"margin {c.margin:g} m")
+    ax.axhline(0.0, color="gray", linewidth=1.0)
+    a, b = c.closest_pair
+    ax.scatter([c.index], [c.min_distance], color="#d62728", s=45, zorder=5)
+    ax.annotate(
+        f"{c.min_distance:.4g} m at step {c.index}\n{a} – {b}",
+        (c.index, c.min_distance),
+        xytext=(-12 if c.index > 0.5 * steps[-1] else 12, 18),
+        textcoords="offset points",
+        ha="right" if c.index > 0.5 * steps[-1] else "left",
+        fontsize=9,
+        arrowprops={"arrowstyle": "-", "color": "gray"},
+    )
+    ax.set_xlabel("iteration (path configuration)")
+    ax.set_ylabel("distance [m]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc="upper right")
+    what = [f"{len(c.obstacles)} obstacle{'s' if len(c.obstacles) != 1 else ''}"] if c.obstacles else []
+    what.append("self-collision" if c.self_collision else "no self-collision")
+    title = f"Clearance along the plan ({', '.join(what)})\nmin {c.min_distance:.4g} m: {a} – {b}"
+    recorded = float(plan.min_clearance)
+    if np.isfinite(recorded) and recorded < c.min_distance - 1e-6:
+        title += f"\nthe plan recorded {recorded:.4g} m ({' – '.join(plan.closest_pair)}): pass the plan's scene"
+    ax.set_title(title, fontsize=10)
+    return fig
+
+
+def output_paths(out: str | os.PathLike, timed: bool = False, clearance: bool = False) -> dict[str, Path]:
     """The PNG file of each figure for ``out`` (a ``.png`` name stem or a folder), by figure name."""
     out = Path(out)
-    names = TIMED_FIGURES if timed else FIGURES
+    names = tuple(
+        n for n in ALL_FIGURES if n in FIGURES or (n == "timing" and timed) or (n == "clearance" and clearance)
+    )
     if out.suffix.lower() == ".png":
         return {name: out.with_name(f"{out.stem}_{name}.png") for name in names}
     if out.suffix and not out.is_dir():
@@ -269,8 +430,8 @@ def _save(fig, path: Path) -> None:
     atomic_write(path, lambda f: fig.savefig(f, format="png"), what="plot", make_parents=True)
 
 
-def save_plots(plan: Plan, robot: Any, out: str | os.PathLike, trajectory: Any = None) -> list[Path]:
-    """Save the path, joints and errors figures of ``plan`` (and the timing one) as PNG files.
+def save_plots(plan: Plan, robot: Any, out: str | os.PathLike, trajectory: Any = None, scene: Any = None) -> list[Path]:
+    """Save the path, joints and errors figures of ``plan`` (and the clearance and timing ones) as PNG files.
 
     Args:
         plan: the plan.
@@ -280,20 +441,27 @@ def save_plots(plan: Plan, robot: Any, out: str | os.PathLike, trajectory: Any =
             ``errors.png`` inside it; created if missing).
         trajectory: the plan's :class:`~planner.trajectory.Trajectory`: also the ``timing``
             figure (``out_timing.png`` or ``timing.png``).
+        scene: the :class:`planner.Scene` the plan was made in: its obstacles are measured in
+            the ``clearance`` figure (``out_clearance.png`` or ``clearance.png``), written when
+            ``plan.collision_checked`` and ``robot`` has collision geometry.
 
     Returns:
-        The files written, in :data:`FIGURES` order, then ``timing`` (each written atomically).
+        The files written, in :data:`FIGURES` order, then ``clearance``, then ``timing`` (each
+        written atomically).
 
     Raises:
         MissingExtraError: matplotlib is not installed (``pip install 'sclerp-planner[plot]'``).
         InvalidOptionError: ``out`` is neither a .png name nor a folder, or the plan is empty.
     """
     _check_plan(plan)
-    targets = output_paths(out, timed=trajectory is not None)
+    model = getattr(robot, "collision_model", None) if plan.collision_checked and robot is not None else None
+    checked = model is not None and bool(getattr(model, "has_geometry", False))
+    targets = output_paths(out, timed=trajectory is not None, clearance=checked)
     makers = {
         "path": lambda: path_figure(plan),
         "joints": lambda: joints_figure(plan, robot),
         "errors": lambda: errors_figure(plan),
+        "clearance": lambda: clearance_figure(plan, robot, scene),
         "timing": lambda: timing_figure(trajectory),
     }
     written = []

@@ -462,8 +462,13 @@ def obstacle_commands(scene: Any, oMbase: np.ndarray, meshes: dict[str, dict[str
             raise InvalidOptionError(f"obstacle {obstacle.name!r}: cannot draw a {type(obstacle).__name__}")
         material = _phong(_uid(path, "material"), rgba)
         material["depthWrite"] = False  # see the robot through it
-        obj = {"type": "Mesh", "name": obstacle.name, "geometry": gid, "material": material["uuid"],
-               "matrix": _matrix_list(local)}
+        obj = {
+            "type": "Mesh",
+            "name": obstacle.name,
+            "geometry": gid,
+            "material": material["uuid"],
+            "matrix": _matrix_list(local),
+        }
         commands.append(_set_object(path, _object_json(path, geom, material, obj)))
         commands.append(_set_transform(path, np.asarray(oMbase, dtype=float) @ np.asarray(obstacle.pose)))
     return commands
@@ -725,7 +730,8 @@ body {{ margin: 0; font-family: sans-serif; }}
 &middot; <span class="k">final error</span> {pos_err:.3g} m, &phi; {rot_err:.3g}<br>
 <span class="path">&mdash;</span> planned tip path &nbsp; <span class="screw">&mdash;</span> ideal screw path
 &nbsp; triads: start, goal, tip (x red, y green, z blue)<br>
-{collision_html}<span class="k">Drag to orbit, scroll to zoom. Open Controls &rarr; Animations to play, pause and scrub.</span>
+{collision_html}
+<span class="k">Drag to orbit, scroll to zoom. Open Controls &rarr; Animations to play, pause and scrub.</span>
 <span id="planner-status">Loading&hellip;</span>
 <div id="planner-error"></div>
 </div>
@@ -824,7 +830,7 @@ def _collision_html(plan: Plan, obstacles: int) -> str:
     if plan.collision_checked and np.isfinite(plan.min_clearance):
         pair = " &ndash; ".join(_html.escape(name) for name in plan.closest_pair)
         parts.append(f'<span class="k">min clearance</span> {plan.min_clearance:.3g} m ({pair})')
-    return " &middot; ".join(parts) + "<br>\n" if parts else ""
+    return " &middot; ".join(parts) + "<br>" if parts else ""
 
 
 def _json_for_script(value: Any) -> str:
