@@ -37,6 +37,13 @@ first; lengths in metres, angles in radians):
     trip; ``nan``/``inf`` for non-finite values). :func:`load_plan` rebuilds the poses from
     the position and quaternion columns (exact to rounding, ~1e-16).
 
+Scene (optional, all formats): a plan saved with ``scene=`` also records the
+:class:`planner.Scene` it was planned in, as the scene file's JSON document
+(``{"obstacles": [...]}``, poses as 4x4 matrices, mesh paths relative to the plan file's
+folder when below it): the json file's ``"scene"`` entry, the npz file's ``scene`` entry
+(JSON text), the csv file's ``# scene: {...}`` line. :func:`load_plan_scene` reads it back
+(equal obstacle by obstacle); a file without one gives None.
+
 Reading is bounded: only regular files are read (a FIFO or a device such as ``/dev/zero``
 is refused at once, never waited on), at most :data:`GOAL_FILE_MAX_BYTES` for a goal file
 and :data:`PLAN_FILE_MAX_BYTES` for a plan file (an npz's unpacked size included), and a
@@ -86,6 +93,7 @@ __all__ = [
     "check_plan_path",
     "save_plan",
     "load_plan",
+    "load_plan_scene",
     "robot_spec",
     "robot_from_spec",
     "parse_goal",
@@ -399,7 +407,7 @@ def check_plan_path(path: str | os.PathLike) -> str:
     return suffix
 
 
-def save_plan(plan: Plan, path: str | os.PathLike, robot: Any = None) -> Path:
+def save_plan(plan: Plan, path: str | os.PathLike, robot: Any = None, scene: Any = None) -> Path:
     """Write a plan to ``path``, in the format its suffix names, atomically.
 
     Args:
@@ -407,6 +415,8 @@ def save_plan(plan: Plan, path: str | os.PathLike, robot: Any = None) -> Path:
         path: ``.json``, ``.csv`` or ``.npz`` file (see the module docstring for the layouts).
         robot: the robot the plan is for; its :func:`robot_spec` is stored so that
             ``planner replay`` can rebuild it. Either a Robot or a spec dict; None stores none.
+        scene: the :class:`planner.Scene` the plan was made in, recorded for
+            :func:`load_plan_scene` (``planner replay`` draws it); None records none.
 
     Returns:
         The path written.
@@ -421,6 +431,7 @@ def save_plan(plan: Plan, path: str | os.PathLike, robot: Any = None) -> Path:
     meta = _plan_meta(plan)
     if spec is not None:
         spec = _encode_free(spec, "robot spec")
+    scene_doc = _scene_doc(scene, path)
     arrays = {name: np.asarray(getattr(plan, name), dtype=float) for name in _ARRAY_FIELDS}
     _check_shapes(f"cannot save plan to {str(path)!r}", arrays, len(plan.joint_names))
     if fmt == ".json":
@@ -435,11 +446,14 @@ def save_plan(plan: Plan, path: str | os.PathLike, robot: Any = None) -> Path:
         )
         doc.update(meta)
         doc.update({name: _encode_numbers(arr) for name, arr in arrays.items()})
+        if scene_doc is not None:
+            doc["scene"] = scene_doc
         data = _dump_json(doc).encode("utf-8")
         atomic_write(path, lambda f: f.write(data))
     elif fmt == ".npz":
         meta_text = _json_line(meta)
         robot_text = _json_line(spec)
+        extra = {} if scene_doc is None else {"scene": np.array(_json_line(scene_doc))}
 
         def write_npz(f: IO[bytes]) -> None:
             np.savez_compressed(
@@ -448,15 +462,29 @@ def save_plan(plan: Plan, path: str | os.PathLike, robot: Any = None) -> Path:
                 version=np.array(FORMAT_VERSION),
                 meta=np.array(meta_text),
                 robot=np.array(robot_text),
+                **extra,
                 **arrays,
             )
 
         atomic_write(path, write_npz)
     else:
-        data = _csv_text(plan, arrays, meta, spec).encode("utf-8")
+        data = _csv_text(plan, arrays, meta, spec, scene_doc).encode("utf-8")
         atomic_write(path, lambda f: f.write(data))
     logger.info("wrote plan (%d steps, status %s) to %s", plan.iterations, plan.status, path)
     return path
+
+
+def _scene_doc(scene: Any, path: Path) -> dict[str, Any] | None:
+    """The JSON document of ``scene`` for a plan file at ``path`` (mesh paths relative to its folder)."""
+    if scene is None:
+        return None
+    from planner.scene import Scene
+
+    if not isinstance(scene, Scene):
+        raise PlanFileError(
+            f"cannot save plan to {str(path)!r}: scene is a {type(scene).__name__}, not a planner.Scene"
+        )
+    return scene.to_dict(base_dir=path.resolve().parent)
 
 
 def _plan_meta(plan: Plan) -> dict[str, Any]:
@@ -634,7 +662,9 @@ def _json_line(value: Any) -> str:
         raise PlanFileError(f"cannot encode plan as JSON: {err}") from err
 
 
-def _csv_text(plan: Plan, arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any], spec: Any) -> str:
+def _csv_text(
+    plan: Plan, arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any], spec: Any, scene_doc: Any = None
+) -> str:
     path, poses = arrays["path"], arrays["poses"]
     header = dict(meta)
     header["goal"] = _encode_numbers(arrays["goal"])
@@ -642,6 +672,8 @@ def _csv_text(plan: Plan, arrays: Mapping[str, np.ndarray], meta: Mapping[str, A
     out.write(f"# format: {_json_line(FORMAT_NAME)}\n")
     out.write(f"# version: {FORMAT_VERSION}\n")
     out.write(f"# robot: {_json_line(spec)}\n")
+    if scene_doc is not None:
+        out.write(f"# scene: {_json_line(scene_doc)}\n")
     out.write(f"# plan: {_json_line(header)}\n")
     out.write(f"# rows: {len(path)}\n")
     writer = csv.writer(out, lineterminator="\n")
@@ -758,7 +790,8 @@ def _load_json(path: Path) -> tuple[Plan, dict[str, Any] | None]:
     return _make_plan(path, arrays, doc), _decode_spec(path, doc.get("robot"))
 
 
-def _load_npz(path: Path) -> tuple[Plan, dict[str, Any] | None]:
+def _read_npz(path: Path) -> bytes:
+    """The bytes of an npz plan file, refusing one that unpacks past the size limit."""
     data = read_bounded(path, PLAN_FILE_MAX_BYTES, "plan file")
     with zipfile.ZipFile(io.BytesIO(data)) as archive:  # refuse a zip that unpacks past the limit
         unpacked = sum(info.file_size for info in archive.infolist())
@@ -766,6 +799,11 @@ def _load_npz(path: Path) -> tuple[Plan, dict[str, Any] | None]:
         raise PlanFileError(
             f"plan file {str(path)!r} unpacks to {unpacked} bytes; the limit is {PLAN_FILE_MAX_BYTES} bytes"
         )
+    return data
+
+
+def _load_npz(path: Path) -> tuple[Plan, dict[str, Any] | None]:
+    data = _read_npz(path)
     with np.load(io.BytesIO(data), allow_pickle=False) as npz:
         files = set(npz.files)
         if "format" not in files:
@@ -839,6 +877,53 @@ def _load_csv(path: Path) -> tuple[Plan, dict[str, Any] | None]:
         "rotation_errors": table[:, n + 8],
     }
     return _make_plan(path, arrays, meta), _decode_spec(path, header.get("robot"))
+
+
+def load_plan_scene(path: str | os.PathLike) -> Any:
+    """The :class:`planner.Scene` a plan file records (saved with ``save_plan(..., scene=)``), or None.
+
+    Mesh paths resolve against the plan file's folder.
+
+    Raises:
+        PlanFileError: the file cannot be read or is not a plan file (as :func:`load_plan`).
+        SceneError: the recorded scene is invalid (e.g. a mesh file that is no longer there).
+    """
+    path = Path(path)
+    fmt = check_plan_path(path)
+    try:
+        if fmt == ".json":
+            doc = json.loads(read_bounded(path, PLAN_FILE_MAX_BYTES, "plan file").decode("utf-8"))
+            if not isinstance(doc, dict):
+                raise PlanFileError(f"{str(path)!r} is not a plan file (a JSON {type(doc).__name__}, not an object)")
+            _check_format(path, doc.get("format"), doc.get("version"))
+            scene_doc = doc.get("scene")
+        elif fmt == ".npz":
+            with np.load(io.BytesIO(_read_npz(path)), allow_pickle=False) as npz:
+                if "format" not in npz.files:
+                    raise PlanFileError(f"{str(path)!r} is not a plan file (no 'format' entry)")
+                _check_format(path, str(npz["format"].item()), int(npz["version"].item()))
+                scene_doc = json.loads(str(npz["scene"].item())) if "scene" in npz.files else None
+        else:
+            header: dict[str, Any] = {}
+            for line in read_bounded(path, PLAN_FILE_MAX_BYTES, "plan file").decode("utf-8").splitlines():
+                if not line.startswith("#"):
+                    break
+                key, sep, value = line[1:].partition(":")
+                if sep and key.strip() in ("format", "version", "scene"):
+                    header[key.strip()] = json.loads(value)
+            _check_format(path, header.get("format"), header.get("version"))
+            scene_doc = header.get("scene")
+    except PlanFileError:
+        raise
+    except (zipfile.BadZipFile, EOFError) as err:
+        raise PlanFileError(f"cannot read plan file {str(path)!r}: not an npz (zip) file ({err})") from err
+    except (OSError, ValueError, TypeError, KeyError, zlib.error, RecursionError) as err:
+        raise PlanFileError(f"cannot read plan file {str(path)!r}: {type(err).__name__}: {shorten(str(err))}") from err
+    if scene_doc is None:
+        return None
+    from planner.scene import Scene
+
+    return Scene.from_dict(scene_doc, base_dir=path.resolve().parent, source=f"the scene of plan file {str(path)!r}")
 
 
 def _decode_spec(path: Path, spec: Any) -> dict[str, Any] | None:
