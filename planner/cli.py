@@ -393,6 +393,12 @@ def build_parser() -> argparse.ArgumentParser:
         "plots, or show it in a live MeshCat viewer. The robot is rebuilt from the file's robot record.",
     )
     p.add_argument("plan_file", metavar="PLAN", help="a plan file (.json, .csv or .npz)")
+    p.add_argument(
+        "--scene",
+        metavar="FILE",
+        help="scene JSON whose obstacles the replay and the clearance plot show (default: the scene the plan "
+        "file records, if any)",
+    )
     _time_arguments(p, output=False)
     _view_arguments(p)
     p.set_defaults(func=_cmd_replay)
@@ -585,15 +591,21 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     from planner import io as pio
 
     _check_visualization(args)
+    scene = _scene(args)  # --scene FILE overrides the scene the plan file records
     result, spec = pio.load_plan(args.plan_file)
+    source = f"--scene {args.scene}"
+    if scene is None:
+        scene, source = pio.load_plan_scene(args.plan_file), "recorded in the plan file"
     robot = pio.robot_from_spec(spec) if spec is not None else None
     if robot is None and (args.html or args.live):
         raise UsageError(f"plan file {args.plan_file} records no robot; it cannot be replayed in MeshCat")
     if robot is not None:  # the recorded poses must be this robot's FK of the path (same URDF, same joints)
         pio.verify_plan(result, robot, where=f"plan file {str(args.plan_file)!r}")
     _print_validation(result, robot)
+    if scene is not None:
+        print(f"scene            : {len(scene)} obstacles ({source}): {', '.join(scene.names)}")
     trajectory = _replay_trajectory(args, result, robot)
-    _visualize(args, result, robot, trajectory)
+    _visualize(args, result, robot, trajectory, scene)
     return EXIT_OK
 
 
@@ -629,24 +641,36 @@ def _check_visualization(args: argparse.Namespace) -> None:
         plot.output_paths(args.plot)
 
 
-def _visualize(args: argparse.Namespace, result: Any, robot: Any, trajectory: Any = None) -> None:
-    timing = {} if trajectory is None else {"trajectory": trajectory}  # real speed; else the untimed replay speed
+def _visualize(args: argparse.Namespace, result: Any, robot: Any, trajectory: Any = None, scene: Any = None) -> None:
+    """Write the --html replay and the --plot figures, show --live; with the scene's obstacles.
+
+    ``scene`` (a planner.Scene) defaults to the --scene file when the command has one.
+    """
+    if scene is None and getattr(args, "scene", None) is not None:
+        scene = _scene(args)
+    keywords = {} if trajectory is None else {"trajectory": trajectory}  # real speed; else the untimed replay speed
+    if scene is not None:
+        keywords["scene"] = scene  # the obstacles (drawn, and measured in the clearance plot)
     if args.html:
         from planner.replay import save_html
 
-        replay = save_html(result, robot, args.html, fps=args.fps, **timing)
+        replay = save_html(result, robot, args.html, fps=args.fps, **keywords)
         speed = "real speed" if trajectory is not None else "untimed plan"
         seconds = f", {replay.duration:.2f} s at {speed}" if hasattr(replay, "duration") else ""
-        print(f"replay written to: {replay.path} ({replay.frames} frames{seconds}, {replay.size_bytes / 1e6:.1f} MB)")
+        drawn = f", {len(scene)} obstacles" if scene is not None else ""
+        print(
+            f"replay written to: {replay.path} ({replay.frames} frames{seconds}{drawn}, "
+            f"{replay.size_bytes / 1e6:.1f} MB)"
+        )
     if args.plot:
         from planner.plot import save_plots
 
-        for path in save_plots(result, robot, args.plot, **timing):
+        for path in save_plots(result, robot, args.plot, **keywords):
             print(f"plot written to  : {path}")
     if args.live:
         from planner.replay import show
 
-        viewer = show(result, robot, open_browser=args.open, fps=args.fps, **timing)
+        viewer = show(result, robot, open_browser=args.open, fps=args.fps, **keywords)
         try:
             print(f"live viewer at   : {viewer.url} (Ctrl-C to quit)", flush=True)
             try:
