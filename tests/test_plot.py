@@ -47,7 +47,8 @@ def _pixels_near(img: np.ndarray, color: str, tol: float = 0.12) -> int:
 
 
 def test_files_are_real_pngs_with_content(written):
-    assert [p.name for p in written] == ["run_path.png", "run_joints.png", "run_errors.png"]
+    # (the plan was checked for self-collision: the clearance figure too)
+    assert [p.name for p in written] == ["run_path.png", "run_joints.png", "run_errors.png", "run_clearance.png"]
     for path in written:
         assert path.read_bytes()[:8] == PNG_MAGIC
         img = mimage.imread(path)  # floats in [0, 1], (h, w, 3 or 4)

@@ -164,5 +164,6 @@ def test_timing_figure_shows_the_trajectory_against_its_limits(traj, tmp_path, b
         np.testing.assert_allclose(lv.get_ydata(), qd[:, i] / traj.limits.velocity[i])
         np.testing.assert_allclose(la.get_ydata(), qdd[:, i] / traj.limits.acceleration[i])
     written = plot.save_plots(baxter_plan, baxter, tmp_path / "run.png", trajectory=traj)
-    assert [p.name for p in written] == ["run_path.png", "run_joints.png", "run_errors.png", "run_timing.png"]
+    names = ["run_path.png", "run_joints.png", "run_errors.png", "run_clearance.png", "run_timing.png"]
+    assert [p.name for p in written] == names  # (clearance: the plan was checked for self-collision)
     assert written[-1].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
