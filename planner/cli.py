@@ -581,14 +581,14 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         result = task.as_plan()
     else:
         result = run_plan(robot, q0, goals[0], scene=scene, **_plan_options(args))
-    written = pio.save_plan(result, args.out, robot=robot) if args.out is not None else None
+    written = pio.save_plan(result, args.out, robot=robot, scene=scene) if args.out is not None else None
     if task is not None:
         _print_task(task)
     _print_validation(result, robot)
     if written is not None:
         print(f"plan written to  : {written}")
     trajectory = _time_plan(args, task if task is not None else result, robot, limits) if timed else None
-    _visualize(args, result, robot, trajectory)
+    _visualize(args, result, robot, trajectory, scene=scene)
     if not result.converged:
         where = f"; the plan was written to {written}" if written else ""
         _error(f"{_one_line(result.message)}{where}", kind=f"goal not reached ({result.status})")

@@ -337,7 +337,13 @@ def test_cli_plan_and_replay_draw_the_obstacles(tmp_path, capsys):
     assert "scene            : 2 obstacles (--scene" in out
     assert sorted(_obstacles(_embedded((tmp_path / "r.html").read_text(), "planner-commands"))) == ["crate", "pole"]
 
-    # a plan file that records its scene replays with it, no flag needed; --scene overrides it
+    # planner plan --out records the scene: the file replays with it, no flag needed
+    code, out, err = _cli(capsys, "replay", tmp_path / "plan.json", "--html", tmp_path / "r1.html")
+    assert code == 0, err
+    assert "recorded in the plan file" in out
+    assert sorted(_obstacles(_embedded((tmp_path / "r1.html").read_text(), "planner-commands"))) == ["crate", "pole"]
+
+    # a plan file saved with a scene from Python replays with it too; --scene overrides it
     loaded, _ = pio.load_plan(tmp_path / "plan.json")
     pio.save_plan(loaded, tmp_path / "with_scene.npz", robot=robot, scene=scene)
     code, out, err = _cli(capsys, "replay", tmp_path / "with_scene.npz", "--html", tmp_path / "r2.html")
