@@ -131,8 +131,22 @@ class TrajectoryCheck:
             not checked).
         tip_tolerance: the bound on ``tip_deviation``, m.
         passed: every condition holds (ratios ≤ 1 + :data:`LIMIT_SLACK`, margin ≥ −1e-9,
-            end_speed ≤ 1e-9, tip_deviation ≤ tip_tolerance).
+            end_speed ≤ 1e-9, tip_deviation ≤ tip_tolerance, and, when ``collision_checked``,
+            ``clearance_bound`` ≥ ``collision_margin``).
         message: a sentence: what holds, or what does not and where.
+        worst_tip_time: time (s) of the largest tip deviation.
+        collision_checked: whether the timed motion was checked for collisions (see
+            :func:`check_clearance`; False when the plan was not collision-checked).
+        min_clearance: the smallest exact distance (m, coal) between two checked bodies found
+            along the motion (at the check's points: at most a plan step apart, denser near
+            obstacles); nan when not checked.
+        closest_pair: the two bodies (link or obstacle names) at ``min_clearance``.
+        clearance_time: the time (s) of ``min_clearance``, or of the failure when the margin
+            is not kept.
+        clearance_bound: a certified lower bound (m) on every checked pair's distance over the
+            whole motion, between the points too (≥ ``collision_margin`` when the check passes;
+            when it fails, the distance found below the margin).
+        collision_margin: the distance (m) the motion must keep: the plan's ``collision_margin``.
     """
 
     rate_hz: float
@@ -148,6 +162,12 @@ class TrajectoryCheck:
     passed: bool
     message: str
     worst_tip_time: float = math.nan
+    collision_checked: bool = False
+    min_clearance: float = math.nan
+    closest_pair: tuple[str, ...] = ()
+    clearance_time: float = math.nan
+    clearance_bound: float = math.nan
+    collision_margin: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -218,7 +238,8 @@ class Trajectory:
         """The same trajectory with samples at ``rate_hz`` (and at its end time).
 
         Its :attr:`check` has the limit conditions measured again (on its own samples at
-        :data:`CHECK_RATE`, through :meth:`sample`) and keeps this trajectory's tip deviation.
+        :data:`CHECK_RATE`, through :meth:`sample`) and keeps this trajectory's tip deviation
+        and clearance (the motion is the same).
         """
         times = sample_times(self.duration, rate_hz)
         q, qd, qdd = self.sample(times)
@@ -226,7 +247,8 @@ class Trajectory:
         if self.check is not None and self.limits is not None:
             limit_check = check_limits(out, self.limits)
             tip = self.check.tip_deviation
-            out = replace(out, check=_combine(limit_check, tip, self.check.tip_tolerance, self.check.worst_tip_time))
+            combined = _combine(limit_check, tip, self.check.tip_tolerance, self.check.worst_tip_time)
+            out = replace(out, check=_with_clearance_of(combined, self.check))
         return out
 
     def peak_ratios(self) -> tuple[float, float]:
@@ -841,6 +863,305 @@ def _nearest_steps(
     return out - 3, out + 3
 
 
+# ------------------------------------------------------------------------------- the clearance
+
+#: Most chords :func:`_certify_piece` tries on one piece before it gives up (reason ``"budget"``).
+MAX_CHORDS = 5000
+#: Shortest chord (in the path parameter s, rad) tried before a piece is called ``"unresolved"``.
+_MIN_CHORD = 1e-7
+#: A chord whose deviation bound adds more than this (m) to the margin is halved without a query.
+_MAX_EXTRA = 0.02
+#: Rounds of corner refinement (then splits) that make the pieces keep the margin, before any timing.
+CLEARANCE_ROUNDS = 3 * (1 + int(math.log2(MAX_REFINE)))
+
+
+@dataclass(frozen=True)
+class _Collisions:
+    """What the timed motion is checked against: a checker (None: not checked), the margin (m), a phrase."""
+
+    checker: Any
+    margin: float
+    what: str
+
+
+@dataclass(frozen=True)
+class _PieceClearance:
+    """The clearance of one piece's B-spline q(s), s ∈ [0, L] (see :func:`_certify_piece`).
+
+    ``ok``: every pair keeps ``margin`` over the whole curve. ``bound``: the certified lower
+    bound (m) when ok, else the distance found below the margin. ``smallest`` / ``pair`` /
+    ``at_s``: the smallest exact distance at the check's points, its pair and parameter
+    (when not ok: the failure's pair and parameter).
+    """
+
+    ok: bool
+    bound: float
+    smallest: float
+    pair: tuple[str, str]
+    at_s: float
+    reason: str
+    queries: int
+    chords: int
+
+
+def _collision_setup(plan: Any, robot: Any, scene: Any) -> _Collisions:
+    """The checker the timed motion is certified with: the plan's checks (and ``scene``), or None with the reason.
+
+    The plan was checked when ``plan.collision_checked`` (a TaskPlan: every segment's); its
+    options give ``collision_margin`` and ``self_collision``. A scene given for a plan that
+    was not checked is checked all the same (with self-collision as the plan's options say).
+    """
+    from planner.errors import CollisionError
+    from planner.plan import PlanOptions
+    from planner.scene import Scene
+
+    if scene is not None and not isinstance(scene, Scene):
+        raise InvalidOptionError(f"scene must be a planner.Scene or None; got {type(scene).__name__}")
+    segments = getattr(plan, "segments", None)
+    if segments:
+        checked, options = all(seg.collision_checked for seg in segments), dict(segments[0].options)
+    else:
+        checked, options = bool(getattr(plan, "collision_checked", False)), dict(getattr(plan, "options", {}) or {})
+    margin = float(options.get("collision_margin", PlanOptions().collision_margin))
+    self_collision = bool(options.get("self_collision", True))
+    if not checked and scene is None:
+        return _Collisions(None, margin, "the plan was not collision-checked")
+    try:
+        model = getattr(robot, "collision_model", None)
+    except CollisionError:
+        if scene is not None:
+            raise
+        return _Collisions(None, margin, "the robot has no collision model for this chain")
+    if model is None or not model.has_geometry:
+        if scene is not None and model is None:
+            raise InvalidOptionError(f"a scene was given but {type(robot).__name__} has no collision model")
+        if scene is None:
+            return _Collisions(None, margin, "the robot has no collision geometry")
+    checker = model.cached_checker(scene, self_collision)
+    if checker.n_pairs == 0:
+        return _Collisions(None, margin, "no pair of bodies to check")
+    parts = (["self-collision"] if self_collision else []) + (
+        [f"{len(scene.names)} obstacle(s)"] if scene is not None else ["no scene given"]
+    )
+    return _Collisions(checker, margin, ", ".join(parts))
+
+
+def _max_curvature(spline: _BSplinePath, s0: float, s1: float) -> np.ndarray:
+    """max over s ∈ [s0, s1] of |q''ⱼ(s)|, (n,), exact.
+
+    For a cubic B-spline q'' is linear on each knot span (constant for a quadratic one, zero
+    for a polyline), so its extremes are at s0, s1 and on both sides of the knots between.
+    """
+    if spline.spline.k < 2:
+        return np.zeros(spline.dof)
+    inner = spline.knots[(spline.knots > s0) & (spline.knots < s1)]
+    at = np.concatenate([[s0, s1], inner, np.nextafter(inner, -np.inf)])
+    return np.max(np.abs(spline(at, 2)), axis=0)
+
+
+def _certify_piece(checker: Any, spline: _BSplinePath, margin: float, spacing: float) -> _PieceClearance:
+    r"""Certify that the curve q(s), s ∈ [0, L], keeps every pair of ``checker`` at ≥ ``margin`` (m).
+
+    A march along s by chords [s₀, s₁] of adaptive length h = s₁ − s₀ (doubled after each
+    certified chord, halved after each refused one). On a chord the curve deviates from the
+    straight segment q(s₀) → q(s₁) (at the same fraction) by at most
+
+    .. math:: \delta_j = \tfrac{h^2}{8} \max_{[s_0, s_1]} |q''_j|
+
+    per joint (linear interpolation's error bound; the maximum is exact, :func:`_max_curvature`),
+    and a pair's distance changes by at most (W δ)_p between two configurations that differ by
+    ≤ δ (W: the checker's per-pair displacement weights, Schwarzer, Saha & Latombe 2005). So
+    the chord is certified by :meth:`~planner.collision.CollisionChecker.motion_clearance` with
+    margin + maxₚ (W δ)ₚ, and then the curve keeps the margin over [s₀, s₁]. Far from
+    everything the checker's distance cache certifies long chords without a distance query.
+    A refused chord whose end (a point of the curve) is below the margin itself is a violation.
+    """
+    length = spline.length
+    s, h = 0.0, spacing
+    q_s = spline(np.array([0.0]))[0]
+    ends, bound, queries, chords = [0.0], math.inf, 0, 0
+
+    def failed(reason: str, distance: float, pair: tuple[str, str], at: float) -> _PieceClearance:
+        return _PieceClearance(False, float(distance), float(distance), tuple(pair), float(at), reason, queries, chords)
+
+    while s < length:
+        if chords >= MAX_CHORDS:
+            return failed("budget", bound, ("", ""), s)
+        chords += 1
+        s1 = min(length, s + h)
+        if length - s1 <= 1e-12 * max(length, 1.0):
+            s1 = length
+        q_e = spline(np.array([s1]))[0]
+        deviation = (s1 - s) ** 2 / 8.0 * _max_curvature(spline, s, s1)
+        weights = checker._weights_for(np.abs(q_s) + deviation, np.abs(q_e) + deviation)
+        extra = float(np.max(weights @ deviation)) if len(weights) else 0.0
+        if extra > _MAX_EXTRA and s1 - s > _MIN_CHORD:
+            h = 0.5 * (s1 - s)
+            continue
+        check = checker.motion_clearance(q_s, q_e, margin + extra)
+        queries += check.queries
+        if check.clear:
+            if check.min_distance - extra < bound:
+                bound = check.min_distance - extra
+            h = 2.0 * (s1 - s)
+            s, q_s = s1, q_e
+            ends.append(s1)
+            continue
+        if check.reason == "violated" and check.at in (0.0, 1.0) and check.min_distance < margin:
+            return failed("violated", check.min_distance, check.pair, s if check.at == 0.0 else s1)
+        if s1 - s <= _MIN_CHORD:
+            return failed(check.reason, check.min_distance, check.pair, s + (check.at or 0.0) * (s1 - s))
+        h = 0.5 * (s1 - s)
+    # the smallest exact distance at the chords' ends and at least every half spacing
+    points = np.union1d(np.asarray(ends), np.arange(0.0, length, 0.5 * spacing))
+    smallest, pair, at_s = math.inf, ("", ""), 0.0
+    for s in points:
+        q = spline(np.array([s]))[0]
+        near = checker.near_pairs(q, smallest)
+        if near.size:
+            d = checker.distances(q, near)
+            queries += len(near)
+            k = int(np.argmin(d.distance))
+            if d.distance[k] < smallest:
+                smallest, pair, at_s = float(d.distance[k]), checker.pair_names[int(d.pairs[k])], float(s)
+    return _PieceClearance(True, bound, smallest, tuple(pair), at_s, "clear", queries, chords)
+
+
+def _corner_near(path: np.ndarray, first: int, last: int, spline: _BSplinePath, s: float) -> int | None:
+    """The inner configuration of the piece path[first..last] whose place on the spline is nearest s (None: none)."""
+    if last - first < 2:
+        return None
+    params = _vertex_parameters(path, first, last, spline, spline.points)[1:-1]
+    return first + 1 + int(np.argmin(np.abs(params - s)))
+
+
+def _clear_corners(
+    collisions: _Collisions,
+    path: np.ndarray,
+    splits: list[int],
+    refine: dict[int, int],
+    spacing: float,
+    cache: dict[Any, _PieceClearance],
+    stats: dict[str, Any],
+) -> tuple[list[int], list[tuple[int, int, _BSplinePath, _PieceClearance | None]]]:
+    """The pieces' B-splines, each certified to keep the margin; corners refined (then split) where one does not.
+
+    Bounded: at most :data:`CLEARANCE_ROUNDS` rounds, each refining, per piece that fails, the
+    configuration nearest the failure (k doubled up to :data:`MAX_REFINE`, then a split:
+    the motion stops there and each side's B-spline passes through it). ``refine`` is
+    updated in place; a piece that still fails is returned with its failure.
+    """
+    started = time.perf_counter()
+    built: list[tuple[int, int, _BSplinePath, _PieceClearance | None]] = []
+    for round_ in range(CLEARANCE_ROUNDS + 1):
+        built = []
+        for a, b in zip(splits[:-1], splits[1:]):
+            spline = _BSplinePath(*_control_points(path, a, b, refine, spacing))
+            result = None
+            if collisions.checker is not None:
+                key = (a, b, tuple(sorted((i, k) for i, k in refine.items() if a < i < b)))
+                if key not in cache:
+                    cache[key] = _certify_piece(collisions.checker, spline, collisions.margin, spacing)
+                    stats["queries"] += cache[key].queries
+                    stats["chords"] += cache[key].chords
+                result = cache[key]
+            built.append((a, b, spline, result))
+        failures = [(a, b, spline, r) for a, b, spline, r in built if r is not None and not r.ok]
+        if not failures or round_ == CLEARANCE_ROUNDS:
+            break
+        changed = False
+        for a, b, spline, r in failures:
+            i = _corner_near(path, a, b, spline, r.at_s)
+            if i is None:
+                continue
+            changed = True
+            if refine.get(i, 1) < MAX_REFINE:
+                refine[i] = min(MAX_REFINE, 2 * refine.get(i, 1))
+            else:
+                refine.pop(i, None)
+                splits = sorted(set(splits) | {i})
+        stats["fixes"] += int(changed)
+        if not changed:
+            break
+    stats["seconds"] += time.perf_counter() - started
+    return splits, built
+
+
+def _time_of(piece: _Piece, s: float) -> float:
+    """The trajectory time (s) at which the piece's path parameter reaches s (bisection: s(t) does not decrease)."""
+    lo, hi = 0.0, piece.timing.duration
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if piece.timing(np.array([mid]))[0][0] < s:
+            lo = mid
+        else:
+            hi = mid
+    return piece.start_time + 0.5 * (lo + hi)
+
+
+def _with_clearance(
+    check: TrajectoryCheck, collisions: _Collisions, pieces: Sequence[_Piece], results: Sequence[Any]
+) -> TrajectoryCheck:
+    """``check`` with the clearance of the pieces (their :class:`_PieceClearance`) added, and ``passed`` updated."""
+    margin = collisions.margin
+    if collisions.checker is None:
+        return replace(
+            check, collision_margin=margin, message=f"{check.message}; collisions not checked ({collisions.what})"
+        )
+    bad = [(p, r) for p, r in zip(pieces, results) if not r.ok]
+    if bad:
+        piece, r = bad[0]
+        when = _time_of(piece, r.at_s)
+        what = (
+            f"{r.pair[0]} and {r.pair[1]} come within {r.bound:.4g} m" if r.reason == "violated"
+            else f"the margin could not be certified ({r.reason}; {r.pair[0] or '?'} and {r.pair[1] or '?'})"
+        )  # fmt: skip
+        message = (
+            f"{check.message}; the timed motion does not keep collision_margin = {margin:g} m: {what} at "
+            f"t = {when:.3f} s (checked: {collisions.what})"
+        )
+        return replace(
+            check, collision_checked=True, min_clearance=r.bound, closest_pair=r.pair, clearance_time=when,
+            clearance_bound=r.bound, collision_margin=margin, passed=False, message=message,
+        )  # fmt: skip
+    k = int(np.argmin([r.smallest for r in results]))
+    piece, r = pieces[k], results[k]
+    when = _time_of(piece, r.at_s)
+    bound = min(r.bound for r in results)
+    message = (
+        f"{check.message}; clearance >= {margin:g} m certified along the whole timed motion ({collisions.what}; "
+        f"smallest {r.smallest:.4g} m, {r.pair[0]} and {r.pair[1]}, at t = {when:.3f} s)"
+    )
+    return replace(
+        check, collision_checked=True, min_clearance=r.smallest, closest_pair=r.pair, clearance_time=when,
+        clearance_bound=bound, collision_margin=margin, message=message,
+    )  # fmt: skip
+
+
+_CLEARANCE_CLAUSES = ("clearance >=", "the timed motion does not keep", "collisions not checked")
+
+
+def _with_clearance_of(check: TrajectoryCheck, source: TrajectoryCheck) -> TrajectoryCheck:
+    """``check`` (a re-measured limit and tip check) with ``source``'s clearance fields and clause."""
+    if not source.collision_checked and math.isnan(source.collision_margin):
+        return check
+    starts = [source.message.find(f"; {c}") for c in _CLEARANCE_CLAUSES]
+    starts = [i for i in starts if i >= 0]
+    extra = [source.message[min(starts) + 2 :]] if starts else []
+    fails = source.collision_checked and not source.clearance_bound >= source.collision_margin
+    return replace(
+        check,
+        collision_checked=source.collision_checked,
+        min_clearance=source.min_clearance,
+        closest_pair=source.closest_pair,
+        clearance_time=source.clearance_time,
+        clearance_bound=source.clearance_bound,
+        collision_margin=source.collision_margin,
+        passed=check.passed and not fails,
+        message="; ".join([check.message, *extra]),
+    )
+
+
 # --------------------------------------------------------------------------------- the API
 
 
@@ -899,6 +1220,7 @@ def time_parameterize(
     grid_density: int = 8,
     tip_tolerance: float = TIP_TOLERANCE,
     max_rounds: int = 4,
+    scene: Any = None,
 ) -> Trajectory:
     """Time a planned joint path within velocity and acceleration limits (see the module docstring).
 
@@ -922,6 +1244,11 @@ def time_parameterize(
         grid_density: toppra grid points per knot interval of the path spline (≥ 1).
         tip_tolerance: largest distance (m) of the timed tip from the planned tip path.
         max_rounds: bound on the rounds that split the path where the tip check fails.
+        scene: the :class:`planner.Scene` the plan was planned in (None: none). When the plan
+            was collision-checked, the timed motion is certified to keep its
+            ``collision_margin`` against the same checks (self-collision as its options say,
+            and this scene) between samples too (step 6 of the module docstring); a scene
+            given for an unchecked plan is checked as well.
 
     Returns:
         The :class:`Trajectory`, with its :attr:`~Trajectory.check` passed.
@@ -930,7 +1257,8 @@ def time_parameterize(
         InvalidOptionError: bad limits, scales or options, or a plan for other joints.
         PlanFileError: a malformed joint_limits.yaml.
         TimingError: toppra finds no parameterization, or the verification still fails after
-            ``max_rounds`` rounds (the message says which condition and by how much).
+            ``max_rounds`` rounds (the message says which condition and by how much; for the
+            clearance: the pair, the distance and the time).
     """
     _toppra()  # imported first (it takes a second or more: scipy, matplotlib), so that info["elapsed"] is the work
     started = time.perf_counter()
@@ -950,9 +1278,10 @@ def time_parameterize(
         raise InvalidOptionError(f"ramp_time = {ramp_time!r} must be a number of seconds >= {_MIN_RAMP:g}")
     tip_tolerance = _positive(tip_tolerance, "tip_tolerance")
     sample_times(0.0, rate_hz)  # validates rate_hz
+    collisions = _collision_setup(plan_or_task, robot, scene)
     path = _deduplicated(path_full)
     if len(path) < 2:  # nothing moves: a trajectory at rest
-        return _at_rest(path[0], limits, plan_or_task, started)
+        return _at_rest(path[0], limits, plan_or_task, started, collisions)
 
     curve = _planned_tip_curve(robot, path, _CUTS)
     spacing = float(np.median(np.linalg.norm(np.diff(path, axis=0), axis=1)))
@@ -963,20 +1292,26 @@ def time_parameterize(
     solve_time = 0.0
     traj: Trajectory | None = None
     pieces: list[_Piece] = []
+    clearances: list[_PieceClearance | None] = []
+    certified: dict[Any, _PieceClearance] = {}  # clearance of each piece shape met so far
+    stats = {"checked": collisions.checker is not None, "seconds": 0.0, "queries": 0, "chords": 0, "fixes": 0}
     for round_ in range(1, max_rounds + 1):
-        if not pieces:  # (re)time every piece
-            pieces = []
-            for a, b in zip(splits[:-1], splits[1:]):
-                spline = _BSplinePath(*_control_points(path, a, b, refine, spacing))
+        if not pieces:  # (re)shape for the clearance and (re)time every piece
+            splits, built = _clear_corners(collisions, path, splits, refine, spacing, certified, stats)
+            pieces, clearances = [], [r for _, _, _, r in built]
+            for a, b, spline, _ in built:
                 tick = time.perf_counter()
                 timing = _time_piece(spline, limits, constraints, grid_density, float(ramp_time), rate)
                 solve_time += time.perf_counter() - tick
                 pieces.append(_Piece(spline, timing, a, b))
         traj = _assemble(pieces, limits, tuple(robot.joint_names), rate_hz, round_, refine)
         check = verify_trajectory(traj, robot, _PathOnly(path), limits, CHECK_RATE, tip_tolerance)
+        check = _with_clearance(check, collisions, pieces, clearances)
         traj = replace(traj, check=check)
         if check.passed:
             break
+        if check.collision_checked and not check.clearance_bound >= check.collision_margin:
+            break  # the corners were refined and split as far as they go (_clear_corners)
         if check.tip_deviation > tip_tolerance:  # the spline cuts a corner: refine it, or split the path there
             worst = _split_point(traj, check.worst_tip_time, splits, len(path))
             if worst is None:
@@ -997,7 +1332,7 @@ def time_parameterize(
         else:
             break
     assert traj is not None and traj.check is not None
-    traj.info.update(solve_time=solve_time, elapsed=time.perf_counter() - started)
+    traj.info.update(solve_time=solve_time, elapsed=time.perf_counter() - started, clearance=stats)
     if not traj.check.passed:
         raise TimingError(f"the timed trajectory does not pass its verification: {traj.check.message}")
     logger.info("timed %d steps in %.3f s: %s", len(path) - 1, traj.info["elapsed"], traj.check.message)
@@ -1053,7 +1388,7 @@ def _split_point(traj: Trajectory, when: float, splits: list[int], count: int) -
     return None
 
 
-def _at_rest(q: np.ndarray, limits: JointLimits, plan: Any, started: float) -> Trajectory:
+def _at_rest(q: np.ndarray, limits: JointLimits, plan: Any, started: float, collisions: _Collisions) -> Trajectory:
     zeros = np.zeros((1, len(q)))
     traj = Trajectory(
         times=np.zeros(1),
@@ -1064,7 +1399,25 @@ def _at_rest(q: np.ndarray, limits: JointLimits, plan: Any, started: float) -> T
         limits=limits,
         info={"pieces": 0, "elapsed": time.perf_counter() - started},
     )
-    return replace(traj, check=_combine(check_limits(traj, limits), 0.0, TIP_TOLERANCE, 0.0))
+    check = _combine(check_limits(traj, limits), 0.0, TIP_TOLERANCE, 0.0)
+    if collisions.checker is None:
+        return replace(traj, check=_with_clearance(check, collisions, [], []))
+    from planner.collision import DISTANCE_SLACK
+
+    distance, pair = collisions.checker.clearance(q)
+    ok = distance - DISTANCE_SLACK >= collisions.margin
+    clause = (
+        f"clearance >= {collisions.margin:g} m at rest ({collisions.what}; {distance:.4g} m, {pair[0]} and {pair[1]})"
+        if ok
+        else f"the timed motion does not keep collision_margin = {collisions.margin:g} m: {pair[0]} and {pair[1]} "
+        f"are {distance:.4g} m apart at rest"
+    )
+    check = replace(
+        check, collision_checked=True, min_clearance=distance, closest_pair=pair, clearance_time=0.0,
+        clearance_bound=distance - DISTANCE_SLACK, collision_margin=collisions.margin,
+        passed=check.passed and ok, message=f"{check.message}; {clause}",
+    )  # fmt: skip
+    return replace(traj, check=check)
 
 
 def reference_duration(traj: Trajectory, limits: JointLimits | None = None, density: int = 64) -> float:
