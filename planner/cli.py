@@ -572,7 +572,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     _print_validation(result, robot)
     if written is not None:
         print(f"plan written to  : {written}")
-    trajectory = _time_plan(args, task if task is not None else result, robot, limits) if timed else None
+    trajectory = _time_plan(args, task if task is not None else result, robot, limits, scene) if timed else None
     _visualize(args, result, robot, trajectory)
     if not result.converged:
         where = f"; the plan was written to {written}" if written else ""
@@ -879,11 +879,11 @@ def _timing_limits(args: argparse.Namespace, robot: Any) -> Any:
     )
 
 
-def _time_plan(args: argparse.Namespace, subject: Any, robot: Any, limits: Any) -> Any:
-    """Time the plan or task, print the summary, write --trajectory; the trajectory."""
+def _time_plan(args: argparse.Namespace, subject: Any, robot: Any, limits: Any, scene: Any = None) -> Any:
+    """Time the plan or task (its timed motion checked against ``scene`` too), print the summary, write --trajectory."""
     from planner.trajectory import time_parameterize
 
-    options: dict[str, Any] = {"limits": limits, "stop_at_waypoints": bool(args.stop_at_waypoints)}
+    options: dict[str, Any] = {"limits": limits, "stop_at_waypoints": bool(args.stop_at_waypoints), "scene": scene}
     if args.rate is not None:
         options["rate_hz"] = float(args.rate)
     traj = time_parameterize(subject, robot, **options)
@@ -953,7 +953,16 @@ def _print_timing(traj: Any) -> None:
     for line in lines[1:]:
         print(f"                   {line}")
     print(f"check            : {_one_line(check.message)}")
-    print(f"timing time      : {traj.info.get('elapsed', float('nan')):.3g} s")
+    if check.collision_checked:
+        pair = " and ".join(check.closest_pair)
+        print(
+            f"timed clearance  : {check.min_clearance:.4g} m  ({pair} at t = {check.clearance_time:.3f} s; "
+            f"collision margin {check.collision_margin:g} m certified between the samples too)"
+        )
+    else:
+        print("timed clearance  : not checked (the plan was not collision-checked)")
+    seconds = traj.info.get("clearance", {}).get("seconds", 0.0)
+    print(f"timing time      : {traj.info.get('elapsed', float('nan')):.3g} s  (clearance check {seconds:.3g} s)")
 
 
 # ---------------------------------------------------------------------------------- printing

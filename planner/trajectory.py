@@ -871,6 +871,8 @@ MAX_CHORDS = 5000
 _MIN_CHORD = 1e-7
 #: A chord whose deviation bound adds more than this (m) to the margin is halved without a query.
 _MAX_EXTRA = 0.02
+#: Largest gap (in s, rad) between the points where the smallest exact distance is measured.
+_CLEARANCE_STEP = 0.01
 #: Rounds of corner refinement (then splits) that make the pieces keep the margin, before any timing.
 CLEARANCE_ROUNDS = 3 * (1 + int(math.log2(MAX_REFINE)))
 
@@ -1012,8 +1014,8 @@ def _certify_piece(checker: Any, spline: _BSplinePath, margin: float, spacing: f
         if s1 - s <= _MIN_CHORD:
             return failed(check.reason, check.min_distance, check.pair, s + (check.at or 0.0) * (s1 - s))
         h = 0.5 * (s1 - s)
-    # the smallest exact distance at the chords' ends and at least every half spacing
-    points = np.union1d(np.asarray(ends), np.arange(0.0, length, 0.5 * spacing))
+    # the smallest exact distance at the chords' ends and at least every _CLEARANCE_STEP (or half spacing)
+    points = np.union1d(np.asarray(ends), np.arange(0.0, length, min(0.5 * spacing, _CLEARANCE_STEP)))
     smallest, pair, at_s = math.inf, ("", ""), 0.0
     for s in points:
         q = spline(np.array([s]))[0]
