@@ -51,6 +51,23 @@ How (each step is checked at the end, and tightened in a bounded loop if the che
    by a peak between the dense samples stretches by what it measured. Then, if it still
    fails, :class:`TimingError`.
 
+6. **Clearance.** When the plan was collision-checked (``plan.collision_checked``; a task:
+   every segment), the timed motion must keep its ``collision_margin`` too, against the same
+   checks (self-collision as ``plan.options["self_collision"]`` says, and the ``scene`` passed
+   in), between samples too. The timing law s(t) never decreases and stays in [0, L], so the
+   motion visits exactly the B-spline's points q(s): each piece's curve is certified, before it
+   is timed, by a march of chords [s₀, s₁] (doubled where certified, halved where not): the
+   curve is within δⱼ = (s₁ − s₀)²/8 · max|q''ⱼ| of the chord (q'' is piecewise linear: its
+   maximum is exact), a pair's distance changes by at most (W δ)ₚ over such a deviation (W:
+   the checker's displacement weights), so the chord certified by conservative advancement
+   (:meth:`~planner.collision.CollisionChecker.motion_clearance`) with margin + maxₚ (W δ)ₚ
+   certifies the curve with the margin (coal's distances less 1e-6 m). Where a corner is cut
+   into the margin it is refined (k = 2, 4) and then split, as in step 1, in at most
+   :data:`CLEARANCE_ROUNDS` rounds; then :class:`TimingError` names the pair and the time.
+   :attr:`Trajectory.check` records ``collision_checked``, ``clearance_bound`` (the certified
+   lower bound), ``min_clearance`` / ``closest_pair`` / ``clearance_time`` (the smallest exact
+   distance found: at the chords' ends and knots, then locally refined).
+
 The trajectory is exact: :meth:`Trajectory.sample` evaluates q(s(t)) at any time. Its arrays
 hold samples at ``rate_hz``. A trajectory read back from a file has only its samples;
 ``sample`` then interpolates them with quintic polynomials through positions, velocities and
@@ -871,8 +888,8 @@ MAX_CHORDS = 5000
 _MIN_CHORD = 1e-7
 #: A chord whose deviation bound adds more than this (m) to the margin is halved without a query.
 _MAX_EXTRA = 0.02
-#: Largest gap (in s, rad) between the points where the smallest exact distance is measured.
-_CLEARANCE_STEP = 0.01
+#: Rounds of the local search (9 points, ± spacing / 4^k) for the smallest distance of the closest pair.
+_LOCAL_ROUNDS = 4
 #: Rounds of corner refinement (then splits) that make the pieces keep the margin, before any timing.
 CLEARANCE_ROUNDS = 3 * (1 + int(math.log2(MAX_REFINE)))
 
@@ -1014,18 +1031,28 @@ def _certify_piece(checker: Any, spline: _BSplinePath, margin: float, spacing: f
         if s1 - s <= _MIN_CHORD:
             return failed(check.reason, check.min_distance, check.pair, s + (check.at or 0.0) * (s1 - s))
         h = 0.5 * (s1 - s)
-    # the smallest exact distance at the chords' ends and at least every _CLEARANCE_STEP (or half spacing)
-    points = np.union1d(np.asarray(ends), np.arange(0.0, length, min(0.5 * spacing, _CLEARANCE_STEP)))
-    smallest, pair, at_s = math.inf, ("", ""), 0.0
-    for s in points:
-        q = spline(np.array([s]))[0]
+    # the smallest exact distance: at the chords' ends and the knots (about a plan step apart), the pairs
+    # the cache cannot rule out; then that pair alone, finer, around the smallest
+    smallest, index, at_s = math.inf, -1, 0.0
+    points = np.union1d(np.asarray(ends), spline.knots)
+    for s, q in zip(points, spline(points)):
         near = checker.near_pairs(q, smallest)
         if near.size:
             d = checker.distances(q, near)
             queries += len(near)
             k = int(np.argmin(d.distance))
             if d.distance[k] < smallest:
-                smallest, pair, at_s = float(d.distance[k]), checker.pair_names[int(d.pairs[k])], float(s)
+                smallest, index, at_s = float(d.distance[k]), int(d.pairs[k]), float(s)
+    width = spacing
+    for _ in range(_LOCAL_ROUNDS):
+        around = np.clip(at_s + width * np.linspace(-1.0, 1.0, 9), 0.0, length)
+        for s, q in zip(around, spline(around)):
+            d = checker.distances(q, [index])
+            queries += 1
+            if d.distance[0] < smallest:
+                smallest, at_s = float(d.distance[0]), float(s)
+        width /= 4.0
+    pair = checker.pair_names[index] if index >= 0 else ("", "")
     return _PieceClearance(True, bound, smallest, tuple(pair), at_s, "clear", queries, chords)
 
 

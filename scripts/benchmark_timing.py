@@ -4,7 +4,7 @@
 Cases: issue 5's protocol, by importing ``scripts/benchmark.py``'s case generation: per arm,
 seeded q_start and q_goal uniform in the URDF limits shrunk by 5 % of each range on each side,
 goal = FK(q_goal). Each case is planned with the default mode (``planner.plan``); each plan
-that converged is timed with ``planner.time_parameterize`` at the URDF's velocity limits and
+that converged is timed with (a case whose random start is in collision is skipped) ``planner.time_parameterize`` at the URDF's velocity limits and
 the acceleration limit given (default 1 rad/s², Rethink's MoveIt setting for Baxter).
 
 Measured per plan:
@@ -18,7 +18,10 @@ Measured per plan:
       trajectory is sampled at 4 kHz at times of this script's own (offset from the
       trajectory's samples) and the peaks of |q̇ᵢ|/vᵢ and |q̈ᵢ|/aᵢ are taken (must be ≤ 1 + 1e-6),
       with the tip deviation the verification reports (must be ≤ 1 mm);
-    * stops (corners where the motion comes to rest) and refined corners (passed slowly).
+    * stops (corners where the motion comes to rest) and refined corners (passed slowly);
+    * the clearance check inside ``time_parameterize`` (the plans are collision-checked for
+      self-collision by default, so their timed motions are certified to keep the margin too):
+      its wall time (ms, ``info["clearance"]["seconds"]``) and its share of the timing's.
 
 Times vary with the machine's load; the ratios measured in the same run are the comparable
 figures. Run ``python scripts/benchmark_timing.py --help``.
@@ -42,6 +45,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from benchmark import _versions, make_cases  # noqa: E402  (issue 5's cases and the versions line)
 
+from planner.errors import InvalidConfigurationError  # noqa: E402
 from planner.plan import plan  # noqa: E402
 from planner.robot import Robot  # noqa: E402
 from planner.trajectory import TimingError, reference_duration, time_parameterize  # noqa: E402
@@ -68,6 +72,8 @@ class CaseTiming:
     stops: int
     refined: int
     grid_points: int
+    clearance_time_s: float = float("nan")
+    min_clearance_m: float = float("nan")
     error: str = ""
 
 
@@ -87,7 +93,10 @@ def run_arm(arm: str, cases: int, seed: int, acceleration: float, density: int, 
     out = []
     for case in make_cases(robot, arm, cases, seed):
         started, cpu_started = time.perf_counter(), time.thread_time()
-        result = plan(robot, case.q_start, case.goal)
+        try:
+            result = plan(robot, case.q_start, case.goal)
+        except InvalidConfigurationError:  # a random start in collision (self-collision is checked by default)
+            continue
         plan_time, plan_cpu = time.perf_counter() - started, time.thread_time() - cpu_started
         if not result.converged:
             continue
@@ -117,6 +126,8 @@ def run_arm(arm: str, cases: int, seed: int, acceleration: float, density: int, 
                 stops=len(traj.stops),
                 refined=len(traj.info["refined"]),
                 grid_points=int(traj.info["grid_points"]),
+                clearance_time_s=float(traj.info["clearance"]["seconds"]),
+                min_clearance_m=float(traj.check.min_clearance),
             )
         )
         if not quiet and len(out) % 10 == 0:
@@ -158,6 +169,8 @@ def summarize(arm: str, rows: list[CaseTiming]) -> dict[str, Any]:
         "stops_per_plan": float(np.mean(col("stops"))),
         "refined_per_plan": float(np.mean(col("refined"))),
         "grid_points": float(np.median(col("grid_points"))),
+        "clearance_ms": float(np.median(col("clearance_time_s")) * 1e3),
+        "clearance_share": float(np.median(col("clearance_time_s") / col("timing_time_s"))),
     }
 
 
@@ -166,7 +179,7 @@ def format_table(summaries: list[dict[str, Any]], settings: dict[str, Any]) -> s
     head = (
         f"{'arm':<7} {'plans':>5} {'fail':>4} {'plan ms':>8} {'time ms':>8} {'cpu ms':>7} {'p95 ms':>8} "
         f"{'cost/plan':>9} {'cpu':>5} {'dur s':>6} {'p95 s':>6} {'T/Tref':>7} {'p95':>6} {'max':>6} {'<=1.05':>7} "
-        f"{'max v/v':>8} {'max a/a':>8} {'tip mm':>7} {'stops':>6} {'slowed':>6} {'grid':>6}"
+        f"{'max v/v':>8} {'max a/a':>8} {'tip mm':>7} {'stops':>6} {'slowed':>6} {'grid':>6} {'chk ms':>7} {'chk/time':>8}"
     )
     lines = [head, "-" * len(head)]
     for s in summaries:
@@ -180,7 +193,7 @@ def format_table(summaries: list[dict[str, Any]], settings: dict[str, Any]) -> s
             f"{s['duration_p95_s']:>6.2f} {s['ratio_median']:>7.4f} {s['ratio_p95']:>6.3f} {s['ratio_max']:>6.3f} "
             f"{100 * s['within_target']:>6.1f}% {s['peak_velocity_ratio']:>8.6f} {s['peak_acceleration_ratio']:>8.6f} "
             f"{s['tip_deviation_max_mm']:>7.3f} {s['stops_per_plan']:>6.2f} {s['refined_per_plan']:>6.2f} "
-            f"{s['grid_points']:>6.0f}"
+            f"{s['grid_points']:>6.0f} {s['clearance_ms']:>7.1f} {s['clearance_share']:>8.3f}"
         )
     m, v = settings["machine"], settings["versions"]
     lines += [
@@ -189,7 +202,8 @@ def format_table(summaries: list[dict[str, Any]], settings: dict[str, Any]) -> s
         " (wall; cpu: CPU time of the thread);",
         f" T/Tref = duration / toppra on a {settings['reference_density']}x-per-knot grid, no averaging, no stretch;",
         f" max v/v, a/a = peaks sampled at {DENSE_RATE:g} Hz by this script; tip mm = largest tip deviation (1 kHz);",
-        " stops = corners where the motion comes to rest; slowed = corners refined and passed slowly.)",
+        " stops = corners where the motion comes to rest; slowed = corners refined and passed slowly;",
+        " chk ms = the clearance check inside time_parameterize (median), chk/time = its share of the timing's time.)",
         f"limits: URDF velocity, acceleration {settings['acceleration']:g} rad/s^2; {settings['cases']} cases per arm,"
         f" seed {settings['seed']}",
         f"machine: {m['platform']}, {m['cpus']} CPUs, Python {m['python']}; "
