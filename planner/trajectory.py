@@ -966,7 +966,7 @@ def _collision_setup(plan: Any, robot: Any, scene: Any) -> _Collisions:
 
 
 def _max_curvature(spline: _BSplinePath, s0: float, s1: float) -> np.ndarray:
-    """max over s ∈ [s0, s1] of |q''ⱼ(s)|, (n,), exact.
+    """The maximum over s ∈ [s0, s1] of |q''ⱼ(s)|, (n,), exact.
 
     For a cubic B-spline q'' is linear on each knot span (constant for a quadratic one, zero
     for a polyline), so its extremes are at s0, s1 and on both sides of the knots between.

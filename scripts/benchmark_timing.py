@@ -4,8 +4,9 @@
 Cases: issue 5's protocol, by importing ``scripts/benchmark.py``'s case generation: per arm,
 seeded q_start and q_goal uniform in the URDF limits shrunk by 5 % of each range on each side,
 goal = FK(q_goal). Each case is planned with the default mode (``planner.plan``); each plan
-that converged is timed with (a case whose random start is in collision is skipped) ``planner.time_parameterize`` at the URDF's velocity limits and
-the acceleration limit given (default 1 rad/s², Rethink's MoveIt setting for Baxter).
+that converged is timed with ``planner.time_parameterize`` at the URDF's velocity limits and
+the acceleration limit given (default 1 rad/s², Rethink's MoveIt setting for Baxter); a case whose
+random start is in collision is skipped.
 
 Measured per plan:
     * cost: wall time of ``time_parameterize`` (ms; the CPU time of the thread too), and its
@@ -179,7 +180,8 @@ def format_table(summaries: list[dict[str, Any]], settings: dict[str, Any]) -> s
     head = (
         f"{'arm':<7} {'plans':>5} {'fail':>4} {'plan ms':>8} {'time ms':>8} {'cpu ms':>7} {'p95 ms':>8} "
         f"{'cost/plan':>9} {'cpu':>5} {'dur s':>6} {'p95 s':>6} {'T/Tref':>7} {'p95':>6} {'max':>6} {'<=1.05':>7} "
-        f"{'max v/v':>8} {'max a/a':>8} {'tip mm':>7} {'stops':>6} {'slowed':>6} {'grid':>6} {'chk ms':>7} {'chk/time':>8}"
+        f"{'max v/v':>8} {'max a/a':>8} {'tip mm':>7} {'stops':>6} {'slowed':>6} {'grid':>6} "
+        f"{'chk ms':>7} {'chk/time':>8}"
     )
     lines = [head, "-" * len(head)]
     for s in summaries:
@@ -203,7 +205,7 @@ def format_table(summaries: list[dict[str, Any]], settings: dict[str, Any]) -> s
         f" T/Tref = duration / toppra on a {settings['reference_density']}x-per-knot grid, no averaging, no stretch;",
         f" max v/v, a/a = peaks sampled at {DENSE_RATE:g} Hz by this script; tip mm = largest tip deviation (1 kHz);",
         " stops = corners where the motion comes to rest; slowed = corners refined and passed slowly;",
-        " chk ms = the clearance check inside time_parameterize (median), chk/time = its share of the timing's time.)",
+        " chk ms = the clearance check inside time_parameterize (median), chk/time = its share of the timing.)",
         f"limits: URDF velocity, acceleration {settings['acceleration']:g} rad/s^2; {settings['cases']} cases per arm,"
         f" seed {settings['seed']}",
         f"machine: {m['platform']}, {m['cpus']} CPUs, Python {m['python']}; "
