@@ -36,10 +36,12 @@ def tip_error(target: np.ndarray, current: np.ndarray) -> np.ndarray:
 def tip_kinematics(robot) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
     """``q ↦ (pose (4, 4), tip-point Jacobian (6, n))`` for ``robot``, rows [ṗ; ω], base frame.
 
-    The robot's own ``fk_tip_jacobian`` when it has one (one Pinocchio call), else
+    The robot's own ``fk_tip_jacobian`` when it has one (one Pinocchio call; a
+    :class:`planner.Robot`'s, without the checks of q: the planner's q is always a finite
+    float (n,) array), else
     ``fk_jacobian`` followed by :func:`tip_jacobian` (any duck-typed kinematics).
     """
-    direct = getattr(robot, "fk_tip_jacobian", None)
+    direct = getattr(robot, "_fk_tip_jacobian_unchecked", None) or getattr(robot, "fk_tip_jacobian", None)
     if direct is not None:
         return direct
 

@@ -36,7 +36,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from planner import dualquat
+from planner import accel, dualquat
 from planner.avoidance import CollisionAvoidance, plan_avoidance
 from planner.collision import MotionCheck
 from planner.errors import InvalidConfigurationError, InvalidOptionError, shorten
@@ -261,7 +261,7 @@ def plan(robot: Kinematics, q0: Any, goal: Any, mode: str = "default", scene: An
     )
     started = time.perf_counter()  # the loop's time: the collision model is built once per robot, before
     if opts.mode == "default":
-        loop = _DefaultLoop(robot, q0, goal, opts, avoidance)
+        loop = _DefaultLoop(robot, q0, goal, opts, avoidance, accel.for_plan())
     else:
         loop = _ReportLoop(robot, q0, goal, opts, avoidance)
     loop.extra.update(wrapped)
@@ -269,6 +269,7 @@ def plan(robot: Kinematics, q0: Any, goal: Any, mode: str = "default", scene: An
     if avoidance is not None and opts.mode == "report":
         status, message = loop.check_motions(status, message)
     elapsed = time.perf_counter() - started
+    accel.record(elapsed)
     return loop.result(status, message, elapsed)
 
 
@@ -560,8 +561,10 @@ class _DefaultLoop(_Loop):
         goal: np.ndarray,
         opts: PlanOptions,
         avoidance: CollisionAvoidance | None = None,
+        ops: accel.Ops = accel.NUMPY,
     ) -> None:
         super().__init__(robot, q0, goal, opts, avoidance)
+        self.ops = ops  # numpy or the compiled kernels (planner.accel)
         types = getattr(robot, "joint_types", ("revolute",) * robot.nq)
         self.limits = PositionLimits.of(robot.lower, robot.upper, types, opts.null_space_gain, opts.max_joint_step)
         self.lower, self.upper = self.limits.lower, self.limits.upper
@@ -768,7 +771,15 @@ class _DefaultLoop(_Loop):
             G, h, push = rows
             null = push if null is None else null + push
         step = limited_step(
-            task_jacobian, task, self.lower - q, self.upper - q, self.opts.max_joint_step, null_velocity=null, G=G, h=h
+            task_jacobian,
+            task,
+            self.lower - q,
+            self.upper - q,
+            self.opts.max_joint_step,
+            null_velocity=null,
+            G=G,
+            h=h,
+            box_step=self.ops.box_step,
         )
         if not math.isfinite(float(step.dq.sum())):
             return q, step, "nan"

@@ -795,7 +795,18 @@ class Robot(JointSpace):
         base frame (Pinocchio's LOCAL_WORLD_ALIGNED Jacobian, turned into the base frame);
         equal to ``tip_jacobian(jacobian(q), fk(q)[:3, 3])``, from one cheaper call.
         """
-        q_pin = self.to_pinocchio(self._q(q))
+        return self._fk_tip_jacobian_unchecked(self._q(q))
+
+    def _fk_tip_jacobian_unchecked(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`fk_tip_jacobian` without checking q: for the planner's loops, whose q is a finite float (n,) array.
+
+        The direct Pinocchio call when the base is Pinocchio's world frame and the model has
+        more than one joint (the common case).
+        """
+        if self._simple and self._baseMo is None and self.n > 1:  # no conversion of q, J or the pose needed
+            jac = pin.computeFrameJacobian(self.model, self.data, q, self.tip_frame_id, pin.LOCAL_WORLD_ALIGNED)
+            return self.data.oMf[self.tip_frame_id].homogeneous, jac
+        q_pin = self.to_pinocchio(q)
         jac = pin.computeFrameJacobian(self.model, self.data, q_pin, self.tip_frame_id, pin.LOCAL_WORLD_ALIGNED)
         jac = jac.reshape(6, self.n)  # a flat (6,) array for a one-joint model
         if self._baseMo is not None:

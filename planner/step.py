@@ -23,6 +23,7 @@ Conventions: Jacobians are spatial, (6, n), rows [v; ω] in the base frame; twis
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
@@ -164,6 +165,7 @@ def limited_step(
     null_velocity: np.ndarray | None = None,
     G: np.ndarray | None = None,
     h: np.ndarray | None = None,
+    box_step: Callable[..., StepResult] | None = None,
 ) -> StepResult:
     r"""Damped least-squares step, saturating joints at their limits, bounded in size.
 
@@ -208,11 +210,15 @@ def limited_step(
             distances of :mod:`planner.avoidance`), shape (m, n), or None; see
             :func:`_constrained_step`.
         h: their bounds, shape (m,).
+        box_step: the implementation of the step without G (the joint limits only), with the
+            signature of :func:`_box_step` (the default): ``planner.accel.Ops.box_step``.
 
     Returns:
         A :class:`StepResult`.
     """
-    step = _box_step(J, twist, room_low, room_high, max_joint_step, singular_threshold, max_damping, null_velocity)
+    step = (box_step or _box_step)(
+        J, twist, room_low, room_high, max_joint_step, singular_threshold, max_damping, null_velocity
+    )
     if G is not None:
         G, h = np.asarray(G, dtype=float), np.asarray(h, dtype=float)
     if G is None or len(G) == 0 or bool(np.all(G @ step.dq <= h + _ROW_TOLERANCE * (1.0 + np.abs(h)))):
@@ -236,18 +242,9 @@ def _box_step(
     null_velocity: np.ndarray | None,
 ) -> StepResult:
     """:func:`limited_step` without the linear constraints (the joint limits only)."""
-    rows, n = J.shape
-    eps2 = singular_threshold * singular_threshold
+    n = J.shape[1]
     z = null_velocity
-    rhs = twist if z is None else twist - J @ z
-    inverse = None
-    if n < rows:  # fewer joints than task rows: least squares on the columns
-        x, sigma2 = _damped_columns(J, rhs, singular_threshold, max_damping)
-    else:
-        e, V = np.linalg.eigh(J @ J.T)
-        sigma2 = max(float(e[0]), 0.0)
-        d = e + _damping(sigma2, singular_threshold, max_damping)
-        x = J.T @ (V @ ((rhs @ V) / d))
+    x, sigma2 = _damped_solve(J, twist if z is None else twist - J @ z, singular_threshold, max_damping)
     if z is not None:
         x += z
     if (x <= room_high).all() and (x >= room_low).all():
@@ -255,13 +252,10 @@ def _box_step(
         scale = 1.0 if largest <= max_joint_step else max_joint_step / largest
         return StepResult(x * scale if scale < 1.0 else x, np.zeros(n, dtype=bool), math.sqrt(sigma2), scale)
 
-    # Saturation: clamp the joint that crosses its limit the most; the others solve again
+    # Saturation: clamp the joint that crosses its limit the most; the free columns solve again
     # for what is left of the task.
-    if n >= rows:  # (J Jᵀ)⁻¹ for the downdates, unless damped (then a clamp decomposes again)
-        inverse = (V / d) @ V.T if sigma2 >= eps2 else None
     free = np.ones(n, dtype=bool)
     fixed = np.zeros(n)  # steps of the clamped joints, zero elsewhere
-    m = n
     for _ in range(n):
         over = np.where(free, np.maximum(x - room_high, room_low - x), -np.inf)
         worst = int(np.argmax(over))
@@ -269,37 +263,15 @@ def _box_step(
             break
         fixed[worst] = room_high[worst] if x[worst] > room_high[worst] else room_low[worst]
         free[worst] = False
-        m -= 1
-        if m == 0:
-            x = fixed.copy()
+        x = fixed.copy()
+        if not free.any():
             break
-        Jf = J * free  # clamped columns zeroed
-        zf = None if z is None else z * free
-        rhs = twist - J @ fixed if zf is None else twist - J @ fixed - J @ zf
-        if m < rows:
-            x = np.zeros(n)
-            x[free], sigma2 = _damped_columns(J[:, free], rhs, singular_threshold, max_damping)
-            inverse = None
-        else:
-            if inverse is not None:
-                column = J[:, worst]
-                Ac = inverse @ column
-                keep = 1.0 - float(column @ Ac)
-                if keep > 0.0 and keep * sigma2 >= eps2:  # A_f ⪰ (1 − c) A: still no damping
-                    inverse = inverse + np.outer(Ac, Ac) / keep
-                    sigma2 = keep * sigma2
-                else:
-                    inverse = None
-            if inverse is None:
-                inverse, sigma2 = _damped_inverse(Jf @ Jf.T, singular_threshold, max_damping)
-                x = Jf.T @ (inverse @ rhs)
-                if sigma2 < eps2:
-                    inverse = None
-            else:
-                x = Jf.T @ (inverse @ rhs)
-        if zf is not None:
-            x += zf
-        x[~free] = fixed[~free]
+        rhs = twist - J @ fixed
+        if z is not None:
+            rhs -= J @ (z * free)
+        x[free], sigma2 = _damped_solve(J[:, free], rhs, singular_threshold, max_damping)
+        if z is not None:
+            x[free] += z[free]
     dq = np.minimum(np.maximum(x, room_low), room_high)
     largest = float(np.abs(dq).max())
     scale = 1.0 if largest <= max_joint_step else max_joint_step / largest
@@ -310,6 +282,42 @@ def _damping(sigma2: float, singular_threshold: float, max_damping: float) -> fl
     """λ² for the smallest eigenvalue σ² of J Jᵀ (Chiaverini's rule, see :func:`limited_step`)."""
     eps2 = singular_threshold * singular_threshold
     return (1.0 - sigma2 / eps2) * max_damping * max_damping if sigma2 < eps2 else 0.0
+
+
+def _damped_solve(
+    J: np.ndarray, rhs: np.ndarray, singular_threshold: float, max_damping: float
+) -> tuple[np.ndarray, float]:
+    r"""The damped least-squares solution of ``J x ≈ rhs`` and σ²_min(J), or ε² when σ_min(J) ≥ ε.
+
+    :math:`x = J^T (J J^T + \lambda^2 I)^{-1} rhs` (or :math:`(J^T J + \lambda^2 I)^{-1} J^T rhs` with
+    fewer columns than rows), λ from σ_min by :func:`_damping`. A Cholesky factorization of
+    :math:`A - \epsilon^2 I` (A = J Jᵀ or JᵀJ) tests σ_min ≥ ε first: when it exists no damping is
+    needed and one solve gives x; only otherwise is A eigen-decomposed for σ_min and λ.
+
+    Args:
+        J: (rows, cols) matrix.
+        rhs: (rows,) right-hand side.
+        singular_threshold: ε.
+        max_damping: λ_max.
+
+    Returns:
+        ``(x (cols,), σ²_min)``, σ²_min replaced by its lower bound ε² when no damping was needed.
+    """
+    rows, cols = J.shape
+    wide = cols >= rows
+    A = J @ J.T if wide else J.T @ J
+    b = rhs if wide else rhs @ J
+    eps2 = singular_threshold * singular_threshold
+    try:
+        np.linalg.cholesky(A - eps2 * np.eye(len(A)))
+    except np.linalg.LinAlgError:
+        e, V = np.linalg.eigh(A)
+        sigma2 = max(float(e[0]), 0.0)
+        y = V @ ((b @ V) / (e + _damping(sigma2, singular_threshold, max_damping)))
+    else:
+        sigma2 = eps2
+        y = np.linalg.solve(A, b)
+    return (J.T @ y if wide else y), sigma2
 
 
 def _damped_inverse(A: np.ndarray, singular_threshold: float, max_damping: float) -> tuple[np.ndarray, float]:

@@ -1,0 +1,185 @@
+"""Which implementation runs the planner's hot loops: numpy, or the compiled kernels of :mod:`planner.kernels`.
+
+The kernels need numba (the optional extra: ``pip install "sclerp-planner[fast]"``). Both
+implementations give the same plans (to rounding; the tests run both). The choice, for the
+whole process, comes from :func:`use` or else from the environment variable
+``PLANNER_KERNELS``:
+
+* ``numpy`` — numpy only (numba is never imported);
+* ``numba`` — the kernels from the first plan on (compiled on first use if the disk cache is
+  cold; :class:`planner.errors.MissingExtraError` without numba);
+* ``auto`` (default) — numpy until this process has spent :data:`AUTO_AFTER` seconds planning,
+  then the kernels if numba is installed. Loading them costs about 0.1–0.3 s from numba's disk
+  cache (``planner warmup`` fills it) and a few seconds of compilation when the cache is cold,
+  so a one-off ``planner plan`` never pays it, while a long-lived process (a batch, a
+  benchmark, a service) pays it once, after it has planned for at least as long as loading
+  takes: the ski-rental rule, never much worse than the better of the two choices.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner import step
+from planner.errors import InvalidOptionError, MissingExtraError
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["Ops", "NUMPY", "ENV_VAR", "CHOICES", "AUTO_AFTER", "use", "choice", "for_plan", "record", "warmup"]
+
+ENV_VAR = "PLANNER_KERNELS"
+CHOICES = ("auto", "numpy", "numba")
+#: Seconds of planning (sum of ``Plan.elapsed``) after which ``auto`` loads the kernels.
+AUTO_AFTER = 0.5
+
+
+@dataclass(frozen=True)
+class Ops:
+    """One implementation of the hot-loop operations; each has the signature of its numpy function.
+
+    Attributes:
+        name: ``"numpy"`` or ``"numba"``.
+        box_step: :func:`planner.step._box_step`, the step inside the joint limits.
+    """
+
+    name: str
+    box_step: Callable[..., step.StepResult]
+
+
+NUMPY = Ops(name="numpy", box_step=step._box_step)
+
+_lock = threading.Lock()
+_chosen: str | None = None  # set by use(); None: the environment variable decides
+_compiled: Ops | None = None  # the kernels, once loaded
+_unavailable = ""  # why the kernels cannot be loaded (auto then stays on numpy), "" while unknown
+_planned = 0.0  # seconds of planning so far in this process (for auto)
+
+
+def use(name: str | None) -> None:
+    """Choose the implementation for this process: ``"auto"``, ``"numpy"`` or ``"numba"``; None: ``$PLANNER_KERNELS``.
+
+    Raises:
+        InvalidOptionError: an unknown name.
+        MissingExtraError: ``"numba"`` without numba installed (or kernels that fail to compile).
+    """
+    global _chosen
+    if name is not None and name not in CHOICES:
+        raise InvalidOptionError(f"kernels {name!r} is not one of {', '.join(CHOICES)}")
+    _chosen = name
+    if name == "numba":
+        _load()
+
+
+def choice() -> str:
+    """The current choice: the one given to :func:`use`, else ``$PLANNER_KERNELS``, else ``"auto"``."""
+    if _chosen is not None:
+        return _chosen
+    value = os.environ.get(ENV_VAR, "auto").strip().lower() or "auto"
+    if value not in CHOICES:
+        raise InvalidOptionError(f"{ENV_VAR}={value!r} is not one of {', '.join(CHOICES)}")
+    return value
+
+
+def for_plan() -> Ops:
+    """The implementation the next plan runs with (loading the kernels when the choice says so)."""
+    which = choice()
+    if which == "numpy":
+        return NUMPY
+    if which == "numba":
+        return _load()
+    if _compiled is not None:
+        return _compiled
+    if _planned < AUTO_AFTER or _unavailable:
+        return NUMPY
+    try:
+        return _load()
+    except MissingExtraError:
+        return NUMPY
+
+
+def record(seconds: float) -> None:
+    """Count ``seconds`` of planning toward :data:`AUTO_AFTER` (called by :func:`planner.plan.plan`)."""
+    global _planned
+    _planned += seconds
+
+
+@dataclass(frozen=True)
+class WarmupReport:
+    """What :func:`warmup` did.
+
+    Attributes:
+        seconds: wall time of loading the kernels (numba's import, then compiling or reading the cache), s.
+        already_loaded: the kernels were loaded in this process before.
+    """
+
+    seconds: float
+    already_loaded: bool
+
+
+def warmup() -> WarmupReport:
+    """Load the kernels now, compiling them into numba's disk cache if it is cold (``planner warmup``).
+
+    Raises:
+        MissingExtraError: numba is not installed, or the kernels fail to compile.
+    """
+    loaded = _compiled is not None
+    started = time.perf_counter()
+    _load()
+    return WarmupReport(time.perf_counter() - started, loaded)
+
+
+def _load() -> Ops:
+    """The compiled kernels, imported (and compiled or read from the cache) on first use."""
+    global _compiled, _unavailable
+    if _compiled is not None:
+        return _compiled
+    with _lock:
+        if _compiled is not None:
+            return _compiled
+        if _unavailable:
+            raise MissingExtraError(_unavailable)
+        started = time.perf_counter()
+        try:
+            from planner import kernels
+        except ImportError as err:
+            _unavailable = (
+                f"the compiled kernels need numba ({err}); install the extra: pip install 'sclerp-planner[fast]', "
+                f"or set {ENV_VAR}=numpy"
+            )
+            raise MissingExtraError(_unavailable) from err
+        except Exception as err:  # numba present but failing (version clash, compiler error)
+            _unavailable = f"the compiled kernels failed to load: {type(err).__name__}: {err}; set {ENV_VAR}=numpy"
+            logger.warning("%s", _unavailable)
+            raise MissingExtraError(_unavailable) from err
+        _compiled = _kernel_ops(kernels)
+        logger.info("planner kernels loaded in %.3f s", time.perf_counter() - started)
+    return _compiled
+
+
+def _kernel_ops(kernels) -> Ops:
+    """The kernels of the module ``kernels`` behind the numpy functions' signatures."""
+
+    def box_step(
+        J: np.ndarray,
+        twist: np.ndarray,
+        room_low: np.ndarray,
+        room_high: np.ndarray,
+        max_joint_step: float,
+        singular_threshold: float,
+        max_damping: float,
+        null_velocity: np.ndarray | None,
+    ) -> step.StepResult:
+        z = np.zeros(J.shape[1]) if null_velocity is None else null_velocity
+        dq, saturated, sigma_min, scale = kernels.box_step(
+            J, twist, room_low, room_high, max_joint_step, singular_threshold, max_damping, z
+        )
+        return step.StepResult(dq, saturated, sigma_min, scale)
+
+    return Ops(name="numba", box_step=box_step)
