@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner import step
+from planner import ik, path, step
 from planner.errors import InvalidOptionError, MissingExtraError
 
 logger = logging.getLogger(__name__)
@@ -47,13 +47,28 @@ class Ops:
     Attributes:
         name: ``"numpy"`` or ``"numba"``.
         box_step: :func:`planner.step._box_step`, the step inside the joint limits.
+        advance_target: :func:`planner.path.advance_target`, the screw-path target to track.
+        ik_iteration: :func:`planner.ik.ik_iteration`, one iteration of the inverse kinematics.
+        curve_distance: :func:`planner.path.curve_distance`, distances to the screw path's curve.
+        beyond_curve: :func:`planner.path.beyond_curve`, which positions are farther than a limit.
     """
 
     name: str
     box_step: Callable[..., step.StepResult]
+    advance_target: Callable[..., tuple[int, np.ndarray, float, bool]]
+    ik_iteration: Callable[..., tuple[float, float, np.ndarray, np.ndarray, float]]
+    curve_distance: Callable[[np.ndarray, np.ndarray], np.ndarray]
+    beyond_curve: Callable[..., np.ndarray]
 
 
-NUMPY = Ops(name="numpy", box_step=step._box_step)
+NUMPY = Ops(
+    name="numpy",
+    box_step=step._box_step,
+    advance_target=path.advance_target,
+    ik_iteration=ik.ik_iteration,
+    curve_distance=path.curve_distance,
+    beyond_curve=path.beyond_curve,
+)
 
 _lock = threading.Lock()
 _chosen: str | None = None  # set by use(); None: the environment variable decides
@@ -182,4 +197,20 @@ def _kernel_ops(kernels) -> Ops:
         )
         return step.StepResult(dq, saturated, sigma_min, scale)
 
-    return Ops(name="numba", box_step=box_step)
+    def beyond_curve(
+        positions: np.ndarray, curve: np.ndarray, limit: float, near: tuple[int, int] | None = None
+    ) -> np.ndarray:
+        first, last = (0, -1) if near is None else near
+        return kernels.beyond_curve(np.asarray(positions, dtype=float).reshape(-1, 3), curve, limit, first, last)
+
+    def curve_distance(positions: np.ndarray, curve: np.ndarray) -> np.ndarray:
+        return kernels.curve_distance(np.asarray(positions, dtype=float).reshape(-1, 3), curve)
+
+    return Ops(
+        name="numba",
+        box_step=box_step,
+        advance_target=kernels.advance_target,
+        ik_iteration=kernels.ik_iteration,
+        curve_distance=curve_distance,
+        beyond_curve=beyond_curve,
+    )

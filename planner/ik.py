@@ -16,7 +16,7 @@ import pinocchio as pin
 
 from planner.robot import tip_jacobian
 
-__all__ = ["IkResult", "solve_ik", "tip_error", "tip_jacobian", "tip_kinematics"]
+__all__ = ["IkResult", "ik_iteration", "solve_ik", "tip_error", "tip_jacobian", "tip_kinematics"]
 
 _MIN_DAMPING2 = 1e-4  # (0.01)²: the floor of λ² far from the goal (m², rad²)
 
@@ -52,6 +52,56 @@ def tip_kinematics(robot) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray
     return from_spatial
 
 
+def ik_iteration(
+    T: np.ndarray,
+    J: np.ndarray,
+    goal: np.ndarray,
+    q: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    held: np.ndarray,
+    lam2: float,
+    max_joint_step: float,
+    min_damping2: float = _MIN_DAMPING2,
+) -> tuple[float, float, np.ndarray, np.ndarray, float]:
+    """One iteration of :func:`solve_ik` at q (n,) with pose T (4, 4) and tip-point Jacobian J (6, n).
+
+    The errors to the goal and the damped least-squares step that follows (see
+    :func:`solve_ik`): ``held`` (bool (n,)) are the joints held at a limit, ``lam2`` the
+    damping λ² (m², rad²), ``min_damping2`` the floor of λ² far from the goal.
+
+    Returns:
+        ``(e_p (m), e_r (rad), q_next (n,), held_next (n,), λ²_next)``; with non-finite errors,
+        q, held and lam2 unchanged.
+    """
+    err = tip_error(goal, T)
+    ex, ey, ez, rx, ry, rz = err.tolist()
+    e_p, e_r = math.sqrt(ex * ex + ey * ey + ez * ez), math.sqrt(rx * rx + ry * ry + rz * rz)
+    cost = e_p + e_r
+    if not math.isfinite(cost):
+        return e_p, e_r, q, held, lam2
+    if held.any():  # release the joints that the error pulls back inside
+        pull = J.T @ err
+        held = held & (((q <= lower) & (pull < 0.0)) | ((q >= upper) & (pull > 0.0)))
+        J = J * ~held
+    A = J @ J.T
+    A.flat[:: A.shape[0] + 1] += max(lam2, min(min_damping2, 0.01 * cost * cost)) + 1e-12
+    dq = J.T @ np.linalg.solve(A, err)
+    largest = float(np.abs(dq).max())
+    if largest > 2.0 * max_joint_step:
+        lam2 = min(4.0 * lam2, 1.0)
+    elif largest < max_joint_step:
+        lam2 = max(0.25 * lam2, 1e-10)
+    if largest > max_joint_step:
+        dq *= max_joint_step / largest
+    q_next = q + dq
+    out = (q_next < lower) | (q_next > upper)
+    if out.any():  # stop at the limit and hold the joint there from the next iteration
+        q_next = np.minimum(np.maximum(q_next, lower), upper)
+        held = held | out
+    return e_p, e_r, q_next, held, lam2
+
+
 @dataclass(frozen=True)
 class IkResult:
     """Outcome of :func:`solve_ik`.
@@ -82,6 +132,7 @@ def solve_ik(
     stall_iterations: int = 10,
     damping: float = 0.3,
     accept: Callable[[np.ndarray], bool] | None = None,
+    step: Callable[..., tuple[float, float, np.ndarray, np.ndarray, float]] | None = None,
 ) -> IkResult:
     """Find q inside the limits with FK(q) = goal, trying each seed in turn.
 
@@ -114,13 +165,16 @@ def solve_ik(
         damping: initial damping λ of each seed (m, rad).
         accept: a test a solution must also pass (the planner's: collision-free with the
             margin); a solution it refuses ends that seed like a failed descent.
+        step: the implementation of one iteration, with the signature of :func:`ik_iteration`
+            (the default; ``planner.accel.Ops.ik_iteration``).
 
     Returns:
         The first configuration within tolerance, or the best one seen.
     """
-    lower = np.asarray(robot.lower, dtype=float)
-    upper = np.asarray(robot.upper, dtype=float)
+    lower = np.array(robot.lower, dtype=float)  # (writable copies: the compiled step takes no read-only arrays)
+    upper = np.array(robot.upper, dtype=float)
     kinematics = tip_kinematics(robot)
+    step = step or ik_iteration
     goal = np.asarray(goal, dtype=float)
     lam_start2 = damping * damping
     best: tuple[np.ndarray, float, float] | None = None
@@ -135,14 +189,14 @@ def solve_ik(
         if any(float(np.abs(q - f).max()) <= 1e-12 for f in tried):
             continue  # the same start again: the same (failed) descent
         tried.append(q)
-        held = None  # joints held at a limit, bool (n,), or None when none is
+        held = np.zeros(len(q), dtype=bool)  # joints held at a limit
         seed_best, seed_best_at = math.inf, 0
         lam2 = lam_start2
         for iteration in range(iterations_per_seed):
             T, J = kinematics(q)
-            err = tip_error(goal, T)
-            ex, ey, ez, rx, ry, rz = err.tolist()
-            e_p, e_r = math.sqrt(ex * ex + ey * ey + ez * ez), math.sqrt(rx * rx + ry * ry + rz * rz)
+            e_p, e_r, q_next, held_next, lam2_next = step(
+                T, J, goal, q, lower, upper, held, lam2, max_joint_step, _MIN_DAMPING2
+            )
             cost = e_p + e_r
             if not math.isfinite(cost):
                 break  # NaN kinematics: give up this seed
@@ -159,29 +213,7 @@ def solve_ik(
             elif iteration - seed_best_at >= 2 and any(float(np.abs(q - f).max()) < 0.05 for f in failed):
                 break  # stalling where an earlier seed got stuck
             total += 1
-            if held is not None:  # release the joints that the error pulls back inside
-                pull = J.T @ err
-                held &= ((q <= lower) & (pull < 0.0)) | ((q >= upper) & (pull > 0.0))
-                if held.any():
-                    J = J * ~held
-                else:
-                    held = None
-            A = J @ J.T
-            A.flat[:: A.shape[0] + 1] += max(lam2, min(_MIN_DAMPING2, 0.01 * cost * cost)) + 1e-12
-            dq = J.T @ np.linalg.solve(A, err)
-            largest = float(np.abs(dq).max())
-            if largest > 2.0 * max_joint_step:
-                lam2 = min(4.0 * lam2, 1.0)
-            elif largest < max_joint_step:
-                lam2 = max(0.25 * lam2, 1e-10)
-            if largest > max_joint_step:
-                dq *= max_joint_step / largest
-            q_next = q + dq
-            out = (q_next < lower) | (q_next > upper)
-            if out.any():  # stop at the limit and hold the joint there from the next iteration
-                q_next = np.minimum(np.maximum(q_next, lower), upper)
-                held = out if held is None else held | out
-            q = q_next
+            q, held, lam2 = q_next, held_next, lam2_next
         failed.append(q)
     if best is None:
         if not tried:

@@ -23,7 +23,7 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["box_step"]
+__all__ = ["box_step", "advance_target", "ik_iteration", "curve_distance", "beyond_curve"]
 
 _jit = numba.njit(cache=True, nogil=True)  # helpers, compiled for the types their callers give
 
@@ -58,7 +58,7 @@ def _cholesky(A: np.ndarray, L: np.ndarray) -> bool:
 
 @_jit
 def _cholesky_solve(L: np.ndarray, b: np.ndarray, y: np.ndarray) -> None:
-    """y = (L Lᵀ)⁻¹ b for the lower Cholesky factor L (m, m): forward then back substitution."""
+    """Solve (L Lᵀ) y = b into y, for the lower Cholesky factor L (m, m): forward then back substitution."""
     m = L.shape[0]
     for i in range(m):
         t = b[i]
@@ -207,7 +207,7 @@ def _nan_max(a: float, b: float) -> float:
 
 @_jit
 def _clip(v: float, low: float, high: float) -> float:
-    """v clipped into [low, high], NaN kept (as numpy's minimum/maximum do)."""
+    """The number v clipped into [low, high], NaN kept (as numpy's minimum/maximum do)."""
     if v < low:
         v = low
     if v > high:
@@ -299,3 +299,276 @@ def box_step(
         x[i] = _clip(x[i], room_low[i], room_high[i])
     scale = _scale_to(x, max_joint_step)
     return x, ~free, math.sqrt(sigma2), scale
+
+
+# ------------------------------------------------------------------------------------ poses
+
+
+@_jit
+def _log3(R: np.ndarray, out: np.ndarray) -> None:
+    """The rotation vector ω (rad) with exp(ω̂) = R (3, 3), into out (3,); ‖ω‖ ≤ π.
+
+    v = vee(R − Rᵀ)/2 = sin θ · a and cos θ = (tr R − 1)/2 give θ = atan2(‖v‖, cos θ) to full
+    precision at every angle; ω = (θ / sin θ) v, except near θ = π (cos θ < −0.9), where v
+    is small and the axis comes from the symmetric part (R + Rᵀ)/2 − cos θ I = (1 − cos θ) a aᵀ
+    (its largest diagonal entry first), with the sign of v.
+    """
+    vx = 0.5 * (R[2, 1] - R[1, 2])
+    vy = 0.5 * (R[0, 2] - R[2, 0])
+    vz = 0.5 * (R[1, 0] - R[0, 1])
+    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
+    s = math.sqrt(vx * vx + vy * vy + vz * vz)
+    theta = math.atan2(s, c)
+    if c > -0.9:
+        f = 1.0 + s * s / 6.0 if s < 1e-8 else theta / s  # θ / sin θ
+        out[0], out[1], out[2] = f * vx, f * vy, f * vz
+        return
+    one_c = 1.0 - c
+    i = 0
+    for k in range(1, 3):
+        if R[k, k] > R[i, i]:
+            i = k
+    a = np.empty(3)
+    a[i] = math.sqrt(max(R[i, i] - c, 0.0) / one_c)
+    for k in range(3):
+        if k != i:
+            a[k] = 0.5 * (R[i, k] + R[k, i]) / (one_c * a[i])
+    if a[0] * vx + a[1] * vy + a[2] * vz < 0.0:
+        theta = -theta
+    out[0], out[1], out[2] = theta * a[0], theta * a[1], theta * a[2]
+
+
+@_jit
+def _tip_error(target: np.ndarray, current: np.ndarray, err: np.ndarray) -> None:
+    """``planner.ik.tip_error`` into err (6,): [p_target − p_current; log(R_target R_currentᵀ)]."""
+    R = np.empty((3, 3))
+    for i in range(3):
+        err[i] = target[i, 3] - current[i, 3]
+        for j in range(3):
+            R[i, j] = target[i, 0] * current[j, 0] + target[i, 1] * current[j, 1] + target[i, 2] * current[j, 2]
+    _log3(R, err[3:])
+
+
+@_jit
+def _step_ratio(err: np.ndarray, step_limit: np.ndarray) -> float:
+    """max_i |err_i| / step_limit_i (NaN kept)."""
+    ratio = 0.0
+    for i in range(err.size):
+        r = abs(err[i]) / step_limit[i]
+        if r > ratio or r != r:
+            ratio = r
+    return ratio
+
+
+@numba.njit("Tuple((i8, f8[:], f8, b1))(f8[:, :], f8[:, :, :], i8, i8, i8, f8[:])", cache=True, nogil=True)
+def advance_target(
+    T: np.ndarray, window: np.ndarray, k0: int, k: int, segments: int, step_limit: np.ndarray
+) -> tuple[int, np.ndarray, float, bool]:
+    """``planner.path.advance_target``: ``(k, error (6,), ratio, more)``."""
+    err = np.empty(6)
+    j = k - k0
+    _tip_error(window[j], T, err)
+    ratio = _step_ratio(err, step_limit)
+    while k < segments and ratio <= 1.0:
+        if j + 1 == window.shape[0]:
+            return k, err, ratio, True
+        k += 1
+        j += 1
+        _tip_error(window[j], T, err)
+        ratio = _step_ratio(err, step_limit)
+    return k, err, ratio, False
+
+
+# ------------------------------------------------------------------------------------ inverse kinematics
+
+
+@numba.njit(
+    "Tuple((f8, f8, f8[:], b1[:], f8))(f8[:, :], f8[:, :], f8[:, :], f8[:], f8[:], f8[:], b1[:], f8, f8, f8)",
+    cache=True,
+    nogil=True,
+)
+def ik_iteration(
+    T: np.ndarray,
+    J: np.ndarray,
+    goal: np.ndarray,
+    q: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    held: np.ndarray,
+    lam2: float,
+    max_joint_step: float,
+    min_damping2: float,
+) -> tuple[float, float, np.ndarray, np.ndarray, float]:
+    """``planner.ik.ik_iteration``: ``(e_p, e_r, q_next (n,), held_next (n,), λ²_next)``."""
+    n = q.size
+    err = np.empty(6)
+    _tip_error(goal, T, err)
+    e_p = math.sqrt(err[0] * err[0] + err[1] * err[1] + err[2] * err[2])
+    e_r = math.sqrt(err[3] * err[3] + err[4] * err[4] + err[5] * err[5])
+    cost = e_p + e_r
+    held_next = held.copy()
+    if not math.isfinite(cost):
+        return e_p, e_r, q.copy(), held_next, lam2
+    for c in range(n):  # release the held joints that the error gradient Jᵀe pulls back inside
+        if held_next[c]:
+            pull = 0.0
+            for r in range(6):
+                pull += J[r, c] * err[r]
+            held_next[c] = (q[c] <= lower[c] and pull < 0.0) or (q[c] >= upper[c] and pull > 0.0)
+    A = np.empty((6, 6))
+    for i in range(6):
+        for j in range(i + 1):
+            s = 0.0
+            for c in range(n):
+                if not held_next[c]:
+                    s += J[i, c] * J[j, c]
+            A[i, j] = s
+            A[j, i] = s
+    damping = max(lam2, min(min_damping2, 0.01 * cost * cost)) + 1e-12
+    for i in range(6):
+        A[i, i] += damping
+    L = np.empty((6, 6))
+    y = np.empty(6)
+    if not _cholesky(A, L):  # (A is positive definite, but NaN entries can still come in)
+        return e_p, e_r, q.copy(), held_next, lam2
+    _cholesky_solve(L, err, y)
+    dq = np.zeros(n)
+    for c in range(n):
+        if not held_next[c]:
+            s = 0.0
+            for r in range(6):
+                s += J[r, c] * y[r]
+            dq[c] = s
+    largest = 0.0
+    for v in dq:
+        a = abs(v)
+        if a > largest or a != a:
+            largest = a
+    if largest > 2.0 * max_joint_step:
+        lam2 = min(4.0 * lam2, 1.0)
+    elif largest < max_joint_step:
+        lam2 = max(0.25 * lam2, 1e-10)
+    if largest > max_joint_step:
+        f = max_joint_step / largest
+        for c in range(n):
+            dq[c] *= f
+    q_next = np.empty(n)
+    for c in range(n):
+        v = q[c] + dq[c]
+        if v < lower[c] or v > upper[c]:  # stop at the limit and hold the joint there
+            v = _clip(v, lower[c], upper[c])
+            held_next[c] = True
+        q_next[c] = v
+    return e_p, e_r, q_next, held_next, lam2
+
+
+# ------------------------------------------------------------------------------------ distances to a curve
+
+
+@_jit
+def _segment_distance(p: np.ndarray, curve: np.ndarray, i: int) -> float:
+    """Distance (m) from point p (3,) to the curve segment from sample i to i + 1."""
+    ax, ay, az = curve[i, 0], curve[i, 1], curve[i, 2]
+    bx, by, bz = curve[i + 1, 0] - ax, curve[i + 1, 1] - ay, curve[i + 1, 2] - az
+    rx, ry, rz = p[0] - ax, p[1] - ay, p[2] - az
+    length2 = bx * bx + by * by + bz * bz
+    t = (rx * bx + ry * by + rz * bz) / (length2 if length2 > 0.0 else 1.0)
+    t = min(max(t, 0.0), 1.0)
+    gx, gy, gz = rx - t * bx, ry - t * by, rz - t * bz
+    return math.sqrt(gx * gx + gy * gy + gz * gz)
+
+
+#: Segments per bounding sphere in :func:`curve_distance` (the spheres prune the exact search).
+_CHUNK = 16
+
+
+@_jit
+def _chunk_spheres(curve: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centres (c, 3) and radii (c,) of spheres that hold each run of ``_CHUNK`` segments of curve (samples, 3)."""
+    segments = curve.shape[0] - 1
+    count = (segments + _CHUNK - 1) // _CHUNK
+    centres = np.empty((count, 3))
+    radii = np.empty(count)
+    for c in range(count):
+        first, last = c * _CHUNK, min((c + 1) * _CHUNK, segments)  # samples first … last
+        for d in range(3):
+            lo, hi = curve[first, d], curve[first, d]
+            for i in range(first + 1, last + 1):
+                lo, hi = min(lo, curve[i, d]), max(hi, curve[i, d])
+            centres[c, d] = 0.5 * (lo + hi)
+        r = 0.0
+        for i in range(first, last + 1):  # the segments lie in the convex hull of their samples
+            dx, dy, dz = curve[i, 0] - centres[c, 0], curve[i, 1] - centres[c, 1], curve[i, 2] - centres[c, 2]
+            r = max(r, math.sqrt(dx * dx + dy * dy + dz * dz))
+        radii[c] = r
+    return centres, radii
+
+
+@_jit
+def _distance_to_curve(p: np.ndarray, curve: np.ndarray, centres: np.ndarray, radii: np.ndarray, hint: int) -> tuple:
+    """Exact distance (m) from p (3,) to the polyline through curve, and the nearest segment.
+
+    The segments near ``hint`` first give an upper bound; a run of segments whose bounding
+    sphere is farther than it is skipped.
+    """
+    segments = curve.shape[0] - 1
+    best, best_at = math.inf, 0
+    for i in range(max(0, hint - 1), min(segments, hint + 2)):
+        d = _segment_distance(p, curve, i)
+        if d < best:
+            best, best_at = d, i
+    for c in range(radii.size):
+        dx, dy, dz = p[0] - centres[c, 0], p[1] - centres[c, 1], p[2] - centres[c, 2]
+        if math.sqrt(dx * dx + dy * dy + dz * dz) - radii[c] >= best:
+            continue
+        for i in range(c * _CHUNK, min((c + 1) * _CHUNK, segments)):
+            d = _segment_distance(p, curve, i)
+            if d < best:
+                best, best_at = d, i
+    return best, best_at
+
+
+@numba.njit("f8[:](f8[:, :], f8[:, :])", cache=True, nogil=True)
+def curve_distance(points: np.ndarray, curve: np.ndarray) -> np.ndarray:
+    """``planner.path.curve_distance``: the distance (k,) from each point (k, 3) to the polyline through curve."""
+    out = np.empty(points.shape[0])
+    if curve.shape[0] == 1:
+        for k in range(points.shape[0]):
+            dx, dy, dz = points[k, 0] - curve[0, 0], points[k, 1] - curve[0, 1], points[k, 2] - curve[0, 2]
+            out[k] = math.sqrt(dx * dx + dy * dy + dz * dz)
+        return out
+    centres, radii = _chunk_spheres(curve)
+    hint = 0
+    for k in range(points.shape[0]):  # (consecutive points are near each other: the last nearest segment is a hint)
+        out[k], hint = _distance_to_curve(points[k], curve, centres, radii, hint)
+    return out
+
+
+@numba.njit("b1[:](f8[:, :], f8[:, :], f8, i8, i8)", cache=True, nogil=True)
+def beyond_curve(points: np.ndarray, curve: np.ndarray, limit: float, first: int, last: int) -> np.ndarray:
+    """``planner.path.beyond_curve``: whether each point (k, 3) is farther than limit (m) from the polyline.
+
+    The segments next to samples ``first`` … ``last`` (a window where the points are expected)
+    are tried first: a point within ``limit`` of one of them is within it of the curve; the
+    others get the exact distance.
+    """
+    out = np.zeros(points.shape[0], dtype=np.bool_)
+    if curve.shape[0] == 1:
+        for k in range(points.shape[0]):
+            dx, dy, dz = points[k, 0] - curve[0, 0], points[k, 1] - curve[0, 1], points[k, 2] - curve[0, 2]
+            out[k] = math.sqrt(dx * dx + dy * dy + dz * dz) > limit
+        return out
+    segments = curve.shape[0] - 1
+    first, last = max(0, first - 1), min(segments, last + 1)  # segments first … last − 1
+    centres, radii = _chunk_spheres(curve)
+    hint = first
+    for k in range(points.shape[0]):
+        near = False
+        for i in range(first, last):
+            if _segment_distance(points[k], curve, i) <= limit:
+                near = True
+                break
+        if not near:
+            d, hint = _distance_to_curve(points[k], curve, centres, radii, hint)
+            out[k] = d > limit
+    return out

@@ -12,9 +12,11 @@ from __future__ import annotations
 import numpy as np
 
 from planner import dualquat
+from planner.ik import tip_error
 
 __all__ = [
     "ScrewTargets",
+    "advance_target",
     "screw_path",
     "screw_positions",
     "screw_length",
@@ -88,6 +90,47 @@ class ScrewTargets:
             self._block = self._twist.poses(np.arange(first, last) * (1.0 / self.segments))
             self._first = first
         return self._block[i - self._first]
+
+    def window(self, k: int) -> np.ndarray:
+        """The targets k, k + 1, … (at most :attr:`BLOCK` of them, to the last), shape (w, 4, 4).
+
+        Row j is ``self[k + j]``, the same poses (the ends exactly the start and goal poses).
+        """
+        if not 0 <= k <= self.segments:
+            raise IndexError(f"target {k} is not in 0..{self.segments}")
+        ks = np.arange(k, min(self.segments, k + self.BLOCK - 1) + 1)
+        forward = self.segments - ks if self.reverse else ks
+        out = self._twist.poses(forward * (1.0 / self.segments))
+        out[forward == 0] = self.start
+        out[forward == self.segments] = self.goal
+        return out
+
+
+def advance_target(
+    T: np.ndarray, window: np.ndarray, k0: int, k: int, segments: int, step_limit: np.ndarray
+) -> tuple[int, np.ndarray, float, bool]:
+    """Which screw-path target the tip at pose T tracks next: the first from k on more than one pose step away.
+
+    The target advances from k to k + 1 while the tip error to it (:func:`planner.ik.tip_error`,
+    [Δp; Δθ], m and rad) is within ``step_limit`` (6,) in every component, up to the last
+    target ``segments``; ``ratio`` is the largest ``|error_i| / step_limit_i`` (≤ 1: within one
+    step). ``window`` (w, 4, 4) holds targets k0 … k0 + w − 1 (:meth:`ScrewTargets.window`).
+
+    Returns:
+        ``(k, error (6,), ratio, more)``: ``more`` when the advance reached the window's last
+        target and could go on (call again with the window from that k).
+    """
+    j = k - k0
+    err = tip_error(window[j], T)
+    ratio = float((np.abs(err) / step_limit).max())
+    while k < segments and ratio <= 1.0:
+        if j + 1 == len(window):
+            return k, err, ratio, True
+        k += 1
+        j += 1
+        err = tip_error(window[j], T)
+        ratio = float((np.abs(err) / step_limit).max())
+    return k, err, ratio, False
 
 
 class _ScrewTwist:

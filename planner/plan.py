@@ -376,6 +376,18 @@ class _Loop:
         e_p, e_r = goal_errors(T, goal)
         return e_p[0] <= self.opts.position_tolerance and e_r[0] <= self.opts.rotation_tolerance
 
+    def _within(self, error: np.ndarray) -> bool:
+        """Both closeness tests of eqs. (8) and (9) from the tip error [Δp; Δθ] (6,) to the goal (:func:`tip_error`).
+
+        ‖Δp‖ is eq. (8); with θ = ‖Δθ‖, the angle between the orientations, eq. (9) is 2 sin(θ/4)
+        (see :func:`goal_errors`).
+        """
+        ex, ey, ez, rx, ry, rz = error.tolist()
+        return (
+            math.sqrt(ex * ex + ey * ey + ez * ez) <= self.opts.position_tolerance
+            and 2.0 * math.sin(0.25 * math.sqrt(rx * rx + ry * ry + rz * rz)) <= self.opts.rotation_tolerance
+        )
+
     def out_of_time(self, started: float) -> bool:
         return time.perf_counter() - started > self.opts.max_time
 
@@ -392,6 +404,10 @@ class _Loop:
                 )
         return status, message
 
+    def _deviation(self, positions: np.ndarray) -> float:
+        """Largest distance (m) of the tip positions (k, 3) of the path from the screw path."""
+        return float(np.max(path_deviation(positions, self.poses[0], self.goal)))
+
     def result(self, status: str, message: str, elapsed: float) -> Plan:
         while len(self.poses) < len(self.path):  # poses of configurations the loop did not evaluate
             self.poses.append(self.robot.fk(self.path[len(self.poses)]))
@@ -402,7 +418,7 @@ class _Loop:
         # Best configuration: smallest error, position (m) and rotation (≈ rad/2) together.
         best = int(np.argmin(e_p + e_r))
         # (A one-pose path is on the path: its start. No curve is sampled, which could overflow for far goals.)
-        deviation = float(np.max(path_deviation(poses[:, :3, 3], poses[0], self.goal))) if len(poses) > 1 else 0.0
+        deviation = self._deviation(poses[:, :3, 3]) if len(poses) > 1 else 0.0
         clearance, pair = math.nan, ()
         if self.avoidance is not None:
             clearance, pair = self.avoidance.path_clearance(path)
@@ -664,6 +680,10 @@ class _DefaultLoop(_Loop):
     def iterations(self) -> int:
         return len(self.path) - 1
 
+    def _deviation(self, positions: np.ndarray) -> float:
+        """Largest distance (m) of the tip positions (k, 3) of the path from the screw path (``self.curve``)."""
+        return float(np.max(self.ops.curve_distance(positions, self.curve)))
+
     # -------------------------------------------------------------------------------- passes
     def _track(
         self,
@@ -690,9 +710,10 @@ class _DefaultLoop(_Loop):
         curve = self.curve if curve is None else curve
         step_limit = np.array([opts.max_position_step] * 3 + [opts.max_rotation_step] * 3)
         segments = len(targets) - 1
-        to_pose = targets[segments]
         track = _Track(configs=[q], poses=[], s=[0.0])
-        k, target = 0, targets[0]
+        k = k0 = 0
+        window = targets.window(0)  # targets k0, k0 + 1, …
+        advance = self.ops.advance_target
         best, best_at = math.inf, 0
         kinematics = self.kinematics
         checked = 0  # poses before this index were found within off_path of the curve
@@ -704,15 +725,12 @@ class _DefaultLoop(_Loop):
                 if self._first_off_path(track, checked, off_path, curve):
                     break
                 checked = len(track.poses)
-            err = tip_error(target, T)
-            ratio = float((np.abs(err) / step_limit).max())
-            while k < segments and ratio <= 1.0:
-                k += 1
-                target = targets[k]
-                err = tip_error(target, T)
-                ratio = float((np.abs(err) / step_limit).max())
+            k, err, ratio, more = advance(T, window, k0, k, segments, step_limit)
+            while more:  # the advance reached the last target of the window
+                window, k0 = targets.window(k), k
+                k, err, ratio, more = advance(T, window, k0, k, segments, step_limit)
             track.s[-1] = k / segments
-            if k == segments and self.within_tolerance(T, to_pose):
+            if k == segments and self._within(err):  # (err is to the pass's end pose)
                 track.reached, track.reason = True, "reached"
                 break
             if stop_s < 1.0 and k / segments >= stop_s:
@@ -916,7 +934,15 @@ class _DefaultLoop(_Loop):
         seeds += [rng.uniform(lo, hi) for _ in range(self.opts.ik_restarts)]
         tol = 0.25 * min(self.opts.position_tolerance, self.opts.rotation_tolerance)
         accept = None if self.avoidance is None else self.avoidance.clear
-        result = solve_ik(self.robot, self.goal, seeds, position_tolerance=tol, rotation_tolerance=tol, accept=accept)
+        result = solve_ik(
+            self.robot,
+            self.goal,
+            seeds,
+            position_tolerance=tol,
+            rotation_tolerance=tol,
+            accept=accept,
+            step=self.ops.ik_iteration,
+        )
         self.extra["ik_iterations"] = result.iterations
         if not result.found:
             return None
@@ -935,10 +961,10 @@ class _DefaultLoop(_Loop):
         s = track.s[checked : len(track.poses)]
         margin = 2.0 / max(1, self.extra["segments"])  # the tip may lag its target by a step or so
         near = (int((s[0] - margin) * (len(curve) - 1)), int(math.ceil((s[-1] + margin) * (len(curve) - 1))))
-        beyond = beyond_curve(positions, curve, limit, near)
+        beyond = self.ops.beyond_curve(positions, curve, limit, near)
         if checked == 0 and beyond[0]:  # a pass may start off the path by up to the IK tolerance
-            limit = track.off_path_limit = float(curve_distance(positions[:1], curve)[0])
-            beyond = beyond_curve(positions, curve, limit, near)
+            limit = track.off_path_limit = float(self.ops.curve_distance(positions[:1], curve)[0])
+            beyond = self.ops.beyond_curve(positions, curve, limit, near)
         off = np.flatnonzero(beyond)
         if not len(off):
             return False
@@ -952,7 +978,7 @@ class _DefaultLoop(_Loop):
         poses = track.poses[: len(track.configs)]
         if len(poses) < len(track.configs):  # the pass ended before evaluating its last configuration
             poses = poses + [self.robot.fk(track.configs[-1])]
-        distance = curve_distance(np.asarray(poses)[:, :3, 3], self.curve)
+        distance = self.ops.curve_distance(np.asarray(poses)[:, :3, 3], self.curve)
         off = np.flatnonzero(distance > max(self.opts.path_tolerance, distance[0]))
         return int(off[0]) if len(off) else len(track.configs)
 
