@@ -47,7 +47,9 @@ class Ops:
     Attributes:
         name: ``"numpy"`` or ``"numba"``.
         box_step: :func:`planner.step._box_step`, the step inside the joint limits.
+        joint_step: :func:`planner.step.joint_step`, the same from a configuration, and the next one.
         advance_target: :func:`planner.path.advance_target`, the screw-path target to track.
+        position_task: :func:`planner.path.position_task`, the reconfiguration's position error.
         ik_iteration: :func:`planner.ik.ik_iteration`, one iteration of the inverse kinematics.
         curve_distance: :func:`planner.path.curve_distance`, distances to the screw path's curve.
         beyond_curve: :func:`planner.path.beyond_curve`, which positions are farther than a limit.
@@ -55,7 +57,9 @@ class Ops:
 
     name: str
     box_step: Callable[..., step.StepResult]
+    joint_step: Callable[..., tuple[np.ndarray, step.StepResult]]
     advance_target: Callable[..., tuple[int, np.ndarray, float, bool]]
+    position_task: Callable[[np.ndarray, np.ndarray, float, float], np.ndarray]
     ik_iteration: Callable[..., tuple[float, float, np.ndarray, np.ndarray, float]]
     curve_distance: Callable[[np.ndarray, np.ndarray], np.ndarray]
     beyond_curve: Callable[..., np.ndarray]
@@ -64,7 +68,9 @@ class Ops:
 NUMPY = Ops(
     name="numpy",
     box_step=step._box_step,
+    joint_step=step.joint_step,
     advance_target=path.advance_target,
+    position_task=path.position_task,
     ik_iteration=ik.ik_iteration,
     curve_distance=path.curve_distance,
     beyond_curve=path.beyond_curve,
@@ -197,6 +203,23 @@ def _kernel_ops(kernels) -> Ops:
         )
         return step.StepResult(dq, saturated, sigma_min, scale)
 
+    def joint_step(
+        J: np.ndarray,
+        task: np.ndarray,
+        q: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        max_joint_step: float,
+        null_velocity: np.ndarray | None,
+        singular_threshold: float = 0.04,
+        max_damping: float = 0.04,
+    ) -> tuple[np.ndarray, step.StepResult]:
+        z = np.zeros(len(q)) if null_velocity is None else null_velocity
+        q_next, dq, saturated, sigma_min, scale = kernels.joint_step(
+            J, task, q, lower, upper, max_joint_step, z, singular_threshold, max_damping
+        )
+        return q_next, step.StepResult(dq, saturated, sigma_min, scale)
+
     def beyond_curve(
         positions: np.ndarray, curve: np.ndarray, limit: float, near: tuple[int, int] | None = None
     ) -> np.ndarray:
@@ -209,7 +232,9 @@ def _kernel_ops(kernels) -> Ops:
     return Ops(
         name="numba",
         box_step=box_step,
+        joint_step=joint_step,
         advance_target=kernels.advance_target,
+        position_task=kernels.position_task,
         ik_iteration=kernels.ik_iteration,
         curve_distance=curve_distance,
         beyond_curve=beyond_curve,

@@ -87,7 +87,7 @@ def ik_iteration(
     A = J @ J.T
     A.flat[:: A.shape[0] + 1] += max(lam2, min(min_damping2, 0.01 * cost * cost)) + 1e-12
     dq = J.T @ np.linalg.solve(A, err)
-    largest = float(np.abs(dq).max())
+    largest = max(map(abs, dq.tolist()))  # (finite: the errors are)
     if largest > 2.0 * max_joint_step:
         lam2 = min(4.0 * lam2, 1.0)
     elif largest < max_joint_step:

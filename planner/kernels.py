@@ -23,7 +23,15 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["box_step", "advance_target", "ik_iteration", "curve_distance", "beyond_curve"]
+__all__ = [
+    "box_step",
+    "joint_step",
+    "advance_target",
+    "position_task",
+    "ik_iteration",
+    "curve_distance",
+    "beyond_curve",
+]
 
 _jit = numba.njit(cache=True, nogil=True)  # helpers, compiled for the types their callers give
 
@@ -233,8 +241,8 @@ def _scale_to(dq: np.ndarray, max_joint_step: float) -> float:
 # ------------------------------------------------------------------------------------ the step
 
 
-@numba.njit("Tuple((f8[:], b1[:], f8, f8))(f8[:, :], f8[:], f8[:], f8[:], f8, f8, f8, f8[:])", cache=True, nogil=True)
-def box_step(
+@_jit
+def _box_step(
     J: np.ndarray,
     twist: np.ndarray,
     room_low: np.ndarray,
@@ -572,3 +580,67 @@ def beyond_curve(points: np.ndarray, curve: np.ndarray, limit: float, first: int
             d, hint = _distance_to_curve(points[k], curve, centres, radii, hint)
             out[k] = d > limit
     return out
+
+
+@numba.njit("Tuple((f8[:], b1[:], f8, f8))(f8[:, :], f8[:], f8[:], f8[:], f8, f8, f8, f8[:])", cache=True, nogil=True)
+def box_step(
+    J: np.ndarray,
+    twist: np.ndarray,
+    room_low: np.ndarray,
+    room_high: np.ndarray,
+    max_joint_step: float,
+    singular_threshold: float,
+    max_damping: float,
+    null_velocity: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """``planner.step._box_step``: ``(dq (n,), saturated (n,), σ_min, scale)``; null_velocity zeros for none."""
+    return _box_step(J, twist, room_low, room_high, max_joint_step, singular_threshold, max_damping, null_velocity)
+
+
+@numba.njit(
+    "Tuple((f8[:], f8[:], b1[:], f8, f8))(f8[:, :], f8[:], f8[:], f8[:], f8[:], f8, f8[:], f8, f8)",
+    cache=True,
+    nogil=True,
+)
+def joint_step(
+    J: np.ndarray,
+    task: np.ndarray,
+    q: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    max_joint_step: float,
+    null_velocity: np.ndarray,
+    singular_threshold: float,
+    max_damping: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
+    """``planner.step.joint_step``: ``(q_next (n,), dq (n,), saturated (n,), σ_min, scale)`` (null_velocity: zeros)."""
+    n = q.size
+    room_low = np.empty(n)
+    room_high = np.empty(n)
+    for i in range(n):
+        room_low[i] = lower[i] - q[i]
+        room_high[i] = upper[i] - q[i]
+    dq, saturated, sigma_min, scale = _box_step(
+        J, task, room_low, room_high, max_joint_step, singular_threshold, max_damping, null_velocity
+    )
+    q_next = np.empty(n)
+    for i in range(n):
+        q_next[i] = _clip(q[i] + dq[i], lower[i], upper[i])
+    return q_next, dq, saturated, sigma_min, scale
+
+
+@numba.njit("f8[:](f8[:, :], f8[:, :], f8, f8)", cache=True, nogil=True)
+def position_task(T: np.ndarray, curve: np.ndarray, s: float, max_position_step: float) -> np.ndarray:
+    """``planner.path.position_task``: the position error (3,) from T's tip to the curve's point at s, bounded."""
+    u = s * (curve.shape[0] - 1)
+    k = min(int(u), curve.shape[0] - 2)
+    error = np.empty(3)
+    size = 0.0
+    for d in range(3):
+        error[d] = curve[k, d] + (u - k) * (curve[k + 1, d] - curve[k, d]) - T[d, 3]
+        size = max(size, abs(error[d]))
+    if size > max_position_step:
+        f = max_position_step / size
+        for d in range(3):
+            error[d] *= f
+    return error

@@ -9,6 +9,8 @@ computed with :func:`planner.dualquat.sclerp`. Poses are (4, 4) matrices in the 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from planner import dualquat
@@ -17,6 +19,7 @@ from planner.ik import tip_error
 __all__ = [
     "ScrewTargets",
     "advance_target",
+    "position_task",
     "screw_path",
     "screw_positions",
     "screw_length",
@@ -121,16 +124,40 @@ def advance_target(
         target and could go on (call again with the window from that k).
     """
     j = k - k0
+    limits = step_limit.tolist()
     err = tip_error(window[j], T)
-    ratio = float((np.abs(err) / step_limit).max())
+    ratio = _step_ratio(err, limits)
     while k < segments and ratio <= 1.0:
         if j + 1 == len(window):
             return k, err, ratio, True
         k += 1
         j += 1
         err = tip_error(window[j], T)
-        ratio = float((np.abs(err) / step_limit).max())
+        ratio = _step_ratio(err, limits)
     return k, err, ratio, False
+
+
+def position_task(T: np.ndarray, curve: np.ndarray, s: float, max_position_step: float) -> np.ndarray:
+    """The position error (3,) from the tip of pose T (4, 4) to the curve's point at s ∈ [0, 1], m.
+
+    The point is linear between the samples of ``curve`` (samples, 3) on either side of
+    s · (samples − 1); the error is scaled down to at most ``max_position_step`` (m) in each
+    coordinate.
+    """
+    u = s * (len(curve) - 1)
+    k = min(int(u), len(curve) - 2)
+    error = curve[k] + (u - k) * (curve[k + 1] - curve[k]) - T[:3, 3]
+    size = max(map(abs, error.tolist()))
+    if size > max_position_step:
+        error *= max_position_step / size
+    return error
+
+
+def _step_ratio(err: np.ndarray, limits: list[float]) -> float:
+    """max_i |err_i| / limits_i, NaN when an entry is (on Python floats: cheaper than numpy for six numbers)."""
+    ratios = [abs(e) / limit for e, limit in zip(err.tolist(), limits)]
+    total = sum(ratios)
+    return max(ratios) if total == total else math.nan
 
 
 class _ScrewTwist:

@@ -583,7 +583,8 @@ class _DefaultLoop(_Loop):
         self.ops = ops  # numpy or the compiled kernels (planner.accel)
         types = getattr(robot, "joint_types", ("revolute",) * robot.nq)
         self.limits = PositionLimits.of(robot.lower, robot.upper, types, opts.null_space_gain, opts.max_joint_step)
-        self.lower, self.upper = self.limits.lower, self.limits.upper
+        # (writable copies: the compiled kernels take no read-only arrays)
+        self.lower, self.upper = np.array(self.limits.lower), np.array(self.limits.upper)
         self.unit = "rad" if all(t != "prismatic" for t in types) else "rad or m"  # of joint-space distances
         self.kinematics = tip_kinematics(robot)  # q ↦ (pose, tip-point Jacobian [ṗ; ω])
         self.iterations_used = 0
@@ -784,24 +785,26 @@ class _DefaultLoop(_Loop):
         ``"nan"`` (non-finite step) and ``"collision"`` (``track.collision`` says which pair).
         """
         rows = self.avoidance.rows(q, T, J) if self.avoidance is not None else None
-        G, h = None, None
-        if rows is not None:
+        if rows is None:
+            q_next, step = self.ops.joint_step(
+                task_jacobian, task, q, self.lower, self.upper, self.opts.max_joint_step, null
+            )
+        else:
             G, h, push = rows
-            null = push if null is None else null + push
-        step = limited_step(
-            task_jacobian,
-            task,
-            self.lower - q,
-            self.upper - q,
-            self.opts.max_joint_step,
-            null_velocity=null,
-            G=G,
-            h=h,
-            box_step=self.ops.box_step,
-        )
+            step = limited_step(
+                task_jacobian,
+                task,
+                self.lower - q,
+                self.upper - q,
+                self.opts.max_joint_step,
+                null_velocity=push if null is None else null + push,
+                G=G,
+                h=h,
+                box_step=self.ops.box_step,
+            )
+            q_next = self.limits.clip(q + step.dq)
         if not math.isfinite(float(step.dq.sum())):
             return q, step, "nan"
-        q_next = self.limits.clip(q + step.dq)
         if self.avoidance is None:
             return q_next, step, ""
         if track is not None:
@@ -845,9 +848,10 @@ class _DefaultLoop(_Loop):
         d0 = max(float(np.max(np.abs(q_to - q))), 1e-12)
         best, best_at, taken, frac = math.inf, 0, 0, 0.0
         stalled = False
+        position_task = self.ops.position_task
         for iteration in range(max(0, opts.max_iterations - self.iterations_used)):
             gap = q_to - q
-            distance = float(np.abs(gap).max())
+            distance = max(map(abs, gap.tolist()))
             if distance <= opts.max_joint_step or self.out_of_time(started):
                 break
             if distance < best * (1.0 - opts.min_progress):
@@ -856,20 +860,13 @@ class _DefaultLoop(_Loop):
                 stalled = True
                 break
             frac = max(frac, 1.0 - distance / d0)
-            u = (s_from + (s_to - s_from) * frac) * (len(curve) - 1)
-            k = min(int(u), len(curve) - 2)
-            p_target = curve[k] + (u - k) * (curve[k + 1] - curve[k])
             T, J = self.kinematics(q)
             if taken:
                 self.poses.append(T)  # the pose of the configuration appended last round
-            Jp = J[:3]
-            error = p_target - T[:3, 3]
-            size = float(np.abs(error).max())
-            if size > opts.max_position_step:
-                error *= opts.max_position_step / size
+            error = position_task(T, curve, s_from + (s_to - s_from) * frac, opts.max_position_step)
             pull = gap * (opts.max_joint_step / distance)
-            q_next, step, stop = self._step(q, T, J, Jp, error, pull)
-            moved = float(np.abs(q_next - q).max())
+            q_next, step, stop = self._step(q, T, J, J[:3], error, pull)
+            moved = max(map(abs, (q_next - q).tolist()))
             if stop or moved < 1e-9:  # a non-finite, refused or vanishing step: stop
                 break
             q = q_next

@@ -22,6 +22,7 @@ Conventions: Jacobians are spatial, (6, n), rows [v; ω] in the base frame; twis
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from typing import NamedTuple
@@ -35,6 +36,7 @@ __all__ = [
     "report_step",
     "StepResult",
     "limited_step",
+    "joint_step",
     "SingularJacobianError",
 ]
 
@@ -231,6 +233,26 @@ def limited_step(
 _ROW_TOLERANCE = 1e-12  # relative slack when testing G Δq ≤ h
 
 
+def joint_step(
+    J: np.ndarray,
+    task: np.ndarray,
+    q: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    max_joint_step: float,
+    null_velocity: np.ndarray | None,
+    singular_threshold: float = 0.04,
+    max_damping: float = 0.04,
+) -> tuple[np.ndarray, StepResult]:
+    """The step of :func:`limited_step` without G from configuration q (n,) inside ``lower``/``upper`` (n,).
+
+    Returns:
+        ``(q_next, step)``: q + Δq clipped into the limits (against rounding), and the step.
+    """
+    step = _box_step(J, task, lower - q, upper - q, max_joint_step, singular_threshold, max_damping, null_velocity)
+    return np.minimum(np.maximum(q + step.dq, lower), upper), step
+
+
 def _box_step(
     J: np.ndarray,
     twist: np.ndarray,
@@ -247,8 +269,9 @@ def _box_step(
     x, sigma2 = _damped_solve(J, twist if z is None else twist - J @ z, singular_threshold, max_damping)
     if z is not None:
         x += z
-    if (x <= room_high).all() and (x >= room_low).all():
-        largest = float(np.abs(x).max())
+    xs = x.tolist()  # (Python floats: cheaper than numpy's reductions for a handful of numbers)
+    if all(low <= v <= high for v, low, high in zip(xs, room_low.tolist(), room_high.tolist())):
+        largest = max(map(abs, xs))
         scale = 1.0 if largest <= max_joint_step else max_joint_step / largest
         return StepResult(x * scale if scale < 1.0 else x, np.zeros(n, dtype=bool), math.sqrt(sigma2), scale)
 
@@ -309,7 +332,7 @@ def _damped_solve(
     b = rhs if wide else rhs @ J
     eps2 = singular_threshold * singular_threshold
     try:
-        np.linalg.cholesky(A - eps2 * np.eye(len(A)))
+        np.linalg.cholesky(A - _scaled_identity(len(A), eps2))
     except np.linalg.LinAlgError:
         e, V = np.linalg.eigh(A)
         sigma2 = max(float(e[0]), 0.0)
@@ -318,6 +341,14 @@ def _damped_solve(
         sigma2 = eps2
         y = np.linalg.solve(A, b)
     return (J.T @ y if wide else y), sigma2
+
+
+@functools.lru_cache(maxsize=32)
+def _scaled_identity(size: int, scale: float) -> np.ndarray:
+    """The matrix scale · I (size, size), read-only (made once per size and scale)."""
+    out = scale * np.eye(size)
+    out.setflags(write=False)
+    return out
 
 
 def _damped_inverse(A: np.ndarray, singular_threshold: float, max_damping: float) -> tuple[np.ndarray, float]:
