@@ -181,7 +181,7 @@ def solve_ik(
     best_cost = math.inf
     total = 0
     tried: list[np.ndarray] = []
-    failed: list[np.ndarray] = []  # where the seeds tried so far got stuck
+    failed = np.empty((0, len(lower)))  # where the seeds tried so far got stuck, one row each
     for seed in seeds:
         q = np.minimum(np.maximum(np.asarray(seed, dtype=float), lower), upper)
         if not np.all(np.isfinite(q)):
@@ -210,11 +210,11 @@ def solve_ik(
                 seed_best, seed_best_at = cost, iteration
             elif iteration - seed_best_at >= stall_iterations:
                 break  # no 1 % progress: a local minimum or a limit; next seed
-            elif iteration - seed_best_at >= 2 and any(float(np.abs(q - f).max()) < 0.05 for f in failed):
+            elif iteration - seed_best_at >= 2 and len(failed) and float(np.abs(failed - q).max(axis=1).min()) < 0.05:
                 break  # stalling where an earlier seed got stuck
             total += 1
             q, held, lam2 = q_next, held_next, lam2_next
-        failed.append(q)
+        failed = np.vstack((failed, q))
     if best is None:
         if not tried:
             raise ValueError("solve_ik needs at least one seed (with finite coordinates)")

@@ -18,6 +18,7 @@ from planner.ik import tip_error
 
 __all__ = [
     "ScrewTargets",
+    "ScrewTwist",
     "advance_target",
     "position_task",
     "screw_path",
@@ -43,14 +44,14 @@ def screw_path(start: np.ndarray, goal: np.ndarray, samples: int = 101) -> np.nd
     (Rodrigues; Lynch–Park eq. 3.88), T(s) = T_start exp(s ξ̂), with series for small θ. The
     tests check it against :func:`planner.dualquat.sclerp` and Pinocchio's ``SE3.Interpolate``.
     """
-    out = _ScrewTwist(start, goal).poses(np.linspace(0.0, 1.0, samples))
+    out = ScrewTwist(start, goal).poses(np.linspace(0.0, 1.0, samples))
     out[-1] = goal  # s = 1 is the goal itself (the closed form reaches it to round-off)
     return out
 
 
 def screw_positions(start: np.ndarray, goal: np.ndarray, samples: int = 257) -> np.ndarray:
     """Tip positions along the screw path, shape (samples, 3), m (see :func:`screw_path`)."""
-    return _ScrewTwist(start, goal).positions(np.linspace(0.0, 1.0, samples))
+    return ScrewTwist(start, goal).positions(np.linspace(0.0, 1.0, samples))
 
 
 class ScrewTargets:
@@ -66,10 +67,15 @@ class ScrewTargets:
 
     BLOCK = 64
 
-    def __init__(self, start: np.ndarray, goal: np.ndarray, segments: int, reverse: bool = False) -> None:
-        """Targets of the screw path from ``start`` to ``goal`` (4, 4) cut into ``segments`` (≥ 1) steps."""
+    def __init__(
+        self, start: np.ndarray, goal: np.ndarray, segments: int, reverse: bool = False, twist: ScrewTwist | None = None
+    ) -> None:
+        """Targets of the screw path from ``start`` to ``goal`` (4, 4) cut into ``segments`` (≥ 1) steps.
+
+        ``twist``: their :class:`ScrewTwist`, when it is at hand.
+        """
         self.start, self.goal, self.segments, self.reverse = start, goal, int(segments), reverse
-        self._twist = _ScrewTwist(start, goal)
+        self._twist = ScrewTwist(start, goal) if twist is None else twist
         self._first = -1  # forward index of the first pose in the block held
         self._block = np.empty((0, 4, 4))
 
@@ -160,8 +166,11 @@ def _step_ratio(err: np.ndarray, limits: list[float]) -> float:
     return max(ratios) if total == total else math.nan
 
 
-class _ScrewTwist:
-    """The constant terms of ScLERP from ``start`` to ``goal`` (see :func:`screw_path`)."""
+class ScrewTwist:
+    """The constant terms of ScLERP from ``start`` to ``goal`` (see :func:`screw_path`), computed once.
+
+    One plan uses them for its length, its curve of tip positions and its pose targets both ways.
+    """
 
     def __init__(self, start: np.ndarray, goal: np.ndarray) -> None:
         a = dualquat.from_matrix(start, check=False)
@@ -187,6 +196,11 @@ class _ScrewTwist:
         local = s[:, None] * v + c1[:, None] * (self.w_hat @ v) + c2[:, None] * (self.w_hat2 @ v)
         return local @ self.start[:3, :3].T + self.start[:3, 3]
 
+    def length(self, samples: int = 65) -> tuple[float, float]:
+        """The tip position arc length (m, over ``samples`` points) and the rotation angle (rad), as in screw_length."""
+        points = self.positions(np.linspace(0.0, 1.0, samples))
+        return float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1))), self.theta
+
     def poses(self, s: np.ndarray) -> np.ndarray:
         """Poses (k, 4, 4) at the path parameters s (k,)."""
         c0, c1, c2 = self._coefficients(s)
@@ -202,11 +216,7 @@ class _ScrewTwist:
 
 def screw_length(start: np.ndarray, goal: np.ndarray, samples: int = 65) -> tuple[float, float]:
     """Length of the screw path: (tip position arc length in m, rotation angle in rad)."""
-    a = dualquat.from_matrix(start, check=False)
-    b = dualquat.from_matrix(goal, check=False)
-    twist = dualquat.log(dualquat.mul(dualquat.conj(a), b))
-    points = screw_positions(start, goal, samples)
-    return float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1))), float(np.linalg.norm(twist[3:]))
+    return ScrewTwist(start, goal).length(samples)
 
 
 def path_deviation(positions: np.ndarray, start: np.ndarray, goal: np.ndarray, samples: int = 257) -> np.ndarray:

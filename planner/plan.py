@@ -40,9 +40,9 @@ from planner import accel, dualquat
 from planner.avoidance import CollisionAvoidance, plan_avoidance
 from planner.collision import MotionCheck
 from planner.errors import InvalidConfigurationError, InvalidOptionError, shorten
-from planner.ik import solve_ik, tip_error, tip_kinematics
+from planner.ik import solve_ik, tip_kinematics
+from planner.path import ScrewTargets, ScrewTwist, path_deviation
 from planner.position_limits import PositionLimits
-from planner.path import ScrewTargets, beyond_curve, curve_distance, path_deviation, screw_length, screw_positions
 from planner.reach import reach_bound
 from planner.result import Plan
 from planner.step import SingularJacobianError, StepResult, limited_step, report_step
@@ -360,6 +360,7 @@ class _Loop:
         avoidance: CollisionAvoidance | None = None,
     ) -> None:
         self.robot = robot
+        self.fk = getattr(robot, "_fk_unchecked", robot.fk)  # (the loops' q is always a finite (n,) array)
         self.opts = opts
         self.avoidance = avoidance
         self.goal = goal
@@ -410,7 +411,7 @@ class _Loop:
 
     def result(self, status: str, message: str, elapsed: float) -> Plan:
         while len(self.poses) < len(self.path):  # poses of configurations the loop did not evaluate
-            self.poses.append(self.robot.fk(self.path[len(self.poses)]))
+            self.poses.append(self.fk(self.path[len(self.poses)]))
         del self.poses[len(self.path) :]
         path = np.array(self.path)
         poses = np.array(self.poses)
@@ -592,12 +593,13 @@ class _DefaultLoop(_Loop):
     def run(self, started: float) -> tuple[str, str]:
         opts = self.opts
         start_pose = self.robot.fk(self.q0)
-        length, angle = screw_length(start_pose, self.goal)
+        screw = ScrewTwist(start_pose, self.goal)
+        length, angle = screw.length()
         segments = max(1, math.ceil(max(length / opts.max_position_step, angle / opts.max_rotation_step)))
         self.extra.update(segments=segments, screw_length_m=length, screw_angle_rad=angle, left_path_at=None)
 
-        targets = ScrewTargets(start_pose, self.goal, segments)  # ScLERP points, eq. (1)
-        self.curve = screw_positions(start_pose, self.goal, 257)  # the path's tip positions
+        targets = ScrewTargets(start_pose, self.goal, segments, twist=screw)  # ScLERP points, eq. (1)
+        self.curve = screw.positions(np.linspace(0.0, 1.0, 257))  # the path's tip positions
         forward = self._track(self.q0, targets, 1.0, started, opts.path_tolerance, self.curve)
         self.progress = forward.s[-1]
         if forward.reached:
@@ -623,7 +625,7 @@ class _DefaultLoop(_Loop):
             return self._stopped(forward)
         # Backward along the same screw (ScLERP(goal, start, u) is ScLERP(start, goal, 1 - u)).
         stop_u = 1.0 - max(0.0, forward.s[on_forward - 1] - opts.rejoin_overlap)
-        back_targets = ScrewTargets(start_pose, self.goal, segments, reverse=True)
+        back_targets = ScrewTargets(start_pose, self.goal, segments, reverse=True, twist=screw)
         backward = self._track(q_goal, back_targets, stop_u, started, opts.path_tolerance, self.curve[::-1])
         backward.s = [1.0 - u for u in backward.s]
         on_backward = self._on_path(backward)
@@ -803,7 +805,7 @@ class _DefaultLoop(_Loop):
                 box_step=self.ops.box_step,
             )
             q_next = self.limits.clip(q + step.dq)
-        if not math.isfinite(float(step.dq.sum())):
+        if not math.isfinite(sum(step.dq.tolist())):
             return q, step, "nan"
         if self.avoidance is None:
             return q_next, step, ""
@@ -873,7 +875,7 @@ class _DefaultLoop(_Loop):
             self.path.append(q)
             taken += 1
         if len(self.poses) < len(self.path):  # the loop ended before evaluating the last one
-            self.poses.append(self.robot.fk(q))
+            self.poses.append(self.fk(q))
         self.iterations_used += taken
         self.extra["reconfiguration_iterations"] = taken  # including those dropped below
         if stalled:  # the last ``patience`` steps got no closer: go back to the closest one
@@ -904,7 +906,7 @@ class _DefaultLoop(_Loop):
         for t in range(1, steps + 1):
             q = q_to if t == steps else q_from + delta * (t / steps)
             self.path.append(q)
-            self.poses.append(self.robot.fk(q))
+            self.poses.append(self.fk(q))
             if t % 64 == 0 and self.out_of_time(started):
                 del self.path[first:], self.poses[first:]
                 return False
@@ -928,7 +930,7 @@ class _DefaultLoop(_Loop):
             unwound = self.limits.unwound(near[-1], i)
             if unwound is not None:
                 seeds.insert(1, unwound)
-        seeds += [rng.uniform(lo, hi) for _ in range(self.opts.ik_restarts)]
+        seeds += list(rng.uniform(lo, hi, size=(self.opts.ik_restarts, len(lo))))  # (= one draw per seed)
         tol = 0.25 * min(self.opts.position_tolerance, self.opts.rotation_tolerance)
         accept = None if self.avoidance is None else self.avoidance.clear
         result = solve_ik(
@@ -974,7 +976,7 @@ class _DefaultLoop(_Loop):
         """How many configurations from the start of a pass keep the tip within path_tolerance of the path (≥ 1)."""
         poses = track.poses[: len(track.configs)]
         if len(poses) < len(track.configs):  # the pass ended before evaluating its last configuration
-            poses = poses + [self.robot.fk(track.configs[-1])]
+            poses = poses + [self.fk(track.configs[-1])]
         distance = self.ops.curve_distance(np.asarray(poses)[:, :3, 3], self.curve)
         off = np.flatnonzero(distance > max(self.opts.path_tolerance, distance[0]))
         return int(off[0]) if len(off) else len(track.configs)
@@ -984,7 +986,7 @@ class _DefaultLoop(_Loop):
         return ", ".join(self.robot.joint_names[i] for i in track.saturated)
 
     def _last_pose(self, track: _Track) -> np.ndarray:
-        return track.poses[-1] if len(track.poses) == len(track.configs) else self.robot.fk(track.configs[-1])
+        return track.poses[-1] if len(track.poses) == len(track.configs) else self.fk(track.configs[-1])
 
     def _ends_at_goal(self, track: _Track) -> bool:
         """Whether the pass's last configuration is within both tolerances of the goal (large tolerances)."""

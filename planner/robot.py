@@ -770,7 +770,11 @@ class Robot(JointSpace):
 
     def fk(self, q) -> np.ndarray:
         """Pose of the tip in the base frame, (4, 4) homogeneous matrix, metres."""
-        pin.forwardKinematics(self.model, self.data, self.to_pinocchio(self._q(q)))
+        return self._fk_unchecked(self._q(q))
+
+    def _fk_unchecked(self, q: np.ndarray) -> np.ndarray:
+        """:meth:`fk` without checking q: for the planner's loops, whose q is a finite float (n,) array."""
+        pin.forwardKinematics(self.model, self.data, self.to_pinocchio(q))
         return self._in_base(pin.updateFramePlacement(self.model, self.data, self.tip_frame_id)).homogeneous
 
     def jacobian(self, q) -> np.ndarray:
