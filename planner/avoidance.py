@@ -28,6 +28,7 @@ On a serial chain a point x of a body carried by planned joint k moves with colu
 from __future__ import annotations
 
 import logging
+import math
 import time
 
 import numpy as np
@@ -72,6 +73,10 @@ class CollisionAvoidance:
         self.guards = 0  # motions certified or refused
         self.seconds = 0.0  # time spent here
         self._row_pairs = np.zeros(0, dtype=int)  # the pair of each row of the last rows()
+        self.row_steps = 0  # rows() calls that returned rows (steps with distance constraints)
+        # q.tobytes() ↦ (smallest exact distance m of the pairs rows() computed at q, that pair's index):
+        # every other pair is certified ≥ ``reach`` there, which lets path_clearance skip queries.
+        self._nearest: dict[bytes, tuple[float, int]] = {}
 
     # ---------------------------------------------------------------------------- rows
     def rows(self, q: np.ndarray, T: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -86,14 +91,18 @@ class CollisionAvoidance:
         near = self.checker.near_pairs(q, self.reach)
         self._row_pairs = near[:0]
         if not near.size:
+            self._nearest[q.tobytes()] = (math.inf, -1)
             self.seconds += time.perf_counter() - started
             return None
         d = self.checker.distances(q, near)
         self.queries += len(near)
+        closest = int(np.argmin(d.distance))
+        self._nearest[q.tobytes()] = (float(d.distance[closest]), int(near[closest]))
         inside = np.flatnonzero(d.distance < self.reach)
         if not inside.size:
             self.seconds += time.perf_counter() - started
             return None
+        self.row_steps += 1
         n = J.shape[1]
         p_tip = T[:3, 3]
         normal = d.normal[inside]
@@ -152,11 +161,19 @@ class CollisionAvoidance:
 
         Only pairs whose certified lower bound at a configuration is below the smallest distance
         found so far are computed there (the checker's distance cache), so a path far from
-        everything costs few queries.
+        everything costs few queries; none at a configuration where :meth:`rows` measured every
+        pair that may be within ``margin + influence`` once the smallest distance so far is
+        below that (the others are certified farther).
         """
         started = time.perf_counter()
         best, pair = self.start_clearance
+        nearest = self._nearest
         for q in path[1:]:
+            known = nearest.get(q.tobytes()) if best <= self.reach else None
+            if known is not None:
+                if known[0] < best:
+                    best, pair = known[0], self.checker.pair_names[known[1]]
+                continue
             near = self.checker.near_pairs(q, best)
             if near.size:
                 d = self.checker.distances(q, near)
