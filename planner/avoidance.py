@@ -129,12 +129,9 @@ class CollisionAvoidance:
     def clear(self, q: np.ndarray) -> bool:
         """Whether configuration q keeps the margin (exact distances of the pairs that may be near)."""
         started = time.perf_counter()
-        near = self.checker.near_pairs(q, self.margin)
-        ok = True
-        if near.size:
-            d = self.checker.distances(q, near)
-            self.queries += len(near)
-            ok = bool(np.all(d.distance >= self.margin))
+        distance, _, queries = self.checker.nearest(q, self.margin)
+        self.queries += queries
+        ok = distance >= self.margin
         self.seconds += time.perf_counter() - started
         return ok
 
@@ -174,13 +171,10 @@ class CollisionAvoidance:
                 if known[0] < best:
                     best, pair = known[0], self.checker.pair_names[known[1]]
                 continue
-            near = self.checker.near_pairs(q, best)
-            if near.size:
-                d = self.checker.distances(q, near)
-                self.queries += len(near)
-                k = int(np.argmin(d.distance))
-                if d.distance[k] < best:
-                    best, pair = float(d.distance[k]), self.checker.pair_names[int(d.pairs[k])]
+            distance, index, queries = self.checker.nearest(q, best)
+            self.queries += queries
+            if distance < best:
+                best, pair = distance, self.checker.pair_names[index]
         self.seconds += time.perf_counter() - started
         return best, pair
 

@@ -713,6 +713,7 @@ class CollisionChecker:
         baseMo = oMbase.inverse()
         self._base_rot = baseMo.rotation.copy()
         self._base_pos = baseMo.translation.copy()
+        self._base_is_world = bool(np.array_equal(self._base_rot, np.eye(3)) and not self._base_pos.any())
 
     # ---------------------------------------------------------------- basics
     @property
@@ -825,32 +826,60 @@ class CollisionChecker:
             results = list(gd.distanceResults)
         else:
             self._place(q)
-            results = [pin.computeDistance(gm, gd, i) for i in idx.tolist()]
-        dist = np.array([res.min_distance for res in results], dtype=float).reshape(m)
-        pa = np.array([res.getNearestPoint1() for res in results], dtype=float).reshape(m, 3)
-        pb = np.array([res.getNearestPoint2() for res in results], dtype=float).reshape(m, 3)
-        nrm = np.array([res.normal for res in results], dtype=float).reshape(m, 3)
+            compute = pin.computeDistance
+            results = [compute(gm, gd, i) for i in idx.tolist()]
+        # one array (m, 10) of [distance, point_a, point_b, normal] (fewer numpy calls than four)
+        table = np.array(
+            [
+                [r.min_distance, *r.getNearestPoint1().tolist(), *r.getNearestPoint2().tolist(), *r.normal.tolist()]
+                for r in results
+            ],
+            dtype=float,
+        ).reshape(m, 10)
+        dist, pa, pb, nrm = table[:, 0], table[:, 1:4], table[:, 4:7], table[:, 7:10]
         # Where coal gives no normal (meshes in contact), use the points, else the bodies' centres.
-        weak = np.abs(np.linalg.norm(nrm, axis=1) - 1.0) > 1e-6
-        for row in np.flatnonzero(weak):
-            gap = pb[row] - pa[row]
-            if abs(dist[row]) > 1e-9 and np.linalg.norm(gap) > 1e-9:
-                nrm[row] = gap / dist[row]
-            else:
-                a, b = (int(g) for g in self._pairs[idx[row]])
-                gap = gd.oMg[b].act(self._centres[b]) - gd.oMg[a].act(self._centres[a])
-                norm = np.linalg.norm(gap)
-                nrm[row] = gap / norm if norm > 1e-12 else (0.0, 0.0, 1.0)
-            nrm[row] /= np.linalg.norm(nrm[row])
-        R, t = self._base_rot, self._base_pos
-        pa, pb, nrm = pa @ R.T + t, pb @ R.T + t, nrm @ R.T
+        weak = np.abs(np.einsum("ij,ij->i", nrm, nrm) - 1.0) > 2e-6
+        if weak.any():
+            for row in np.flatnonzero(weak):
+                gap = pb[row] - pa[row]
+                if abs(dist[row]) > 1e-9 and np.linalg.norm(gap) > 1e-9:
+                    nrm[row] = gap / dist[row]
+                else:
+                    a, b = (int(g) for g in self._pairs[idx[row]])
+                    gap = gd.oMg[b].act(self._centres[b]) - gd.oMg[a].act(self._centres[a])
+                    norm = np.linalg.norm(gap)
+                    nrm[row] = gap / norm if norm > 1e-12 else (0.0, 0.0, 1.0)
+                nrm[row] /= np.linalg.norm(nrm[row])
+        if not self._base_is_world:
+            R, t = self._base_rot, self._base_pos
+            pa, pb, nrm = pa @ R.T + t, pb @ R.T + t, nrm @ R.T
         self._anchor_q[idx] = q
         self._anchor_d[idx] = dist - DISTANCE_SLACK
         joints = self.geometry_joints[self._pairs[idx]] if m else np.zeros((0, 2), dtype=int)
-        arrays = [idx, dist, pa, pb, nrm, joints[:, 0].copy(), joints[:, 1].copy()]
+        arrays = [idx, dist, pa, pb, nrm, joints[:, 0], joints[:, 1]]
         for a in arrays:
             a.setflags(write=False)
         return Distances(*arrays)
+
+    def nearest(self, q: Any, distance: float) -> tuple[float, int, int]:
+        """``(d, pair, queries)``: the smallest distance d [m] at ``q`` among the pairs that may be closer than ``distance``.
+
+        Exact (coal's distance) when it is below ``distance``: every other pair is certified at
+        least ``distance`` apart by the cache (:meth:`near_pairs`); ``pair`` is its index in
+        ``pair_names``, ``queries`` the distances computed; ``(inf, -1, 0)`` when no pair may be
+        that close. Computes only those pairs' distances (no points or normals) and refreshes the
+        cache with them.
+        """
+        q = self.robot._q(q)
+        near = self.near_pairs(q, distance)
+        if not near.size:
+            return math.inf, -1, 0
+        self._place(q)
+        d = self._distances(near)
+        self._anchor_q[near] = q
+        self._anchor_d[near] = d - DISTANCE_SLACK
+        k = int(np.argmin(d))
+        return float(d[k]), int(near[k]), int(near.size)
 
     def near_pairs(self, q: Any, distance: float) -> np.ndarray:
         """Indices of the active pairs that may be closer than ``distance`` [m] at ``q``.
