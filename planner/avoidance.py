@@ -94,30 +94,30 @@ class CollisionAvoidance:
             self._nearest[q.tobytes()] = (math.inf, -1)
             self.seconds += time.perf_counter() - started
             return None
-        d = self.checker.distances(q, near)
+        d = self.checker.distances(q, near, within=self.reach)  # (points and normals of those within reach only)
         self.queries += len(near)
-        closest = int(np.argmin(d.distance))
-        self._nearest[q.tobytes()] = (float(d.distance[closest]), int(near[closest]))
-        inside = np.flatnonzero(d.distance < self.reach)
-        if not inside.size:
+        if not d.pairs.size:  # (every pair computed is at least reach apart)
+            self._nearest[q.tobytes()] = (math.inf, -1)
             self.seconds += time.perf_counter() - started
             return None
+        closest = int(np.argmin(d.distance))
+        self._nearest[q.tobytes()] = (float(d.distance[closest]), int(d.pairs[closest]))
         self.row_steps += 1
         n = J.shape[1]
         p_tip = T[:3, 3]
-        normal = d.normal[inside]
+        normal = d.normal
         # n·(J_a − J_b) column by column: n·ṗ_tip,j + ω_j·((x − p_tip) × n) for the joints that carry x.
         lin = normal @ J[:3]  # (m, n): n·ṗ_tip,j
-        ang_a = np.cross(d.point_a[inside] - p_tip, normal) @ J[3:]
-        ang_b = np.cross(d.point_b[inside] - p_tip, normal) @ J[3:]
+        ang_a = np.cross(d.point_a - p_tip, normal) @ J[3:]
+        ang_b = np.cross(d.point_b - p_tip, normal) @ J[3:]
         columns = np.arange(1, n + 1)
-        carried_a = columns[None, :] <= d.joint_a[inside][:, None]
-        carried_b = columns[None, :] <= d.joint_b[inside][:, None]
+        carried_a = columns[None, :] <= d.joint_a[:, None]
+        carried_b = columns[None, :] <= d.joint_b[:, None]
         G = np.where(carried_a, lin + ang_a, 0.0) - np.where(carried_b, lin + ang_b, 0.0)
-        h = self.gain * (d.distance[inside] - self.safe)
-        self._row_pairs = d.pairs[inside]
+        h = self.gain * (d.distance - self.safe)
+        self._row_pairs = d.pairs
         norms2 = np.maximum(np.einsum("ij,ij->i", G, G), 1e-12)
-        opening = self.gain * (self.reach - d.distance[inside])  # m, per pair
+        opening = self.gain * (self.reach - d.distance)  # m, per pair
         push = -(G.T @ (opening / norms2))
         self.seconds += time.perf_counter() - started
         return G, h, push
