@@ -1012,46 +1012,32 @@ class CollisionChecker:
         best = lower.copy()
         certified = np.minimum(np.minimum(d0, d1), 0.5 * (d0 + d1 - B))
         best[todo] = np.where(certified >= margin, certified, np.inf)
-        # Intervals still to certify, one entry each (pair row, t0, t1, d0, d1), in the order they are
-        # examined: by midpoint, the two halves of an interval next to each other.
-        I = np.flatnonzero(certified < margin)
-        T0, T1, E0, E1 = np.zeros(I.size), np.ones(I.size), d0[I], d1[I]
-        while I.size:
-            bound = B[I] * (T1 - T0)
-            low = np.minimum(np.minimum(E0, E1), 0.5 * (E0 + E1 - bound))
-            done = low >= margin
-            if done.any():
-                np.minimum.at(best, todo[I[done]], low[done])
-                keep = ~done
-                I, T0, T1, E0, E1, bound, low = I[keep], T0[keep], T1[keep], E0[keep], E1[keep], bound[keep], low[keep]
-                if not I.size:
-                    break
-            unresolved = np.flatnonzero(bound <= resolution)
-            if unresolved.size:
-                u = int(unresolved[0])
-                return fail("unresolved", todo[I[u]], low[u], 0.5 * (T0[u] + T1[u]))
-            mid = 0.5 * (T0 + T1)
-            order = np.argsort(mid, kind="stable")
-            if queries + I.size > max_queries:
-                first = int(order[0])
-                return fail("budget", todo[I[first]], low[first], mid[first])
-            I, T0, T1, E0, E1, mid = I[order], T0[order], T1[order], E0[order], E1[order], mid[order]
-            Em = np.empty(I.size)
-            cuts = np.flatnonzero(np.diff(mid)) + 1
-            for lo, hi in zip(np.concatenate(([0], cuts)).tolist(), np.concatenate((cuts, [I.size])).tolist()):
-                t = float(mid[lo])
+        # Intervals still to certify: (pair row, t0, t1, d0, d1).
+        intervals = [(i, 0.0, 1.0, d0[i], d1[i]) for i in np.flatnonzero(certified < margin)]
+        while intervals:
+            split: dict[float, list[tuple[int, float, float, float, float]]] = {}
+            for i, t0, t1, e0, e1 in intervals:
+                bound = B[i] * (t1 - t0)
+                certified = min(e0, e1, 0.5 * (e0 + e1 - bound))
+                if certified >= margin:
+                    best[todo[i]] = min(best[todo[i]], certified)
+                    continue
+                if bound <= resolution:
+                    return fail("unresolved", todo[i], certified, 0.5 * (t0 + t1))
+                split.setdefault(0.5 * (t0 + t1), []).append((i, t0, t1, e0, e1))
+            if queries + sum(len(v) for v in split.values()) > max_queries and split:
+                t, items = min(split.items())
+                i, t0, t1, e0, e1 = items[0]
+                return fail("budget", todo[i], min(e0, e1, 0.5 * (e0 + e1 - B[i] * (t1 - t0))), t)
+            intervals = []
+            for t in sorted(split):
                 self._place(qa + t * dq)
-                Em[lo:hi] = self._distances(todo[I[lo:hi]]) - DISTANCE_SLACK
-                below = np.flatnonzero(Em[lo:hi] < margin)
-                if below.size:
-                    queries += int(below[0]) + 1
-                    v = lo + int(below[0])
-                    return fail("violated", todo[I[v]], Em[v], t)
-                queries += hi - lo
-            # the halves (t0, t) and (t, t1) of each interval, side by side
-            I = np.repeat(I, 2)
-            T0, T1 = np.stack((T0, mid), axis=1).ravel(), np.stack((mid, T1), axis=1).ravel()
-            E0, E1 = np.stack((E0, Em), axis=1).ravel(), np.stack((Em, E1), axis=1).ravel()
+                for i, t0, t1, e0, e1 in split[t]:
+                    dm = self._distance(todo[i]) - DISTANCE_SLACK
+                    queries += 1
+                    if dm < margin:
+                        return fail("violated", todo[i], dm, t)
+                    intervals += [(i, t0, t, e0, dm), (i, t, t1, dm, e1)]
         k = int(np.argmin(best))
         return MotionCheck(True, float(best[k]), self.pair_names[k], k, None, queries, "clear")
 
