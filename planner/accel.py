@@ -1,19 +1,27 @@
 """Which implementation runs the planner's hot loops: numpy, or the compiled kernels of :mod:`planner.kernels`.
 
 The kernels need numba (the optional extra: ``pip install "sclerp-planner[fast]"``). Both
-implementations give the same plans (to rounding; the tests run both). The choice, for the
-whole process, comes from :func:`use` or else from the environment variable
-``PLANNER_KERNELS``:
+implementations give the same plans (joint paths equal to 1e-9 on the benchmark's cases; the
+tests compare them). The choice, for the whole process, comes from :func:`use` or else from the
+environment variable ``PLANNER_KERNELS``:
 
 * ``numpy`` — numpy only (numba is never imported);
-* ``numba`` — the kernels from the first plan on (compiled on first use if the disk cache is
-  cold; :class:`planner.errors.MissingExtraError` without numba);
-* ``auto`` (default) — numpy until this process has spent :data:`AUTO_AFTER` seconds planning,
-  then the kernels if numba is installed. Loading them costs about 0.1–0.3 s from numba's disk
-  cache (``planner warmup`` fills it) and a few seconds of compilation when the cache is cold,
-  so a one-off ``planner plan`` never pays it, while a long-lived process (a batch, a
-  benchmark, a service) pays it once, after it has planned for at least as long as loading
-  takes: the ski-rental rule, never much worse than the better of the two choices.
+* ``numba`` — the kernels from the first plan on (compiled on first use if numba's disk cache
+  is cold; :class:`planner.errors.MissingExtraError` without numba);
+* ``auto`` (default) — numpy until this process has spent :data:`AUTO_AFTER` seconds planning
+  (:data:`AUTO_AFTER_COLD` while numba's disk cache holds no compiled kernels yet), then the
+  kernels if numba is installed. Loading them from the cache costs about 0.3–1.5 s (numba's
+  import included); compiling them into a cold cache 15–30 s of one core. So a one-off
+  ``planner plan`` (a few ms of planning) never pays either, while a long-lived process (a
+  batch, a benchmark, a service) pays it once, after it has planned for about as long as
+  loading takes: the ski-rental rule, never much worse than the better of the two choices.
+  ``python -m planner.kernels`` compiles the kernels into the cache ahead of time.
+
+The kernels cover the steps without distance rows (the joint-limit box; most steps, also with
+collision checks on), the target advance, the reconfiguration's position task, the IK iteration
+and the distances to the screw curve. A step with distance rows (:mod:`planner.avoidance`) runs
+numpy's active set (:func:`planner.step._constrained_step`) around the compiled box step: it is
+a few percent of the steps, and its cost is the collision queries around it, not its algebra.
 """
 
 from __future__ import annotations
@@ -24,6 +32,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -32,12 +41,26 @@ from planner.errors import InvalidOptionError, MissingExtraError
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["Ops", "NUMPY", "ENV_VAR", "CHOICES", "AUTO_AFTER", "use", "choice", "for_plan", "record", "warmup"]
+__all__ = [
+    "Ops",
+    "NUMPY",
+    "ENV_VAR",
+    "CHOICES",
+    "AUTO_AFTER",
+    "AUTO_AFTER_COLD",
+    "use",
+    "choice",
+    "for_plan",
+    "record",
+    "warmup",
+]
 
 ENV_VAR = "PLANNER_KERNELS"
 CHOICES = ("auto", "numpy", "numba")
-#: Seconds of planning (sum of ``Plan.elapsed``) after which ``auto`` loads the kernels.
-AUTO_AFTER = 0.5
+#: Seconds of planning (sum of ``Plan.elapsed``) after which ``auto`` loads the kernels from numba's cache.
+AUTO_AFTER = 1.0
+#: The same while the cache holds no compiled kernels (``auto`` then compiles them).
+AUTO_AFTER_COLD = 30.0
 
 
 @dataclass(frozen=True)
@@ -81,6 +104,7 @@ _chosen: str | None = None  # set by use(); None: the environment variable decid
 _compiled: Ops | None = None  # the kernels, once loaded
 _unavailable = ""  # why the kernels cannot be loaded (auto then stays on numpy), "" while unknown
 _planned = 0.0  # seconds of planning so far in this process (for auto)
+_warm: bool | None = None  # whether numba's cache holds the kernels, once looked at
 
 
 def use(name: str | None) -> None:
@@ -117,12 +141,23 @@ def for_plan() -> Ops:
         return _load()
     if _compiled is not None:
         return _compiled
-    if _planned < AUTO_AFTER or _unavailable:
+    if _unavailable or _planned < AUTO_AFTER or (_planned < AUTO_AFTER_COLD and not cache_warm()):
         return NUMPY
     try:
         return _load()
     except MissingExtraError:
         return NUMPY
+
+
+def cache_warm() -> bool:
+    """Whether numba's disk cache seems to hold the compiled kernels (an index file of planner.kernels)."""
+    global _warm
+    if _warm is None:
+        folders = [Path(__file__).parent / "__pycache__"]
+        if os.environ.get("NUMBA_CACHE_DIR"):
+            folders.append(Path(os.environ["NUMBA_CACHE_DIR"]))
+        _warm = any(next(folder.rglob("kernels.*.nbi"), None) is not None for folder in folders if folder.is_dir())
+    return _warm
 
 
 def record(seconds: float) -> None:
@@ -145,7 +180,7 @@ class WarmupReport:
 
 
 def warmup() -> WarmupReport:
-    """Load the kernels now, compiling them into numba's disk cache if it is cold (``planner warmup``).
+    """Load the kernels now, compiling them into numba's disk cache if it is cold (``python -m planner.kernels``).
 
     Raises:
         MissingExtraError: numba is not installed, or the kernels fail to compile.

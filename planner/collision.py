@@ -804,9 +804,7 @@ class CollisionChecker:
         self._anchor_d[:] = [r.min_distance - DISTANCE_SLACK for r in self._gd.distanceResults]
         return float(self._gd.distanceResults[index].min_distance), self.pair_names[index]
 
-    def distances(
-        self, q: Any, pairs: Sequence[int] | np.ndarray | None = None, within: float = math.inf
-    ) -> Distances:
+    def distances(self, q: Any, pairs: Sequence[int] | np.ndarray | None = None, within: float = math.inf) -> Distances:
         """Distances, nearest points and normals of the active pairs ``pairs`` (indices; default all) at ``q``.
 
         Points and normals are in the base frame. Only the pairs closer than ``within`` [m] are
@@ -872,7 +870,7 @@ class CollisionChecker:
         return Distances(*arrays)
 
     def nearest(self, q: Any, distance: float) -> tuple[float, int, int]:
-        """``(d, pair, queries)``: the smallest distance d [m] at ``q`` among the pairs that may be closer than ``distance``.
+        """``(d, pair, queries)``: the smallest distance d [m] at q of the pairs that may be closer than ``distance``.
 
         Exact (coal's distance) when it is below ``distance``: every other pair is certified at
         least ``distance`` apart by the cache (:meth:`near_pairs`); ``pair`` is its index in

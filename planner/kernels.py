@@ -20,8 +20,16 @@ from __future__ import annotations
 
 import math
 
-import numba
-import numpy as np
+# python -m planner.kernels: compile the kernels into numba's cache (before this module's body runs)
+if __name__ == "__main__":
+    from planner import accel
+
+    report = accel.warmup()
+    print(f"planner kernels ready in {report.seconds:.2f} s")
+    raise SystemExit(0)
+
+import numba  # noqa: E402
+import numpy as np  # noqa: E402
 
 __all__ = [
     "box_step",
