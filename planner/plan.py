@@ -1046,7 +1046,8 @@ def _closest_pair(
     Only the first ``forward_count`` and ``backward_count`` configurations of the passes are
     considered. Among pairs at about the same path parameter, the one whose joint-space
     distance (max norm) is smallest once the backward configuration is moved by the whole
-    turns ``turns(backward configurations, difference)`` allows; where the passes do not
+    turns ``turns(backward configurations, difference)`` allows (of pairs tied to 1e-9, the
+    one with the least Euclidean distance); where the passes do not
     overlap, the two ends. Returns (i, j, those turns (n,)).
     """
     fs = np.asarray(forward.s[:forward_count])
@@ -1065,6 +1066,10 @@ def _closest_pair(
     j = len(bs) - 1 - nearer
     difference = f_configs[candidates] - b_configs[j]
     shift = turns(np.asarray(backward.configs), difference)
-    dist = np.max(np.abs(difference - shift), axis=1)
-    best = int(np.argmin(dist))
+    gap = np.abs(difference - shift)
+    dist = np.max(gap, axis=1)
+    # Near-ties (one joint, pinned in both passes, sets the max norm of several pairs) go to the
+    # pair with the least Euclidean distance: a choice that rounding cannot flip.
+    tied = np.flatnonzero(dist <= dist.min() * (1.0 + 1e-9) + 1e-12)
+    best = int(tied[np.argmin(np.einsum("ij,ij->i", gap[tied], gap[tied]))]) if len(tied) > 1 else int(tied[0])
     return int(candidates[best]), int(j[best]), shift[best]
