@@ -428,6 +428,7 @@ class _Loop:
                 "queries": self.avoidance.queries,
                 "guards": self.avoidance.guards,
                 "seconds": self.avoidance.seconds,
+                "row_steps": self.avoidance.row_steps,
             }
         goal = self.goal.copy()
         for array in (path, poses, e_p, e_r, goal):

@@ -1,0 +1,229 @@
+"""The compiled kernels (planner.kernels, numba) against their numpy twins, and whole plans of both paths.
+
+Skipped without numba (the optional ``[fast]`` extra). The numpy functions are the reference
+here; they are checked against independent math in test_step.py, test_path.py and test_ik.py.
+Plans: on Baxter, panda and UR5 the joint paths of the two implementations agree to 1e-9 for
+kinematic planning and for collision-aware plans whose steps never got a distance row. With
+distance rows the rows come from coal's nearest points, which jump by millimetres between
+configurations 1e-15 apart (several nearest points on parallel faces): there both plans keep the
+margin but need not be the same path.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from planner import accel, plan, step
+from planner.errors import InvalidOptionError
+from planner.ik import ik_iteration
+from planner.path import ScrewTargets, advance_target, beyond_curve, curve_distance, position_task, screw_positions
+
+pytest.importorskip("numba", reason="the compiled kernels need numba (pip install '.[fast]')")
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def kernels():
+    return accel._load()
+
+
+@pytest.fixture(autouse=True)
+def _restore_choice():
+    yield
+    accel.use(None)
+
+
+def _jacobians(rng, count, n=7):
+    """Random (6, n) Jacobians, some nearly singular (a column pair made almost equal or a row scaled down)."""
+    out = []
+    for k in range(count):
+        J = rng.normal(size=(6, n))
+        if k % 3 == 1:
+            J[5] *= 1e-3  # σ_min below the damping threshold
+        elif k % 3 == 2:
+            J[:, 1] = J[:, 0] + 1e-6 * rng.normal(size=6)
+        out.append(J)
+    return out
+
+
+def _same_step(a: step.StepResult, b: step.StepResult) -> None:
+    np.testing.assert_allclose(b.dq, a.dq, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(b.saturated, a.saturated)
+    assert b.scale == pytest.approx(a.scale, rel=1e-12)
+    # σ² is an eigenvalue of J Jᵀ, accurate to ~1e-16 ‖J‖² in absolute terms (so σ near 0 is not to 1e-12)
+    assert b.sigma_min**2 == pytest.approx(a.sigma_min**2, rel=1e-8, abs=1e-13)
+
+
+@pytest.mark.parametrize("n", [7, 6, 4])
+def test_box_step_matches_numpy(kernels, n):
+    rng = np.random.default_rng(n)
+    saturated = 0
+    for J in _jacobians(rng, 60, n):
+        twist = rng.normal(size=6) * 0.05
+        room_low, room_high = -rng.uniform(0.0, 0.1, n), rng.uniform(0.0, 0.1, n)
+        z = rng.normal(size=n) * 0.02 if rng.random() < 0.5 else None
+        a = step._box_step(J, twist, room_low, room_high, 0.05, 0.04, 0.04, z)
+        b = kernels.box_step(J, twist, room_low, room_high, 0.05, 0.04, 0.04, z)
+        _same_step(a, b)
+        saturated += bool(a.saturated.any())
+    assert saturated >= 10  # the clamping rounds were exercised
+
+
+def test_joint_step_matches_numpy(kernels):
+    rng = np.random.default_rng(1)
+    lower, upper = -np.ones(7), np.ones(7)
+    for J in _jacobians(rng, 30):
+        q = rng.uniform(-1.0, 1.0, 7)
+        task = rng.normal(size=6) * 0.05
+        null = rng.normal(size=7) * 0.01
+        qa, a = step.joint_step(J, task, q, lower, upper, 0.05, null)
+        qb, b = kernels.joint_step(J, task, q, lower, upper, 0.05, null)
+        _same_step(a, b)
+        np.testing.assert_allclose(qb, qa, rtol=0, atol=1e-12)
+
+
+def test_advance_target_and_position_task_match_numpy(kernels, baxter_left):
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        q0, q1 = (baxter_left.random_configuration(rng) for _ in range(2))
+        start, goal = baxter_left.fk(q0), baxter_left.fk(q1)
+        targets = ScrewTargets(start, goal, 40)
+        window = targets.window(0)
+        limit = np.array([0.02] * 3 + [0.08] * 3)
+        T = baxter_left.fk(q0 + 0.01 * rng.normal(size=7))
+        a = advance_target(T, window, 0, 0, 40, limit)
+        b = kernels.advance_target(T, window, 0, 0, 40, limit)
+        assert (a[0], a[3]) == (b[0], b[3])
+        np.testing.assert_allclose(b[1], a[1], atol=1e-12)
+        assert b[2] == pytest.approx(a[2], rel=1e-12)
+        curve = screw_positions(start, goal, 257)
+        s = rng.uniform()
+        np.testing.assert_allclose(
+            kernels.position_task(T, curve, s, 0.02), position_task(T, curve, s, 0.02), atol=1e-15
+        )
+
+
+def test_curve_distances_match_numpy(kernels, baxter_left):
+    rng = np.random.default_rng(3)
+    for _ in range(10):
+        start, goal = (baxter_left.fk(baxter_left.random_configuration(rng)) for _ in range(2))
+        curve = screw_positions(start, goal, 257)
+        points = curve[rng.integers(0, 257, 50)] + 0.01 * rng.normal(size=(50, 3))
+        np.testing.assert_allclose(kernels.curve_distance(points, curve), curve_distance(points, curve), atol=1e-14)
+        for near in (None, (20, 60)):
+            np.testing.assert_array_equal(
+                kernels.beyond_curve(points, curve, 0.01, near), beyond_curve(points, curve, 0.01, near)
+            )
+
+
+def test_ik_iteration_matches_numpy(kernels, panda):
+    rng = np.random.default_rng(4)
+    lower, upper = np.array(panda.lower), np.array(panda.upper)
+    for _ in range(30):
+        q = panda.random_configuration(rng)
+        goal = panda.fk(panda.random_configuration(rng))
+        T, J = panda.fk_tip_jacobian(q)
+        held = rng.random(7) < 0.2
+        a = ik_iteration(T, J, goal, q, lower, upper, held, 1e-3, 0.2, 1e-4)
+        b = kernels.ik_iteration(T, J, goal, q, lower, upper, held, 1e-3, 0.2, 1e-4)
+        # (the rotation error's log near a half turn is ill-conditioned: 1e-9 there)
+        assert b[0] == pytest.approx(a[0], rel=1e-12) and b[1] == pytest.approx(a[1], rel=1e-9)
+        np.testing.assert_allclose(b[2], a[2], atol=1e-9)
+        np.testing.assert_array_equal(b[3], a[3])
+        assert b[4] == pytest.approx(a[4], rel=1e-12)
+
+
+def _cases(robot, count, seed, clear):
+    """(q0, goal pose) pairs: random configurations (0.05 inside the limits), both ends ≥ ``clear`` m from a collision."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(200 * count):
+        q0, q1 = robot.random_configuration(rng, 0.05), robot.random_configuration(rng, 0.05)
+        if clear is not None and (robot.clearance(q0)[0] < clear or robot.clearance(q1)[0] < clear):
+            continue
+        out.append((q0, robot.fk(q1)))
+        if len(out) == count:
+            return out
+    raise AssertionError("not enough collision-free cases")
+
+
+def _both(robot, q0, goal, **options):
+    accel.use("numpy")
+    a = plan(robot, q0, goal, **options)
+    accel.use("numba")
+    b = plan(robot, q0, goal, **options)
+    return a, b
+
+
+@pytest.mark.parametrize("name", ["baxter_left", "panda", "ur5"])
+def test_kinematic_plans_equal(name, request):
+    robot = request.getfixturevalue(name)
+    joined = 0
+    for q0, goal in _cases(robot, 8, 11, None):
+        a, b = _both(robot, q0, goal, self_collision=False)
+        assert (a.status, a.path.shape) == (b.status, b.path.shape), (a.message, b.message)
+        gap = float(np.max(np.abs(b.path - a.path)))
+        if a.extra.get("left_path_at") is None:
+            assert gap <= 1e-9
+            continue
+        # A join's reconfiguration grows rounding differences (~1.3x a step on one Baxter case): the
+        # kernels may differ there by no more than numpy differs from itself after moving q0 by 1 ulp.
+        joined += 1
+        accel.use("numpy")
+        c = plan(robot, np.nextafter(q0, np.inf), goal, self_collision=False)
+        assert c.path.shape == a.path.shape
+        assert gap <= max(1e-9, 100.0 * float(np.max(np.abs(c.path - a.path))))
+
+
+@pytest.mark.parametrize("name", ["baxter_left", "panda", "ur5"])
+def test_self_collision_plans_equal_without_rows(name, request):
+    robot = request.getfixturevalue(name)
+    margin = 0.01
+    row_free = 0
+    for q0, goal in _cases(robot, 6, 12, margin + 0.005):  # (UR5's closest fixed-ish pair is 0.0198 m apart)
+        a, b = _both(robot, q0, goal)
+        for p in (a, b):
+            assert p.collision_checked
+            # an independent check of the margin at every configuration: coal through the checker's clearance
+            assert min(robot.clearance(q)[0] for q in p.path) >= margin - 1e-6
+        if a.extra["collision"]["row_steps"] == 0 and b.extra["collision"]["row_steps"] == 0:
+            row_free += 1
+            assert (a.status, a.path.shape) == (b.status, b.path.shape)
+            np.testing.assert_allclose(b.path, a.path, rtol=0, atol=1e-9)
+    if name != "ur5":  # (UR5's rows are active on almost every step: a pair is always ~0.02 m apart)
+        assert row_free >= 3
+
+
+def test_kernel_choice_errors():
+    with pytest.raises(InvalidOptionError, match="'fortran'"):
+        accel.use("fortran")
+    os.environ[accel.ENV_VAR] = "cuda"
+    try:
+        with pytest.raises(InvalidOptionError, match="PLANNER_KERNELS='cuda'"):
+            accel.choice()
+    finally:
+        del os.environ[accel.ENV_VAR]
+
+
+@pytest.mark.parametrize("choice", ["numpy", "auto"])
+def test_one_plan_does_not_import_numba(choice):
+    """A one-off plan (numpy forced, or auto) never imports numba: no compile nor cache load for one command."""
+    code = (
+        "import sys, numpy as np\n"
+        "from planner import Robot, plan\n"
+        "r = Robot.from_example('panda')\n"
+        "p = plan(r, r.neutral(), r.fk(r.neutral() + 0.3), self_collision=False)\n"
+        "assert p.status == 'converged', p.message\n"
+        "print('numba' in sys.modules)\n"
+    )
+    env = dict(os.environ, PYTHONPATH=str(ROOT), PLANNER_KERNELS=choice)
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"
