@@ -141,7 +141,7 @@ def test_ik_iteration_matches_numpy(kernels, panda):
 
 
 def _cases(robot, count, seed, clear):
-    """(q0, goal pose) pairs: random configurations (0.05 inside the limits), both ends ≥ ``clear`` m from a collision."""
+    """(q0, goal pose) pairs of random configurations (0.05 inside the limits), both ends ≥ ``clear`` m clear."""
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(200 * count):
