@@ -28,6 +28,7 @@ On a serial chain a point x of a body carried by planned joint k moves with colu
 from __future__ import annotations
 
 import logging
+import math
 import time
 
 import numpy as np
@@ -72,6 +73,10 @@ class CollisionAvoidance:
         self.guards = 0  # motions certified or refused
         self.seconds = 0.0  # time spent here
         self._row_pairs = np.zeros(0, dtype=int)  # the pair of each row of the last rows()
+        self.row_steps = 0  # rows() calls that returned rows (steps with distance constraints)
+        # q.tobytes() ↦ (smallest exact distance m of the pairs rows() computed at q, that pair's index):
+        # every other pair is certified ≥ ``reach`` there, which lets path_clearance skip queries.
+        self._nearest: dict[bytes, tuple[float, int]] = {}
 
     # ---------------------------------------------------------------------------- rows
     def rows(self, q: np.ndarray, T: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -86,29 +91,33 @@ class CollisionAvoidance:
         near = self.checker.near_pairs(q, self.reach)
         self._row_pairs = near[:0]
         if not near.size:
+            self._nearest[q.tobytes()] = (math.inf, -1)
             self.seconds += time.perf_counter() - started
             return None
-        d = self.checker.distances(q, near)
+        d = self.checker.distances(q, near, within=self.reach)  # (points and normals of those within reach only)
         self.queries += len(near)
-        inside = np.flatnonzero(d.distance < self.reach)
-        if not inside.size:
+        if not d.pairs.size:  # (every pair computed is at least reach apart)
+            self._nearest[q.tobytes()] = (math.inf, -1)
             self.seconds += time.perf_counter() - started
             return None
+        closest = int(np.argmin(d.distance))
+        self._nearest[q.tobytes()] = (float(d.distance[closest]), int(d.pairs[closest]))
+        self.row_steps += 1
         n = J.shape[1]
         p_tip = T[:3, 3]
-        normal = d.normal[inside]
+        normal = d.normal
         # n·(J_a − J_b) column by column: n·ṗ_tip,j + ω_j·((x − p_tip) × n) for the joints that carry x.
         lin = normal @ J[:3]  # (m, n): n·ṗ_tip,j
-        ang_a = np.cross(d.point_a[inside] - p_tip, normal) @ J[3:]
-        ang_b = np.cross(d.point_b[inside] - p_tip, normal) @ J[3:]
+        ang_a = np.cross(d.point_a - p_tip, normal) @ J[3:]
+        ang_b = np.cross(d.point_b - p_tip, normal) @ J[3:]
         columns = np.arange(1, n + 1)
-        carried_a = columns[None, :] <= d.joint_a[inside][:, None]
-        carried_b = columns[None, :] <= d.joint_b[inside][:, None]
+        carried_a = columns[None, :] <= d.joint_a[:, None]
+        carried_b = columns[None, :] <= d.joint_b[:, None]
         G = np.where(carried_a, lin + ang_a, 0.0) - np.where(carried_b, lin + ang_b, 0.0)
-        h = self.gain * (d.distance[inside] - self.safe)
-        self._row_pairs = d.pairs[inside]
+        h = self.gain * (d.distance - self.safe)
+        self._row_pairs = d.pairs
         norms2 = np.maximum(np.einsum("ij,ij->i", G, G), 1e-12)
-        opening = self.gain * (self.reach - d.distance[inside])  # m, per pair
+        opening = self.gain * (self.reach - d.distance)  # m, per pair
         push = -(G.T @ (opening / norms2))
         self.seconds += time.perf_counter() - started
         return G, h, push
@@ -120,12 +129,9 @@ class CollisionAvoidance:
     def clear(self, q: np.ndarray) -> bool:
         """Whether configuration q keeps the margin (exact distances of the pairs that may be near)."""
         started = time.perf_counter()
-        near = self.checker.near_pairs(q, self.margin)
-        ok = True
-        if near.size:
-            d = self.checker.distances(q, near)
-            self.queries += len(near)
-            ok = bool(np.all(d.distance >= self.margin))
+        distance, _, queries = self.checker.nearest(q, self.margin)
+        self.queries += queries
+        ok = distance >= self.margin
         self.seconds += time.perf_counter() - started
         return ok
 
@@ -152,18 +158,23 @@ class CollisionAvoidance:
 
         Only pairs whose certified lower bound at a configuration is below the smallest distance
         found so far are computed there (the checker's distance cache), so a path far from
-        everything costs few queries.
+        everything costs few queries; none at a configuration where :meth:`rows` measured every
+        pair that may be within ``margin + influence`` once the smallest distance so far is
+        below that (the others are certified farther).
         """
         started = time.perf_counter()
         best, pair = self.start_clearance
+        nearest = self._nearest
         for q in path[1:]:
-            near = self.checker.near_pairs(q, best)
-            if near.size:
-                d = self.checker.distances(q, near)
-                self.queries += len(near)
-                k = int(np.argmin(d.distance))
-                if d.distance[k] < best:
-                    best, pair = float(d.distance[k]), self.checker.pair_names[int(d.pairs[k])]
+            known = nearest.get(q.tobytes()) if best <= self.reach else None
+            if known is not None:
+                if known[0] < best:
+                    best, pair = known[0], self.checker.pair_names[known[1]]
+                continue
+            distance, index, queries = self.checker.nearest(q, best)
+            self.queries += queries
+            if distance < best:
+                best, pair = distance, self.checker.pair_names[index]
         self.seconds += time.perf_counter() - started
         return best, pair
 

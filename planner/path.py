@@ -9,12 +9,18 @@ computed with :func:`planner.dualquat.sclerp`. Poses are (4, 4) matrices in the 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from planner import dualquat
+from planner.ik import tip_error
 
 __all__ = [
     "ScrewTargets",
+    "ScrewTwist",
+    "advance_target",
+    "position_task",
     "screw_path",
     "screw_positions",
     "screw_length",
@@ -38,14 +44,14 @@ def screw_path(start: np.ndarray, goal: np.ndarray, samples: int = 101) -> np.nd
     (Rodrigues; Lynch–Park eq. 3.88), T(s) = T_start exp(s ξ̂), with series for small θ. The
     tests check it against :func:`planner.dualquat.sclerp` and Pinocchio's ``SE3.Interpolate``.
     """
-    out = _ScrewTwist(start, goal).poses(np.linspace(0.0, 1.0, samples))
+    out = ScrewTwist(start, goal).poses(np.linspace(0.0, 1.0, samples))
     out[-1] = goal  # s = 1 is the goal itself (the closed form reaches it to round-off)
     return out
 
 
 def screw_positions(start: np.ndarray, goal: np.ndarray, samples: int = 257) -> np.ndarray:
     """Tip positions along the screw path, shape (samples, 3), m (see :func:`screw_path`)."""
-    return _ScrewTwist(start, goal).positions(np.linspace(0.0, 1.0, samples))
+    return ScrewTwist(start, goal).positions(np.linspace(0.0, 1.0, samples))
 
 
 class ScrewTargets:
@@ -61,10 +67,15 @@ class ScrewTargets:
 
     BLOCK = 64
 
-    def __init__(self, start: np.ndarray, goal: np.ndarray, segments: int, reverse: bool = False) -> None:
-        """Targets of the screw path from ``start`` to ``goal`` (4, 4) cut into ``segments`` (≥ 1) steps."""
+    def __init__(
+        self, start: np.ndarray, goal: np.ndarray, segments: int, reverse: bool = False, twist: ScrewTwist | None = None
+    ) -> None:
+        """Targets of the screw path from ``start`` to ``goal`` (4, 4) cut into ``segments`` (≥ 1) steps.
+
+        ``twist``: their :class:`ScrewTwist`, when it is at hand.
+        """
         self.start, self.goal, self.segments, self.reverse = start, goal, int(segments), reverse
-        self._twist = _ScrewTwist(start, goal)
+        self._twist = ScrewTwist(start, goal) if twist is None else twist
         self._first = -1  # forward index of the first pose in the block held
         self._block = np.empty((0, 4, 4))
 
@@ -89,9 +100,77 @@ class ScrewTargets:
             self._first = first
         return self._block[i - self._first]
 
+    def window(self, k: int) -> np.ndarray:
+        """The targets k, k + 1, … (at most :attr:`BLOCK` of them, to the last), shape (w, 4, 4).
 
-class _ScrewTwist:
-    """The constant terms of ScLERP from ``start`` to ``goal`` (see :func:`screw_path`)."""
+        Row j is ``self[k + j]``, the same poses (the ends exactly the start and goal poses).
+        """
+        if not 0 <= k <= self.segments:
+            raise IndexError(f"target {k} is not in 0..{self.segments}")
+        ks = np.arange(k, min(self.segments, k + self.BLOCK - 1) + 1)
+        forward = self.segments - ks if self.reverse else ks
+        out = self._twist.poses(forward * (1.0 / self.segments))
+        out[forward == 0] = self.start
+        out[forward == self.segments] = self.goal
+        return out
+
+
+def advance_target(
+    T: np.ndarray, window: np.ndarray, k0: int, k: int, segments: int, step_limit: np.ndarray
+) -> tuple[int, np.ndarray, float, bool]:
+    """Which screw-path target the tip at pose T tracks next: the first from k on more than one pose step away.
+
+    The target advances from k to k + 1 while the tip error to it (:func:`planner.ik.tip_error`,
+    [Δp; Δθ], m and rad) is within ``step_limit`` (6,) in every component, up to the last
+    target ``segments``; ``ratio`` is the largest ``|error_i| / step_limit_i`` (≤ 1: within one
+    step). ``window`` (w, 4, 4) holds targets k0 … k0 + w − 1 (:meth:`ScrewTargets.window`).
+
+    Returns:
+        ``(k, error (6,), ratio, more)``: ``more`` when the advance reached the window's last
+        target and could go on (call again with the window from that k).
+    """
+    j = k - k0
+    limits = step_limit.tolist()
+    err = tip_error(window[j], T)
+    ratio = _step_ratio(err, limits)
+    while k < segments and ratio <= 1.0:
+        if j + 1 == len(window):
+            return k, err, ratio, True
+        k += 1
+        j += 1
+        err = tip_error(window[j], T)
+        ratio = _step_ratio(err, limits)
+    return k, err, ratio, False
+
+
+def position_task(T: np.ndarray, curve: np.ndarray, s: float, max_position_step: float) -> np.ndarray:
+    """The position error (3,) from the tip of pose T (4, 4) to the curve's point at s ∈ [0, 1], m.
+
+    The point is linear between the samples of ``curve`` (samples, 3) on either side of
+    s · (samples − 1); the error is scaled down to at most ``max_position_step`` (m) in each
+    coordinate.
+    """
+    u = s * (len(curve) - 1)
+    k = min(int(u), len(curve) - 2)
+    error = curve[k] + (u - k) * (curve[k + 1] - curve[k]) - T[:3, 3]
+    size = max(map(abs, error.tolist()))
+    if size > max_position_step:
+        error *= max_position_step / size
+    return error
+
+
+def _step_ratio(err: np.ndarray, limits: list[float]) -> float:
+    """max_i |err_i| / limits_i, NaN when an entry is (on Python floats: cheaper than numpy for six numbers)."""
+    ratios = [abs(e) / limit for e, limit in zip(err.tolist(), limits)]
+    total = sum(ratios)
+    return max(ratios) if total == total else math.nan
+
+
+class ScrewTwist:
+    """The constant terms of ScLERP from ``start`` to ``goal`` (see :func:`screw_path`), computed once.
+
+    One plan uses them for its length, its curve of tip positions and its pose targets both ways.
+    """
 
     def __init__(self, start: np.ndarray, goal: np.ndarray) -> None:
         a = dualquat.from_matrix(start, check=False)
@@ -117,6 +196,11 @@ class _ScrewTwist:
         local = s[:, None] * v + c1[:, None] * (self.w_hat @ v) + c2[:, None] * (self.w_hat2 @ v)
         return local @ self.start[:3, :3].T + self.start[:3, 3]
 
+    def length(self, samples: int = 65) -> tuple[float, float]:
+        """The tip position arc length (m, over ``samples`` points) and the rotation angle (rad), as in screw_length."""
+        points = self.positions(np.linspace(0.0, 1.0, samples))
+        return float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1))), self.theta
+
     def poses(self, s: np.ndarray) -> np.ndarray:
         """Poses (k, 4, 4) at the path parameters s (k,)."""
         c0, c1, c2 = self._coefficients(s)
@@ -132,11 +216,7 @@ class _ScrewTwist:
 
 def screw_length(start: np.ndarray, goal: np.ndarray, samples: int = 65) -> tuple[float, float]:
     """Length of the screw path: (tip position arc length in m, rotation angle in rad)."""
-    a = dualquat.from_matrix(start, check=False)
-    b = dualquat.from_matrix(goal, check=False)
-    twist = dualquat.log(dualquat.mul(dualquat.conj(a), b))
-    points = screw_positions(start, goal, samples)
-    return float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1))), float(np.linalg.norm(twist[3:]))
+    return ScrewTwist(start, goal).length(samples)
 
 
 def path_deviation(positions: np.ndarray, start: np.ndarray, goal: np.ndarray, samples: int = 257) -> np.ndarray:

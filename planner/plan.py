@@ -36,12 +36,16 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from planner import dualquat
+from planner import accel, dualquat
 from planner.avoidance import CollisionAvoidance, plan_avoidance
 from planner.collision import MotionCheck
 from planner.errors import InvalidConfigurationError, InvalidOptionError, shorten
-from planner.ik import solve_ik, tip_error, tip_kinematics
-from planner.path import ScrewTargets, beyond_curve, curve_distance, path_deviation, screw_length, screw_positions
+from planner.ik import solve_ik, tip_kinematics
+from planner.path import (
+    ScrewTargets,
+    ScrewTwist,
+    path_deviation,
+)
 from planner.position_limits import PositionLimits
 from planner.reach import reach_bound
 from planner.result import Plan
@@ -261,7 +265,7 @@ def plan(robot: Kinematics, q0: Any, goal: Any, mode: str = "default", scene: An
     )
     started = time.perf_counter()  # the loop's time: the collision model is built once per robot, before
     if opts.mode == "default":
-        loop = _DefaultLoop(robot, q0, goal, opts, avoidance)
+        loop = _DefaultLoop(robot, q0, goal, opts, avoidance, accel.for_plan())
     else:
         loop = _ReportLoop(robot, q0, goal, opts, avoidance)
     loop.extra.update(wrapped)
@@ -269,6 +273,7 @@ def plan(robot: Kinematics, q0: Any, goal: Any, mode: str = "default", scene: An
     if avoidance is not None and opts.mode == "report":
         status, message = loop.check_motions(status, message)
     elapsed = time.perf_counter() - started
+    accel.record(elapsed)
     return loop.result(status, message, elapsed)
 
 
@@ -359,6 +364,7 @@ class _Loop:
         avoidance: CollisionAvoidance | None = None,
     ) -> None:
         self.robot = robot
+        self.fk = getattr(robot, "_fk_unchecked", robot.fk)  # (the loops' q is always a finite (n,) array)
         self.opts = opts
         self.avoidance = avoidance
         self.goal = goal
@@ -374,6 +380,18 @@ class _Loop:
         """Both closeness tests of the report's Step 7 (eqs. 8 and 9) between T and goal."""
         e_p, e_r = goal_errors(T, goal)
         return e_p[0] <= self.opts.position_tolerance and e_r[0] <= self.opts.rotation_tolerance
+
+    def _within(self, error: np.ndarray) -> bool:
+        """Both closeness tests of eqs. (8) and (9) from the tip error [Δp; Δθ] (6,) to the goal (:func:`tip_error`).
+
+        ‖Δp‖ is eq. (8); with θ = ‖Δθ‖, the angle between the orientations, eq. (9) is 2 sin(θ/4)
+        (see :func:`goal_errors`).
+        """
+        ex, ey, ez, rx, ry, rz = error.tolist()
+        return (
+            math.sqrt(ex * ex + ey * ey + ez * ez) <= self.opts.position_tolerance
+            and 2.0 * math.sin(0.25 * math.sqrt(rx * rx + ry * ry + rz * rz)) <= self.opts.rotation_tolerance
+        )
 
     def out_of_time(self, started: float) -> bool:
         return time.perf_counter() - started > self.opts.max_time
@@ -391,9 +409,13 @@ class _Loop:
                 )
         return status, message
 
+    def _deviation(self, positions: np.ndarray) -> float:
+        """Largest distance (m) of the tip positions (k, 3) of the path from the screw path."""
+        return float(np.max(path_deviation(positions, self.poses[0], self.goal)))
+
     def result(self, status: str, message: str, elapsed: float) -> Plan:
         while len(self.poses) < len(self.path):  # poses of configurations the loop did not evaluate
-            self.poses.append(self.robot.fk(self.path[len(self.poses)]))
+            self.poses.append(self.fk(self.path[len(self.poses)]))
         del self.poses[len(self.path) :]
         path = np.array(self.path)
         poses = np.array(self.poses)
@@ -401,7 +423,7 @@ class _Loop:
         # Best configuration: smallest error, position (m) and rotation (≈ rad/2) together.
         best = int(np.argmin(e_p + e_r))
         # (A one-pose path is on the path: its start. No curve is sampled, which could overflow for far goals.)
-        deviation = float(np.max(path_deviation(poses[:, :3, 3], poses[0], self.goal))) if len(poses) > 1 else 0.0
+        deviation = self._deviation(poses[:, :3, 3]) if len(poses) > 1 else 0.0
         clearance, pair = math.nan, ()
         if self.avoidance is not None:
             clearance, pair = self.avoidance.path_clearance(path)
@@ -410,6 +432,7 @@ class _Loop:
                 "queries": self.avoidance.queries,
                 "guards": self.avoidance.guards,
                 "seconds": self.avoidance.seconds,
+                "row_steps": self.avoidance.row_steps,
             }
         goal = self.goal.copy()
         for array in (path, poses, e_p, e_r, goal):
@@ -560,11 +583,14 @@ class _DefaultLoop(_Loop):
         goal: np.ndarray,
         opts: PlanOptions,
         avoidance: CollisionAvoidance | None = None,
+        ops: accel.Ops = accel.NUMPY,
     ) -> None:
         super().__init__(robot, q0, goal, opts, avoidance)
+        self.ops = ops  # numpy or the compiled kernels (planner.accel)
         types = getattr(robot, "joint_types", ("revolute",) * robot.nq)
         self.limits = PositionLimits.of(robot.lower, robot.upper, types, opts.null_space_gain, opts.max_joint_step)
-        self.lower, self.upper = self.limits.lower, self.limits.upper
+        # (writable copies: the compiled kernels take no read-only arrays)
+        self.lower, self.upper = np.array(self.limits.lower), np.array(self.limits.upper)
         self.unit = "rad" if all(t != "prismatic" for t in types) else "rad or m"  # of joint-space distances
         self.kinematics = tip_kinematics(robot)  # q ↦ (pose, tip-point Jacobian [ṗ; ω])
         self.iterations_used = 0
@@ -572,12 +598,13 @@ class _DefaultLoop(_Loop):
     def run(self, started: float) -> tuple[str, str]:
         opts = self.opts
         start_pose = self.robot.fk(self.q0)
-        length, angle = screw_length(start_pose, self.goal)
+        screw = ScrewTwist(start_pose, self.goal)
+        length, angle = screw.length()
         segments = max(1, math.ceil(max(length / opts.max_position_step, angle / opts.max_rotation_step)))
         self.extra.update(segments=segments, screw_length_m=length, screw_angle_rad=angle, left_path_at=None)
 
-        targets = ScrewTargets(start_pose, self.goal, segments)  # ScLERP points, eq. (1)
-        self.curve = screw_positions(start_pose, self.goal, 257)  # the path's tip positions
+        targets = ScrewTargets(start_pose, self.goal, segments, twist=screw)  # ScLERP points, eq. (1)
+        self.curve = screw.positions(np.linspace(0.0, 1.0, 257))  # the path's tip positions
         forward = self._track(self.q0, targets, 1.0, started, opts.path_tolerance, self.curve)
         self.progress = forward.s[-1]
         if forward.reached:
@@ -603,7 +630,7 @@ class _DefaultLoop(_Loop):
             return self._stopped(forward)
         # Backward along the same screw (ScLERP(goal, start, u) is ScLERP(start, goal, 1 - u)).
         stop_u = 1.0 - max(0.0, forward.s[on_forward - 1] - opts.rejoin_overlap)
-        back_targets = ScrewTargets(start_pose, self.goal, segments, reverse=True)
+        back_targets = ScrewTargets(start_pose, self.goal, segments, reverse=True, twist=screw)
         backward = self._track(q_goal, back_targets, stop_u, started, opts.path_tolerance, self.curve[::-1])
         backward.s = [1.0 - u for u in backward.s]
         on_backward = self._on_path(backward)
@@ -661,6 +688,10 @@ class _DefaultLoop(_Loop):
     def iterations(self) -> int:
         return len(self.path) - 1
 
+    def _deviation(self, positions: np.ndarray) -> float:
+        """Largest distance (m) of the tip positions (k, 3) of the path from the screw path (``self.curve``)."""
+        return float(np.max(self.ops.curve_distance(positions, self.curve)))
+
     # -------------------------------------------------------------------------------- passes
     def _track(
         self,
@@ -687,9 +718,10 @@ class _DefaultLoop(_Loop):
         curve = self.curve if curve is None else curve
         step_limit = np.array([opts.max_position_step] * 3 + [opts.max_rotation_step] * 3)
         segments = len(targets) - 1
-        to_pose = targets[segments]
         track = _Track(configs=[q], poses=[], s=[0.0])
-        k, target = 0, targets[0]
+        k = k0 = 0
+        window = targets.window(0)  # targets k0, k0 + 1, …
+        advance = self.ops.advance_target
         best, best_at = math.inf, 0
         kinematics = self.kinematics
         checked = 0  # poses before this index were found within off_path of the curve
@@ -701,15 +733,12 @@ class _DefaultLoop(_Loop):
                 if self._first_off_path(track, checked, off_path, curve):
                     break
                 checked = len(track.poses)
-            err = tip_error(target, T)
-            ratio = float((np.abs(err) / step_limit).max())
-            while k < segments and ratio <= 1.0:
-                k += 1
-                target = targets[k]
-                err = tip_error(target, T)
-                ratio = float((np.abs(err) / step_limit).max())
+            k, err, ratio, more = advance(T, window, k0, k, segments, step_limit)
+            while more:  # the advance reached the last target of the window
+                window, k0 = targets.window(k), k
+                k, err, ratio, more = advance(T, window, k0, k, segments, step_limit)
             track.s[-1] = k / segments
-            if k == segments and self.within_tolerance(T, to_pose):
+            if k == segments and self._within(err):  # (err is to the pass's end pose)
                 track.reached, track.reason = True, "reached"
                 break
             if stop_s < 1.0 and k / segments >= stop_s:
@@ -763,16 +792,26 @@ class _DefaultLoop(_Loop):
         ``"nan"`` (non-finite step) and ``"collision"`` (``track.collision`` says which pair).
         """
         rows = self.avoidance.rows(q, T, J) if self.avoidance is not None else None
-        G, h = None, None
-        if rows is not None:
+        if rows is None:
+            q_next, step = self.ops.joint_step(
+                task_jacobian, task, q, self.lower, self.upper, self.opts.max_joint_step, null
+            )
+        else:
             G, h, push = rows
-            null = push if null is None else null + push
-        step = limited_step(
-            task_jacobian, task, self.lower - q, self.upper - q, self.opts.max_joint_step, null_velocity=null, G=G, h=h
-        )
-        if not math.isfinite(float(step.dq.sum())):
+            step = limited_step(
+                task_jacobian,
+                task,
+                self.lower - q,
+                self.upper - q,
+                self.opts.max_joint_step,
+                null_velocity=push if null is None else null + push,
+                G=G,
+                h=h,
+                box_step=self.ops.box_step,
+            )
+            q_next = self.limits.clip(q + step.dq)
+        if not math.isfinite(sum(step.dq.tolist())):
             return q, step, "nan"
-        q_next = self.limits.clip(q + step.dq)
         if self.avoidance is None:
             return q_next, step, ""
         if track is not None:
@@ -816,9 +855,10 @@ class _DefaultLoop(_Loop):
         d0 = max(float(np.max(np.abs(q_to - q))), 1e-12)
         best, best_at, taken, frac = math.inf, 0, 0, 0.0
         stalled = False
+        position_task = self.ops.position_task
         for iteration in range(max(0, opts.max_iterations - self.iterations_used)):
             gap = q_to - q
-            distance = float(np.abs(gap).max())
+            distance = max(map(abs, gap.tolist()))
             if distance <= opts.max_joint_step or self.out_of_time(started):
                 break
             if distance < best * (1.0 - opts.min_progress):
@@ -827,27 +867,20 @@ class _DefaultLoop(_Loop):
                 stalled = True
                 break
             frac = max(frac, 1.0 - distance / d0)
-            u = (s_from + (s_to - s_from) * frac) * (len(curve) - 1)
-            k = min(int(u), len(curve) - 2)
-            p_target = curve[k] + (u - k) * (curve[k + 1] - curve[k])
             T, J = self.kinematics(q)
             if taken:
                 self.poses.append(T)  # the pose of the configuration appended last round
-            Jp = J[:3]
-            error = p_target - T[:3, 3]
-            size = float(np.abs(error).max())
-            if size > opts.max_position_step:
-                error *= opts.max_position_step / size
+            error = position_task(T, curve, s_from + (s_to - s_from) * frac, opts.max_position_step)
             pull = gap * (opts.max_joint_step / distance)
-            q_next, step, stop = self._step(q, T, J, Jp, error, pull)
-            moved = float(np.abs(q_next - q).max())
+            q_next, step, stop = self._step(q, T, J, J[:3], error, pull)
+            moved = max(map(abs, (q_next - q).tolist()))
             if stop or moved < 1e-9:  # a non-finite, refused or vanishing step: stop
                 break
             q = q_next
             self.path.append(q)
             taken += 1
         if len(self.poses) < len(self.path):  # the loop ended before evaluating the last one
-            self.poses.append(self.robot.fk(q))
+            self.poses.append(self.fk(q))
         self.iterations_used += taken
         self.extra["reconfiguration_iterations"] = taken  # including those dropped below
         if stalled:  # the last ``patience`` steps got no closer: go back to the closest one
@@ -878,7 +911,7 @@ class _DefaultLoop(_Loop):
         for t in range(1, steps + 1):
             q = q_to if t == steps else q_from + delta * (t / steps)
             self.path.append(q)
-            self.poses.append(self.robot.fk(q))
+            self.poses.append(self.fk(q))
             if t % 64 == 0 and self.out_of_time(started):
                 del self.path[first:], self.poses[first:]
                 return False
@@ -902,10 +935,18 @@ class _DefaultLoop(_Loop):
             unwound = self.limits.unwound(near[-1], i)
             if unwound is not None:
                 seeds.insert(1, unwound)
-        seeds += [rng.uniform(lo, hi) for _ in range(self.opts.ik_restarts)]
+        seeds += list(rng.uniform(lo, hi, size=(self.opts.ik_restarts, len(lo))))  # (= one draw per seed)
         tol = 0.25 * min(self.opts.position_tolerance, self.opts.rotation_tolerance)
         accept = None if self.avoidance is None else self.avoidance.clear
-        result = solve_ik(self.robot, self.goal, seeds, position_tolerance=tol, rotation_tolerance=tol, accept=accept)
+        result = solve_ik(
+            self.robot,
+            self.goal,
+            seeds,
+            position_tolerance=tol,
+            rotation_tolerance=tol,
+            accept=accept,
+            step=self.ops.ik_iteration,
+        )
         self.extra["ik_iterations"] = result.iterations
         if not result.found:
             return None
@@ -924,10 +965,10 @@ class _DefaultLoop(_Loop):
         s = track.s[checked : len(track.poses)]
         margin = 2.0 / max(1, self.extra["segments"])  # the tip may lag its target by a step or so
         near = (int((s[0] - margin) * (len(curve) - 1)), int(math.ceil((s[-1] + margin) * (len(curve) - 1))))
-        beyond = beyond_curve(positions, curve, limit, near)
+        beyond = self.ops.beyond_curve(positions, curve, limit, near)
         if checked == 0 and beyond[0]:  # a pass may start off the path by up to the IK tolerance
-            limit = track.off_path_limit = float(curve_distance(positions[:1], curve)[0])
-            beyond = beyond_curve(positions, curve, limit, near)
+            limit = track.off_path_limit = float(self.ops.curve_distance(positions[:1], curve)[0])
+            beyond = self.ops.beyond_curve(positions, curve, limit, near)
         off = np.flatnonzero(beyond)
         if not len(off):
             return False
@@ -940,8 +981,8 @@ class _DefaultLoop(_Loop):
         """How many configurations from the start of a pass keep the tip within path_tolerance of the path (≥ 1)."""
         poses = track.poses[: len(track.configs)]
         if len(poses) < len(track.configs):  # the pass ended before evaluating its last configuration
-            poses = poses + [self.robot.fk(track.configs[-1])]
-        distance = curve_distance(np.asarray(poses)[:, :3, 3], self.curve)
+            poses = poses + [self.fk(track.configs[-1])]
+        distance = self.ops.curve_distance(np.asarray(poses)[:, :3, 3], self.curve)
         off = np.flatnonzero(distance > max(self.opts.path_tolerance, distance[0]))
         return int(off[0]) if len(off) else len(track.configs)
 
@@ -950,7 +991,7 @@ class _DefaultLoop(_Loop):
         return ", ".join(self.robot.joint_names[i] for i in track.saturated)
 
     def _last_pose(self, track: _Track) -> np.ndarray:
-        return track.poses[-1] if len(track.poses) == len(track.configs) else self.robot.fk(track.configs[-1])
+        return track.poses[-1] if len(track.poses) == len(track.configs) else self.fk(track.configs[-1])
 
     def _ends_at_goal(self, track: _Track) -> bool:
         """Whether the pass's last configuration is within both tolerances of the goal (large tolerances)."""
@@ -1010,7 +1051,8 @@ def _closest_pair(
     Only the first ``forward_count`` and ``backward_count`` configurations of the passes are
     considered. Among pairs at about the same path parameter, the one whose joint-space
     distance (max norm) is smallest once the backward configuration is moved by the whole
-    turns ``turns(backward configurations, difference)`` allows; where the passes do not
+    turns ``turns(backward configurations, difference)`` allows (of pairs tied to 1e-9, the
+    one with the least Euclidean distance); where the passes do not
     overlap, the two ends. Returns (i, j, those turns (n,)).
     """
     fs = np.asarray(forward.s[:forward_count])
@@ -1029,6 +1071,10 @@ def _closest_pair(
     j = len(bs) - 1 - nearer
     difference = f_configs[candidates] - b_configs[j]
     shift = turns(np.asarray(backward.configs), difference)
-    dist = np.max(np.abs(difference - shift), axis=1)
-    best = int(np.argmin(dist))
+    gap = np.abs(difference - shift)
+    dist = np.max(gap, axis=1)
+    # Near-ties (one joint, pinned in both passes, sets the max norm of several pairs) go to the
+    # pair with the least Euclidean distance: a choice that rounding cannot flip.
+    tied = np.flatnonzero(dist <= dist.min() * (1.0 + 1e-9) + 1e-12)
+    best = int(tied[np.argmin(np.einsum("ij,ij->i", gap[tied], gap[tied]))]) if len(tied) > 1 else int(tied[0])
     return int(candidates[best]), int(j[best]), shift[best]

@@ -1,0 +1,276 @@
+"""Which implementation runs the planner's hot loops: numpy, or the compiled kernels of :mod:`planner.kernels`.
+
+The kernels need numba (the optional extra: ``pip install "sclerp-planner[fast]"``). Both
+implementations give the same plans (joint paths equal to 1e-9 on the benchmark's cases; the
+tests compare them). The choice, for the whole process, comes from :func:`use` or else from the
+environment variable ``PLANNER_KERNELS``:
+
+* ``numpy`` — numpy only (numba is never imported);
+* ``numba`` — the kernels from the first plan on (compiled on first use if numba's disk cache
+  is cold; :class:`planner.errors.MissingExtraError` without numba);
+* ``auto`` (default) — numpy until this process has spent :data:`AUTO_AFTER` seconds planning
+  (:data:`AUTO_AFTER_COLD` while numba's disk cache holds no compiled kernels yet), then the
+  kernels if numba is installed. Loading them from the cache costs about 0.3–1.5 s (numba's
+  import included); compiling them into a cold cache 15–30 s of one core. So a one-off
+  ``planner plan`` (a few ms of planning) never pays either, while a long-lived process (a
+  batch, a benchmark, a service) pays it once, after it has planned for about as long as
+  loading takes: the ski-rental rule, never much worse than the better of the two choices.
+  ``python -m planner.kernels`` compiles the kernels into the cache ahead of time.
+
+The kernels cover the steps without distance rows (the joint-limit box; most steps, also with
+collision checks on), the target advance, the reconfiguration's position task, the IK iteration
+and the distances to the screw curve. A step with distance rows (:mod:`planner.avoidance`) runs
+numpy's active set (:func:`planner.step._constrained_step`) around the compiled box step: it is
+a few percent of the steps, and its cost is the collision queries around it, not its algebra.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from planner import ik, path, step
+from planner.errors import InvalidOptionError, MissingExtraError
+
+logger = logging.getLogger(__name__)
+
+__all__ = [
+    "Ops",
+    "NUMPY",
+    "ENV_VAR",
+    "CHOICES",
+    "AUTO_AFTER",
+    "AUTO_AFTER_COLD",
+    "use",
+    "choice",
+    "for_plan",
+    "record",
+    "warmup",
+]
+
+ENV_VAR = "PLANNER_KERNELS"
+CHOICES = ("auto", "numpy", "numba")
+#: Seconds of planning (sum of ``Plan.elapsed``) after which ``auto`` loads the kernels from numba's cache.
+AUTO_AFTER = 1.0
+#: The same while the cache holds no compiled kernels (``auto`` then compiles them).
+AUTO_AFTER_COLD = 30.0
+
+
+@dataclass(frozen=True)
+class Ops:
+    """One implementation of the hot-loop operations; each has the signature of its numpy function.
+
+    Attributes:
+        name: ``"numpy"`` or ``"numba"``.
+        box_step: :func:`planner.step._box_step`, the step inside the joint limits.
+        joint_step: :func:`planner.step.joint_step`, the same from a configuration, and the next one.
+        advance_target: :func:`planner.path.advance_target`, the screw-path target to track.
+        position_task: :func:`planner.path.position_task`, the reconfiguration's position error.
+        ik_iteration: :func:`planner.ik.ik_iteration`, one iteration of the inverse kinematics.
+        curve_distance: :func:`planner.path.curve_distance`, distances to the screw path's curve.
+        beyond_curve: :func:`planner.path.beyond_curve`, which positions are farther than a limit.
+    """
+
+    name: str
+    box_step: Callable[..., step.StepResult]
+    joint_step: Callable[..., tuple[np.ndarray, step.StepResult]]
+    advance_target: Callable[..., tuple[int, np.ndarray, float, bool]]
+    position_task: Callable[[np.ndarray, np.ndarray, float, float], np.ndarray]
+    ik_iteration: Callable[..., tuple[float, float, np.ndarray, np.ndarray, float]]
+    curve_distance: Callable[[np.ndarray, np.ndarray], np.ndarray]
+    beyond_curve: Callable[..., np.ndarray]
+
+
+NUMPY = Ops(
+    name="numpy",
+    box_step=step._box_step,
+    joint_step=step.joint_step,
+    advance_target=path.advance_target,
+    position_task=path.position_task,
+    ik_iteration=ik.ik_iteration,
+    curve_distance=path.curve_distance,
+    beyond_curve=path.beyond_curve,
+)
+
+_lock = threading.Lock()
+_chosen: str | None = None  # set by use(); None: the environment variable decides
+_compiled: Ops | None = None  # the kernels, once loaded
+_unavailable = ""  # why the kernels cannot be loaded (auto then stays on numpy), "" while unknown
+_planned = 0.0  # seconds of planning so far in this process (for auto)
+_warm: bool | None = None  # whether numba's cache holds the kernels, once looked at
+
+
+def use(name: str | None) -> None:
+    """Choose the implementation for this process: ``"auto"``, ``"numpy"`` or ``"numba"``; None: ``$PLANNER_KERNELS``.
+
+    Raises:
+        InvalidOptionError: an unknown name.
+        MissingExtraError: ``"numba"`` without numba installed (or kernels that fail to compile).
+    """
+    global _chosen
+    if name is not None and name not in CHOICES:
+        raise InvalidOptionError(f"kernels {name!r} is not one of {', '.join(CHOICES)}")
+    _chosen = name
+    if name == "numba":
+        _load()
+
+
+def choice() -> str:
+    """The current choice: the one given to :func:`use`, else ``$PLANNER_KERNELS``, else ``"auto"``."""
+    if _chosen is not None:
+        return _chosen
+    value = os.environ.get(ENV_VAR, "auto").strip().lower() or "auto"
+    if value not in CHOICES:
+        raise InvalidOptionError(f"{ENV_VAR}={value!r} is not one of {', '.join(CHOICES)}")
+    return value
+
+
+def for_plan() -> Ops:
+    """The implementation the next plan runs with (loading the kernels when the choice says so)."""
+    which = choice()
+    if which == "numpy":
+        return NUMPY
+    if which == "numba":
+        return _load()
+    if _compiled is not None:
+        return _compiled
+    if _unavailable or _planned < AUTO_AFTER or (_planned < AUTO_AFTER_COLD and not cache_warm()):
+        return NUMPY
+    try:
+        return _load()
+    except MissingExtraError:
+        return NUMPY
+
+
+def cache_warm() -> bool:
+    """Whether numba's disk cache seems to hold the compiled kernels (an index file of planner.kernels)."""
+    global _warm
+    if _warm is None:
+        folders = [Path(__file__).parent / "__pycache__"]
+        if os.environ.get("NUMBA_CACHE_DIR"):
+            folders.append(Path(os.environ["NUMBA_CACHE_DIR"]))
+        _warm = any(next(folder.rglob("kernels.*.nbi"), None) is not None for folder in folders if folder.is_dir())
+    return _warm
+
+
+def record(seconds: float) -> None:
+    """Count ``seconds`` of planning toward :data:`AUTO_AFTER` (called by :func:`planner.plan.plan`)."""
+    global _planned
+    _planned += seconds
+
+
+@dataclass(frozen=True)
+class WarmupReport:
+    """What :func:`warmup` did.
+
+    Attributes:
+        seconds: wall time of loading the kernels (numba's import, then compiling or reading the cache), s.
+        already_loaded: the kernels were loaded in this process before.
+    """
+
+    seconds: float
+    already_loaded: bool
+
+
+def warmup() -> WarmupReport:
+    """Load the kernels now, compiling them into numba's disk cache if it is cold (``python -m planner.kernels``).
+
+    Raises:
+        MissingExtraError: numba is not installed, or the kernels fail to compile.
+    """
+    loaded = _compiled is not None
+    started = time.perf_counter()
+    _load()
+    return WarmupReport(time.perf_counter() - started, loaded)
+
+
+def _load() -> Ops:
+    """The compiled kernels, imported (and compiled or read from the cache) on first use."""
+    global _compiled, _unavailable
+    if _compiled is not None:
+        return _compiled
+    with _lock:
+        if _compiled is not None:
+            return _compiled
+        if _unavailable:
+            raise MissingExtraError(_unavailable)
+        started = time.perf_counter()
+        try:
+            from planner import kernels
+        except ImportError as err:
+            _unavailable = (
+                f"the compiled kernels need numba ({err}); install the extra: pip install 'sclerp-planner[fast]', "
+                f"or set {ENV_VAR}=numpy"
+            )
+            raise MissingExtraError(_unavailable) from err
+        except Exception as err:  # numba present but failing (version clash, compiler error)
+            _unavailable = f"the compiled kernels failed to load: {type(err).__name__}: {err}; set {ENV_VAR}=numpy"
+            logger.warning("%s", _unavailable)
+            raise MissingExtraError(_unavailable) from err
+        _compiled = _kernel_ops(kernels)
+        logger.info("planner kernels loaded in %.3f s", time.perf_counter() - started)
+    return _compiled
+
+
+def _kernel_ops(kernels) -> Ops:
+    """The kernels of the module ``kernels`` behind the numpy functions' signatures."""
+
+    def box_step(
+        J: np.ndarray,
+        twist: np.ndarray,
+        room_low: np.ndarray,
+        room_high: np.ndarray,
+        max_joint_step: float,
+        singular_threshold: float,
+        max_damping: float,
+        null_velocity: np.ndarray | None,
+    ) -> step.StepResult:
+        z = np.zeros(J.shape[1]) if null_velocity is None else null_velocity
+        dq, saturated, sigma_min, scale = kernels.box_step(
+            J, twist, room_low, room_high, max_joint_step, singular_threshold, max_damping, z
+        )
+        return step.StepResult(dq, saturated, sigma_min, scale)
+
+    def joint_step(
+        J: np.ndarray,
+        task: np.ndarray,
+        q: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        max_joint_step: float,
+        null_velocity: np.ndarray | None,
+        singular_threshold: float = 0.04,
+        max_damping: float = 0.04,
+    ) -> tuple[np.ndarray, step.StepResult]:
+        z = np.zeros(len(q)) if null_velocity is None else null_velocity
+        q_next, dq, saturated, sigma_min, scale = kernels.joint_step(
+            J, task, q, lower, upper, max_joint_step, z, singular_threshold, max_damping
+        )
+        return q_next, step.StepResult(dq, saturated, sigma_min, scale)
+
+    def beyond_curve(
+        positions: np.ndarray, curve: np.ndarray, limit: float, near: tuple[int, int] | None = None
+    ) -> np.ndarray:
+        first, last = (0, -1) if near is None else near
+        return kernels.beyond_curve(np.asarray(positions, dtype=float).reshape(-1, 3), curve, limit, first, last)
+
+    def curve_distance(positions: np.ndarray, curve: np.ndarray) -> np.ndarray:
+        return kernels.curve_distance(np.asarray(positions, dtype=float).reshape(-1, 3), curve)
+
+    return Ops(
+        name="numba",
+        box_step=box_step,
+        joint_step=joint_step,
+        advance_target=kernels.advance_target,
+        position_task=kernels.position_task,
+        ik_iteration=kernels.ik_iteration,
+        curve_distance=curve_distance,
+        beyond_curve=beyond_curve,
+    )

@@ -1,0 +1,654 @@
+r"""Compiled kernels for the planner's hot loops (numba, the optional ``[fast]`` extra).
+
+Each kernel computes what a numpy function of the planner computes, in one compiled call
+instead of dozens of numpy calls on arrays of six or seven numbers (whose per-call cost, not
+their arithmetic, is what a step costs in numpy). The results are the same to rounding; the
+tests compare every kernel with its numpy twin and whole plans with each other.
+
+This module imports numba: only :mod:`planner.accel` imports it, when the kernels are used
+(see there for when). The kernels are compiled on first import and cached on disk
+(``cache=True``: next to this file, or in numba's user cache folder when that is read-only);
+``planner warmup`` fills the cache.
+
+Small dense linear algebra is written out here (a Cholesky factorization, triangular solves,
+and the cyclic Jacobi eigenvalue method for the near-singular case, Golub & Van Loan,
+*Matrix Computations*, 4th ed., §8.5), so the kernels need no LAPACK binding. No
+``fastmath``: the arithmetic is IEEE, as in numpy.
+"""
+
+from __future__ import annotations
+
+import math
+
+# python -m planner.kernels: compile the kernels into numba's cache (before this module's body runs)
+if __name__ == "__main__":
+    from planner import accel
+
+    report = accel.warmup()
+    print(f"planner kernels ready in {report.seconds:.2f} s")
+    raise SystemExit(0)
+
+import numba  # noqa: E402
+import numpy as np  # noqa: E402
+
+__all__ = [
+    "box_step",
+    "joint_step",
+    "advance_target",
+    "position_task",
+    "ik_iteration",
+    "curve_distance",
+    "beyond_curve",
+]
+
+_jit = numba.njit(cache=True, nogil=True)  # helpers, compiled for the types their callers give
+
+#: Sweeps of the Jacobi eigenvalue method before it gives up (it converges in 5–10 for 6×6).
+_JACOBI_SWEEPS = 60
+
+
+# ------------------------------------------------------------------------------------ linear algebra
+
+
+@_jit
+def _cholesky(A: np.ndarray, L: np.ndarray) -> bool:
+    """Lower Cholesky factor L of the symmetric A (m, m) into L; False when A is not positive definite."""
+    m = A.shape[0]
+    for j in range(m):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:  # (NaN too)
+            return False
+        d = math.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, m):
+            t = A[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t / d
+        for i in range(j):
+            L[i, j] = 0.0
+    return True
+
+
+@_jit
+def _cholesky_solve(L: np.ndarray, b: np.ndarray, y: np.ndarray) -> None:
+    """Solve (L Lᵀ) y = b into y, for the lower Cholesky factor L (m, m): forward then back substitution."""
+    m = L.shape[0]
+    for i in range(m):
+        t = b[i]
+        for k in range(i):
+            t -= L[i, k] * y[k]
+        y[i] = t / L[i, i]
+    for i in range(m - 1, -1, -1):
+        t = y[i]
+        for k in range(i + 1, m):
+            t -= L[k, i] * y[k]
+        y[i] = t / L[i, i]
+
+
+@_jit
+def _jacobi_eigh(A: np.ndarray, e: np.ndarray, V: np.ndarray) -> None:
+    """Eigenvalues e (ascending) and eigenvectors V (columns) of the symmetric A (m, m), A left unchanged.
+
+    Cyclic Jacobi: rotate away each off-diagonal entry that is not negligible next to its
+    diagonal pair (|a_pq| > 1e-17·√|a_pp a_qq|, or any nonzero one next to a zero diagonal),
+    until a sweep rotates nothing (at most ``_JACOBI_SWEEPS`` sweeps).
+    """
+    m = A.shape[0]
+    B = A.copy()
+    for i in range(m):
+        for j in range(m):
+            V[i, j] = 1.0 if i == j else 0.0
+    for _ in range(_JACOBI_SWEEPS):
+        rotated = False
+        for p in range(m - 1):
+            for q in range(p + 1, m):
+                apq = B[p, q]
+                if apq == 0.0 or abs(apq) <= 1e-17 * math.sqrt(abs(B[p, p] * B[q, q])):
+                    continue
+                rotated = True
+                theta = (B[q, q] - B[p, p]) / (2.0 * apq)
+                t = 1.0 / (abs(theta) + math.sqrt(1.0 + theta * theta))
+                if theta < 0.0:
+                    t = -t
+                c = 1.0 / math.sqrt(1.0 + t * t)
+                s = t * c
+                for k in range(m):  # B ← B Jᵀ… columns p, q
+                    bkp, bkq = B[k, p], B[k, q]
+                    B[k, p] = c * bkp - s * bkq
+                    B[k, q] = s * bkp + c * bkq
+                for k in range(m):  # rows p, q
+                    bpk, bqk = B[p, k], B[q, k]
+                    B[p, k] = c * bpk - s * bqk
+                    B[q, k] = s * bpk + c * bqk
+                B[p, q] = 0.0
+                B[q, p] = 0.0
+                for k in range(m):
+                    vkp, vkq = V[k, p], V[k, q]
+                    V[k, p] = c * vkp - s * vkq
+                    V[k, q] = s * vkp + c * vkq
+        if not rotated:
+            break
+    for i in range(m):
+        e[i] = B[i, i]
+    for i in range(1, m):  # insertion sort, ascending, with the vectors
+        j = i
+        while j > 0 and e[j - 1] > e[j]:
+            e[j - 1], e[j] = e[j], e[j - 1]
+            for k in range(m):
+                V[k, j - 1], V[k, j] = V[k, j], V[k, j - 1]
+            j -= 1
+
+
+@_jit
+def _damped_solve(
+    J: np.ndarray, free: np.ndarray, rhs: np.ndarray, eps: float, max_damping: float, x: np.ndarray
+) -> float:
+    """``planner.step._damped_solve`` on the free columns of J (rows, n): writes x[free], returns σ²_min (or ε²)."""
+    rows, n = J.shape
+    cols = np.flatnonzero(free)
+    m = cols.size
+    wide = m >= rows
+    size = rows if wide else m
+    A = np.empty((size, size))
+    b = np.empty(size)
+    if wide:  # A = J_f J_fᵀ, b = rhs
+        for i in range(rows):
+            b[i] = rhs[i]
+            for j in range(i + 1):
+                s = 0.0
+                for c in cols:
+                    s += J[i, c] * J[j, c]
+                A[i, j] = s
+                A[j, i] = s
+    else:  # A = J_fᵀ J_f, b = J_fᵀ rhs
+        for a in range(m):
+            s = 0.0
+            for r in range(rows):
+                s += J[r, cols[a]] * rhs[r]
+            b[a] = s
+            for c in range(a + 1):
+                s = 0.0
+                for r in range(rows):
+                    s += J[r, cols[a]] * J[r, cols[c]]
+                A[a, c] = s
+                A[c, a] = s
+    eps2 = eps * eps
+    L = np.empty((size, size))
+    S = A.copy()
+    for i in range(size):
+        S[i, i] -= eps2
+    y = np.empty(size)
+    if _cholesky(S, L) and _cholesky(A, L):  # σ²_min ≥ ε²: no damping
+        sigma2 = eps2
+        _cholesky_solve(L, b, y)
+    else:
+        e = np.empty(size)
+        V = np.empty((size, size))
+        _jacobi_eigh(A, e, V)
+        sigma2 = max(e[0], 0.0)
+        lam2 = (1.0 - sigma2 / eps2) * max_damping * max_damping if sigma2 < eps2 else 0.0
+        w = np.empty(size)
+        for j in range(size):  # (Vᵀ b) / (e + λ²)
+            s = 0.0
+            for i in range(size):
+                s += V[i, j] * b[i]
+            w[j] = s / (e[j] + lam2)
+        for i in range(size):
+            s = 0.0
+            for j in range(size):
+                s += V[i, j] * w[j]
+            y[i] = s
+    if wide:
+        for c in cols:
+            s = 0.0
+            for r in range(rows):
+                s += J[r, c] * y[r]
+            x[c] = s
+    else:
+        for a in range(m):
+            x[cols[a]] = y[a]
+    return sigma2
+
+
+@_jit
+def _nan_max(a: float, b: float) -> float:
+    """The larger of a and b, NaN if either is (numpy's ``maximum``)."""
+    if a != a or b != b:
+        return math.nan
+    return a if a >= b else b
+
+
+@_jit
+def _clip(v: float, low: float, high: float) -> float:
+    """The number v clipped into [low, high], NaN kept (as numpy's minimum/maximum do)."""
+    if v < low:
+        v = low
+    if v > high:
+        v = high
+    return v
+
+
+@_jit
+def _scale_to(dq: np.ndarray, max_joint_step: float) -> float:
+    """Scale dq in place so that no entry exceeds max_joint_step in size; the factor (≤ 1; NaN kept)."""
+    largest = 0.0
+    for v in dq:
+        a = abs(v)
+        if a > largest or a != a:
+            largest = a
+    scale = 1.0 if largest <= max_joint_step else max_joint_step / largest
+    if scale < 1.0:
+        for i in range(dq.size):
+            dq[i] *= scale
+    return scale
+
+
+# ------------------------------------------------------------------------------------ the step
+
+
+@_jit
+def _box_step(
+    J: np.ndarray,
+    twist: np.ndarray,
+    room_low: np.ndarray,
+    room_high: np.ndarray,
+    max_joint_step: float,
+    singular_threshold: float,
+    max_damping: float,
+    null_velocity: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """``planner.step._box_step``: ``(dq (n,), saturated (n,), σ_min, scale)``; null_velocity zeros for none."""
+    rows, n = J.shape
+    z = null_velocity
+    free = np.ones(n, dtype=np.bool_)
+    rhs = np.empty(rows)
+    for r in range(rows):
+        s = twist[r]
+        t = 0.0
+        for c in range(n):
+            t += J[r, c] * z[c]
+        rhs[r] = s - t
+    x = np.zeros(n)
+    sigma2 = _damped_solve(J, free, rhs, singular_threshold, max_damping, x)
+    inside = True
+    for i in range(n):
+        x[i] += z[i]
+        if not (x[i] <= room_high[i] and x[i] >= room_low[i]):
+            inside = False
+    if inside:
+        scale = _scale_to(x, max_joint_step)
+        return x, ~free, math.sqrt(sigma2), scale
+
+    # Saturation: clamp the joint that crosses its limit the most (the first NaN first, as
+    # numpy's argmax does); the free columns solve again for what is left of the task.
+    fixed = np.zeros(n)
+    for _ in range(n):
+        worst, over_worst = -1, -math.inf
+        for i in range(n):
+            if free[i]:
+                over = _nan_max(x[i] - room_high[i], room_low[i] - x[i])
+                if over != over:
+                    worst, over_worst = i, over
+                    break
+                if over > over_worst:
+                    worst, over_worst = i, over
+        if over_worst <= 0.0:
+            break
+        fixed[worst] = room_high[worst] if x[worst] > room_high[worst] else room_low[worst]
+        free[worst] = False
+        x[:] = fixed
+        if not free.any():
+            break
+        for r in range(rows):
+            t = 0.0
+            for c in range(n):
+                t += J[r, c] * (fixed[c] if not free[c] else z[c])
+            rhs[r] = twist[r] - t
+        sigma2 = _damped_solve(J, free, rhs, singular_threshold, max_damping, x)
+        for i in range(n):
+            if free[i]:
+                x[i] += z[i]
+    for i in range(n):
+        x[i] = _clip(x[i], room_low[i], room_high[i])
+    scale = _scale_to(x, max_joint_step)
+    return x, ~free, math.sqrt(sigma2), scale
+
+
+# ------------------------------------------------------------------------------------ poses
+
+
+@_jit
+def _log3(R: np.ndarray, out: np.ndarray) -> None:
+    """The rotation vector ω (rad) with exp(ω̂) = R (3, 3), into out (3,); ‖ω‖ ≤ π.
+
+    v = vee(R − Rᵀ)/2 = sin θ · a and cos θ = (tr R − 1)/2 give θ = atan2(‖v‖, cos θ) to full
+    precision at every angle; ω = (θ / sin θ) v, except near θ = π (cos θ < −0.9), where v
+    is small and the axis comes from the symmetric part (R + Rᵀ)/2 − cos θ I = (1 − cos θ) a aᵀ
+    (its largest diagonal entry first), with the sign of v.
+    """
+    vx = 0.5 * (R[2, 1] - R[1, 2])
+    vy = 0.5 * (R[0, 2] - R[2, 0])
+    vz = 0.5 * (R[1, 0] - R[0, 1])
+    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
+    s = math.sqrt(vx * vx + vy * vy + vz * vz)
+    theta = math.atan2(s, c)
+    if c > -0.9:
+        f = 1.0 + s * s / 6.0 if s < 1e-8 else theta / s  # θ / sin θ
+        out[0], out[1], out[2] = f * vx, f * vy, f * vz
+        return
+    one_c = 1.0 - c
+    i = 0
+    for k in range(1, 3):
+        if R[k, k] > R[i, i]:
+            i = k
+    a = np.empty(3)
+    a[i] = math.sqrt(max(R[i, i] - c, 0.0) / one_c)
+    for k in range(3):
+        if k != i:
+            a[k] = 0.5 * (R[i, k] + R[k, i]) / (one_c * a[i])
+    if a[0] * vx + a[1] * vy + a[2] * vz < 0.0:
+        theta = -theta
+    out[0], out[1], out[2] = theta * a[0], theta * a[1], theta * a[2]
+
+
+@_jit
+def _tip_error(target: np.ndarray, current: np.ndarray, err: np.ndarray) -> None:
+    """``planner.ik.tip_error`` into err (6,): [p_target − p_current; log(R_target R_currentᵀ)]."""
+    R = np.empty((3, 3))
+    for i in range(3):
+        err[i] = target[i, 3] - current[i, 3]
+        for j in range(3):
+            R[i, j] = target[i, 0] * current[j, 0] + target[i, 1] * current[j, 1] + target[i, 2] * current[j, 2]
+    _log3(R, err[3:])
+
+
+@_jit
+def _step_ratio(err: np.ndarray, step_limit: np.ndarray) -> float:
+    """max_i |err_i| / step_limit_i (NaN kept)."""
+    ratio = 0.0
+    for i in range(err.size):
+        r = abs(err[i]) / step_limit[i]
+        if r > ratio or r != r:
+            ratio = r
+    return ratio
+
+
+@numba.njit("Tuple((i8, f8[:], f8, b1))(f8[:, :], f8[:, :, :], i8, i8, i8, f8[:])", cache=True, nogil=True)
+def advance_target(
+    T: np.ndarray, window: np.ndarray, k0: int, k: int, segments: int, step_limit: np.ndarray
+) -> tuple[int, np.ndarray, float, bool]:
+    """``planner.path.advance_target``: ``(k, error (6,), ratio, more)``."""
+    err = np.empty(6)
+    j = k - k0
+    _tip_error(window[j], T, err)
+    ratio = _step_ratio(err, step_limit)
+    while k < segments and ratio <= 1.0:
+        if j + 1 == window.shape[0]:
+            return k, err, ratio, True
+        k += 1
+        j += 1
+        _tip_error(window[j], T, err)
+        ratio = _step_ratio(err, step_limit)
+    return k, err, ratio, False
+
+
+# ------------------------------------------------------------------------------------ inverse kinematics
+
+
+@numba.njit(
+    "Tuple((f8, f8, f8[:], b1[:], f8))(f8[:, :], f8[:, :], f8[:, :], f8[:], f8[:], f8[:], b1[:], f8, f8, f8)",
+    cache=True,
+    nogil=True,
+)
+def ik_iteration(
+    T: np.ndarray,
+    J: np.ndarray,
+    goal: np.ndarray,
+    q: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    held: np.ndarray,
+    lam2: float,
+    max_joint_step: float,
+    min_damping2: float,
+) -> tuple[float, float, np.ndarray, np.ndarray, float]:
+    """``planner.ik.ik_iteration``: ``(e_p, e_r, q_next (n,), held_next (n,), λ²_next)``."""
+    n = q.size
+    err = np.empty(6)
+    _tip_error(goal, T, err)
+    e_p = math.sqrt(err[0] * err[0] + err[1] * err[1] + err[2] * err[2])
+    e_r = math.sqrt(err[3] * err[3] + err[4] * err[4] + err[5] * err[5])
+    cost = e_p + e_r
+    held_next = held.copy()
+    if not math.isfinite(cost):
+        return e_p, e_r, q.copy(), held_next, lam2
+    for c in range(n):  # release the held joints that the error gradient Jᵀe pulls back inside
+        if held_next[c]:
+            pull = 0.0
+            for r in range(6):
+                pull += J[r, c] * err[r]
+            held_next[c] = (q[c] <= lower[c] and pull < 0.0) or (q[c] >= upper[c] and pull > 0.0)
+    A = np.empty((6, 6))
+    for i in range(6):
+        for j in range(i + 1):
+            s = 0.0
+            for c in range(n):
+                if not held_next[c]:
+                    s += J[i, c] * J[j, c]
+            A[i, j] = s
+            A[j, i] = s
+    damping = max(lam2, min(min_damping2, 0.01 * cost * cost)) + 1e-12
+    for i in range(6):
+        A[i, i] += damping
+    L = np.empty((6, 6))
+    y = np.empty(6)
+    if not _cholesky(A, L):  # (A is positive definite, but NaN entries can still come in)
+        return e_p, e_r, q.copy(), held_next, lam2
+    _cholesky_solve(L, err, y)
+    dq = np.zeros(n)
+    for c in range(n):
+        if not held_next[c]:
+            s = 0.0
+            for r in range(6):
+                s += J[r, c] * y[r]
+            dq[c] = s
+    largest = 0.0
+    for v in dq:
+        a = abs(v)
+        if a > largest or a != a:
+            largest = a
+    if largest > 2.0 * max_joint_step:
+        lam2 = min(4.0 * lam2, 1.0)
+    elif largest < max_joint_step:
+        lam2 = max(0.25 * lam2, 1e-10)
+    if largest > max_joint_step:
+        f = max_joint_step / largest
+        for c in range(n):
+            dq[c] *= f
+    q_next = np.empty(n)
+    for c in range(n):
+        v = q[c] + dq[c]
+        if v < lower[c] or v > upper[c]:  # stop at the limit and hold the joint there
+            v = _clip(v, lower[c], upper[c])
+            held_next[c] = True
+        q_next[c] = v
+    return e_p, e_r, q_next, held_next, lam2
+
+
+# ------------------------------------------------------------------------------------ distances to a curve
+
+
+@_jit
+def _segment_distance(p: np.ndarray, curve: np.ndarray, i: int) -> float:
+    """Distance (m) from point p (3,) to the curve segment from sample i to i + 1."""
+    ax, ay, az = curve[i, 0], curve[i, 1], curve[i, 2]
+    bx, by, bz = curve[i + 1, 0] - ax, curve[i + 1, 1] - ay, curve[i + 1, 2] - az
+    rx, ry, rz = p[0] - ax, p[1] - ay, p[2] - az
+    length2 = bx * bx + by * by + bz * bz
+    t = (rx * bx + ry * by + rz * bz) / (length2 if length2 > 0.0 else 1.0)
+    t = min(max(t, 0.0), 1.0)
+    gx, gy, gz = rx - t * bx, ry - t * by, rz - t * bz
+    return math.sqrt(gx * gx + gy * gy + gz * gz)
+
+
+#: Segments per bounding sphere in :func:`curve_distance` (the spheres prune the exact search).
+_CHUNK = 16
+
+
+@_jit
+def _chunk_spheres(curve: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centres (c, 3) and radii (c,) of spheres that hold each run of ``_CHUNK`` segments of curve (samples, 3)."""
+    segments = curve.shape[0] - 1
+    count = (segments + _CHUNK - 1) // _CHUNK
+    centres = np.empty((count, 3))
+    radii = np.empty(count)
+    for c in range(count):
+        first, last = c * _CHUNK, min((c + 1) * _CHUNK, segments)  # samples first … last
+        for d in range(3):
+            lo, hi = curve[first, d], curve[first, d]
+            for i in range(first + 1, last + 1):
+                lo, hi = min(lo, curve[i, d]), max(hi, curve[i, d])
+            centres[c, d] = 0.5 * (lo + hi)
+        r = 0.0
+        for i in range(first, last + 1):  # the segments lie in the convex hull of their samples
+            dx, dy, dz = curve[i, 0] - centres[c, 0], curve[i, 1] - centres[c, 1], curve[i, 2] - centres[c, 2]
+            r = max(r, math.sqrt(dx * dx + dy * dy + dz * dz))
+        radii[c] = r
+    return centres, radii
+
+
+@_jit
+def _distance_to_curve(p: np.ndarray, curve: np.ndarray, centres: np.ndarray, radii: np.ndarray, hint: int) -> tuple:
+    """Exact distance (m) from p (3,) to the polyline through curve, and the nearest segment.
+
+    The segments near ``hint`` first give an upper bound; a run of segments whose bounding
+    sphere is farther than it is skipped.
+    """
+    segments = curve.shape[0] - 1
+    best, best_at = math.inf, 0
+    for i in range(max(0, hint - 1), min(segments, hint + 2)):
+        d = _segment_distance(p, curve, i)
+        if d < best:
+            best, best_at = d, i
+    for c in range(radii.size):
+        dx, dy, dz = p[0] - centres[c, 0], p[1] - centres[c, 1], p[2] - centres[c, 2]
+        if math.sqrt(dx * dx + dy * dy + dz * dz) - radii[c] >= best:
+            continue
+        for i in range(c * _CHUNK, min((c + 1) * _CHUNK, segments)):
+            d = _segment_distance(p, curve, i)
+            if d < best:
+                best, best_at = d, i
+    return best, best_at
+
+
+@numba.njit("f8[:](f8[:, :], f8[:, :])", cache=True, nogil=True)
+def curve_distance(points: np.ndarray, curve: np.ndarray) -> np.ndarray:
+    """``planner.path.curve_distance``: the distance (k,) from each point (k, 3) to the polyline through curve."""
+    out = np.empty(points.shape[0])
+    if curve.shape[0] == 1:
+        for k in range(points.shape[0]):
+            dx, dy, dz = points[k, 0] - curve[0, 0], points[k, 1] - curve[0, 1], points[k, 2] - curve[0, 2]
+            out[k] = math.sqrt(dx * dx + dy * dy + dz * dz)
+        return out
+    centres, radii = _chunk_spheres(curve)
+    hint = 0
+    for k in range(points.shape[0]):  # (consecutive points are near each other: the last nearest segment is a hint)
+        out[k], hint = _distance_to_curve(points[k], curve, centres, radii, hint)
+    return out
+
+
+@numba.njit("b1[:](f8[:, :], f8[:, :], f8, i8, i8)", cache=True, nogil=True)
+def beyond_curve(points: np.ndarray, curve: np.ndarray, limit: float, first: int, last: int) -> np.ndarray:
+    """``planner.path.beyond_curve``: whether each point (k, 3) is farther than limit (m) from the polyline.
+
+    The segments next to samples ``first`` … ``last`` (a window where the points are expected)
+    are tried first: a point within ``limit`` of one of them is within it of the curve; the
+    others get the exact distance.
+    """
+    out = np.zeros(points.shape[0], dtype=np.bool_)
+    if curve.shape[0] == 1:
+        for k in range(points.shape[0]):
+            dx, dy, dz = points[k, 0] - curve[0, 0], points[k, 1] - curve[0, 1], points[k, 2] - curve[0, 2]
+            out[k] = math.sqrt(dx * dx + dy * dy + dz * dz) > limit
+        return out
+    segments = curve.shape[0] - 1
+    first, last = max(0, first - 1), min(segments, last + 1)  # segments first … last − 1
+    centres, radii = _chunk_spheres(curve)
+    hint = first
+    for k in range(points.shape[0]):
+        near = False
+        for i in range(first, last):
+            if _segment_distance(points[k], curve, i) <= limit:
+                near = True
+                break
+        if not near:
+            d, hint = _distance_to_curve(points[k], curve, centres, radii, hint)
+            out[k] = d > limit
+    return out
+
+
+@numba.njit("Tuple((f8[:], b1[:], f8, f8))(f8[:, :], f8[:], f8[:], f8[:], f8, f8, f8, f8[:])", cache=True, nogil=True)
+def box_step(
+    J: np.ndarray,
+    twist: np.ndarray,
+    room_low: np.ndarray,
+    room_high: np.ndarray,
+    max_joint_step: float,
+    singular_threshold: float,
+    max_damping: float,
+    null_velocity: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """``planner.step._box_step``: ``(dq (n,), saturated (n,), σ_min, scale)``; null_velocity zeros for none."""
+    return _box_step(J, twist, room_low, room_high, max_joint_step, singular_threshold, max_damping, null_velocity)
+
+
+@numba.njit(
+    "Tuple((f8[:], f8[:], b1[:], f8, f8))(f8[:, :], f8[:], f8[:], f8[:], f8[:], f8, f8[:], f8, f8)",
+    cache=True,
+    nogil=True,
+)
+def joint_step(
+    J: np.ndarray,
+    task: np.ndarray,
+    q: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    max_joint_step: float,
+    null_velocity: np.ndarray,
+    singular_threshold: float,
+    max_damping: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
+    """``planner.step.joint_step``: ``(q_next (n,), dq (n,), saturated (n,), σ_min, scale)`` (null_velocity: zeros)."""
+    n = q.size
+    room_low = np.empty(n)
+    room_high = np.empty(n)
+    for i in range(n):
+        room_low[i] = lower[i] - q[i]
+        room_high[i] = upper[i] - q[i]
+    dq, saturated, sigma_min, scale = _box_step(
+        J, task, room_low, room_high, max_joint_step, singular_threshold, max_damping, null_velocity
+    )
+    q_next = np.empty(n)
+    for i in range(n):
+        q_next[i] = _clip(q[i] + dq[i], lower[i], upper[i])
+    return q_next, dq, saturated, sigma_min, scale
+
+
+@numba.njit("f8[:](f8[:, :], f8[:, :], f8, f8)", cache=True, nogil=True)
+def position_task(T: np.ndarray, curve: np.ndarray, s: float, max_position_step: float) -> np.ndarray:
+    """``planner.path.position_task``: the position error (3,) from T's tip to the curve's point at s, bounded."""
+    u = s * (curve.shape[0] - 1)
+    k = min(int(u), curve.shape[0] - 2)
+    error = np.empty(3)
+    size = 0.0
+    for d in range(3):
+        error[d] = curve[k, d] + (u - k) * (curve[k + 1, d] - curve[k, d]) - T[d, 3]
+        size = max(size, abs(error[d]))
+    if size > max_position_step:
+        f = max_position_step / size
+        for d in range(3):
+            error[d] *= f
+    return error
