@@ -1,7 +1,8 @@
 """Speed benchmark: the planner's numpy and numba paths per step and per plan, against pink and Pinocchio.
 
 On issue 5's cases (``scripts/benchmark.py``: random start and goal configurations 0.05 inside
-the limits, seeded per arm) for Baxter's left arm, panda and UR5, in one process and one run:
+the limits, seeded per arm, free of self-collision with the planner's margin) for Baxter's left
+arm, panda and UR5, in one process and one run:
 
 * pink's median plan CPU time (``scripts/pink_driver.py``, its own arm-example settings);
 * for each implementation (``numpy``, ``numba``: :mod:`planner.accel`) and each planning kind
@@ -9,8 +10,7 @@ the limits, seeded per arm) for Baxter's left arm, panda and UR5, in one process
   and certified), the median plan CPU time, pink's over it, µs per computed step (the loops'
   time over tracking + reconfiguration + IK steps) and that over one Pinocchio FK + Jacobian
   call (``robot.fk_jacobian``, timed between the arms' runs, median), and the success rate
-  (status ``converged``; a start closer than the margin to a collision is an error for the
-  collision-aware planner and counts as a failure).
+  (status ``converged``).
 
 Usage: ``PYTHONPATH=. python scripts/benchmark_speed.py [--cases 30] [--seed 0]``. Needs numba
 and pin-pink; the numba kernels are loaded before timing (compiled first if numba's cache is cold).
@@ -29,7 +29,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from benchmark import POSITION_TOLERANCE, ROTATION_TOLERANCE, make_cases, measure_fk_jacobian  # noqa: E402
+from benchmark import (  # noqa: E402
+    POSITION_TOLERANCE,
+    ROTATION_TOLERANCE,
+    make_cases,
+    measure_fk_jacobian,
+    self_collision_free,
+)
 from pink_driver import PinkDriver, settings_for  # noqa: E402
 
 from planner import accel  # noqa: E402
@@ -44,7 +50,7 @@ KINDS = (("kinematic", False), ("self-coll", True))
 def run_arm(arm: str, n: int, seed: int) -> list[dict]:
     """One row per (implementation, kind) for ``arm``, with pink's median beside it."""
     robot = Robot.from_example(arm)
-    cases = make_cases(robot, arm, n, seed)
+    cases = make_cases(robot, arm, n, seed, accept=self_collision_free(robot))  # as scripts/benchmark.py
     tolerances = {"position_tolerance": POSITION_TOLERANCE, "rotation_tolerance": ROTATION_TOLERANCE}
     driver = PinkDriver(robot, settings_for(arm, **tolerances))
     fkj = [measure_fk_jacobian(robot, seed)]
