@@ -39,6 +39,7 @@ import numpy as np
 from planner import dualquat
 from planner.avoidance import CollisionAvoidance, plan_avoidance
 from planner.collision import MotionCheck
+from planner.detour import DEFAULT_SAMPLES, find_detour
 from planner.errors import InvalidConfigurationError, InvalidOptionError, shorten
 from planner.ik import solve_ik, tip_error, tip_kinematics
 from planner.path import ScrewTargets, beyond_curve, curve_distance, path_deviation, screw_length, screw_positions
@@ -107,6 +108,7 @@ COUNT_RANGES: dict[str, tuple[int, int]] = {
     "max_iterations": (1, 1_000_000),
     "patience": (1, 1_000_000),
     "ik_restarts": (1, 1000),
+    "detour_samples": (1, 100_000),
 }
 
 
@@ -143,6 +145,8 @@ class PlanOptions:
     collision_margin: float = 0.01
     influence_distance: float = 0.05
     avoidance_gain: float = 0.5
+    detour: bool = True
+    detour_samples: int = DEFAULT_SAMPLES
 
     @classmethod
     def make(cls, mode: str = "default", **given: Any) -> PlanOptions:
@@ -182,7 +186,7 @@ class PlanOptions:
                 raise InvalidOptionError(
                     f"{name} = {shorten(value)} is out of range; expected a whole number from {low} to {high}"
                 )
-        for name in ("leave_path", "printed_j1", "self_collision"):
+        for name in ("leave_path", "printed_j1", "self_collision", "detour"):
             if not isinstance(getattr(self, name), bool):
                 raise InvalidOptionError(f"{name} = {shorten(getattr(self, name))} must be True or False")
 
@@ -218,7 +222,10 @@ def plan(robot: Kinematics, q0: Any, goal: Any, mode: str = "default", scene: An
             ``collision_margin`` (m, 0.01: the distance every checked pair keeps, at and
             between the path's configurations), ``influence_distance`` (m beyond the margin
             where avoidance starts, 0.05), ``avoidance_gain`` (γ ∈ (0, 1]: the share of the
-            gap a step may close, 0.5; see :mod:`planner.avoidance`).
+            gap a step may close, 0.5; see :mod:`planner.avoidance`), ``detour`` (where the
+            straight joint-space line that joins two passes is not collision-free, or a collision
+            blocks the screw path, search a certified joint-space detour, :mod:`planner.detour`,
+            True; ``extra["detour"]`` says what it cost), ``detour_samples`` (its random samples, 300).
 
     Continuous joints of q0 outside [−π, π] are wrapped into it (the same pose): ``path[0]``
     is then the wrapped q0, and ``extra["q0_wrapped"]`` holds the values given. A goal the
@@ -586,9 +593,9 @@ class _DefaultLoop(_Loop):
         if forward.reason in ("time", "budget", "nan") or not opts.leave_path or self._ends_at_goal(forward):
             self._take(forward)
             return self._stopped(forward)
-        if forward.collision is not None or forward.avoiding:
+        if (forward.collision is not None or forward.avoiding) and not opts.detour:
             # A collision blocks the screw path itself (or avoiding one pushed the tip off it):
-            # stop there rather than leave the path.
+            # stop there rather than leave the path (with ``detour``, join a backward pass around it).
             self._take(forward)
             return self._stopped(forward)
 
@@ -635,13 +642,17 @@ class _DefaultLoop(_Loop):
             self.extra.update(left_path_at=None, joint_line_at=None, rejoined_path_at=None)
             e_p, e_r = goal_errors(forward.poses[-1], self.goal)
             hit = self.extra.get("join_collision")
+            tried = self._detour_tried()
+            if forward.collision is not None or forward.avoiding:  # (today's stop, the detour tried)
+                status, message = self._stopped(forward)
+                return status, message + tried
             if hit is not None:
                 why = self._blocked_names(forward) or "no progress"
                 return "collision", (
                     f"the screw path was blocked at s = {forward.s[-1]:.2f} ({why}) and the joint-space line that "
                     f"would join it to a backward pass from the goal "
                     f"brings {hit['pair'][0]} and {hit['pair'][1]} within collision_margin = "
-                    f"{opts.collision_margin:g} m ({e_p[0]:.4g} m and {e_r[0]:.4g} from the goal)"
+                    f"{opts.collision_margin:g} m ({e_p[0]:.4g} m and {e_r[0]:.4g} from the goal){tried}"
                 )
             return "max_iterations", (
                 f"the screw path was blocked at s = {forward.s[-1]:.2f} and joining it to a backward pass "
@@ -649,12 +660,25 @@ class _DefaultLoop(_Loop):
                 f"({e_p[0]:.4g} m and {e_r[0]:.4g} from the goal)"
             )
         why = "the tip strayed from it" if forward.reason == "off_path" else "no progress"
+        if forward.collision is not None:
+            why = f"{forward.collision.pair[0]} and {forward.collision.pair[1]} would come within the margin"
+        elif forward.avoiding:
+            why = "keeping " + "; ".join(f"{a} and {b}" for a, b in forward.avoiding) + " apart"
+        line = f"joint-space line of {self.extra['reconfiguration_left_rad']:.3g} {self.unit}"
+        detour = self.extra.get("detour")
+        if detour is not None and detour["found"]:
+            hit = self.extra["join_collision"]
+            line = (
+                f"collision-free joint-space detour of {detour['configurations']} configurations, "
+                f"{detour['length']:.3g} {self.unit} long (the path left the screw path by it: the straight line "
+                f"would bring {hit['pair'][0]} and {hit['pair'][1]} within the margin)"
+            )
         return "converged", (
             f"reached the goal in {self.iterations} iterations; the screw path was blocked at "
             f"s = {forward.s[-1]:.2f} ({self._blocked_names(forward) or why}), so it was also tracked "
             f"backward from an inverse-kinematics goal configuration; the two passes were joined at "
             f"s = {forward.s[i]:.2f} by {held} reconfiguration steps that hold the tip on the path and a "
-            f"joint-space line of {self.extra['reconfiguration_left_rad']:.3g} {self.unit}"
+            f"{line}"
         )
 
     @property
@@ -861,8 +885,10 @@ class _DefaultLoop(_Loop):
         """Straight line in joint space from the last configuration to q_to, steps ≤ max_joint_step.
 
         False, with nothing appended, when the line needs more steps than the iteration bound
-        has left, when it is not certified collision-free (``extra["join_collision"]``), or
-        when the time bound is reached on the way (its steps are then taken back).
+        has left, when it is not certified collision-free (``extra["join_collision"]``) and no
+        detour is found around it (:func:`planner.detour.find_detour`, with ``detour``:
+        ``extra["detour"]``, its configurations counted as iterations), or when the time bound
+        is reached on the way (its steps are then taken back).
         """
         q_from = self.path[-1]
         delta = q_to - q_from
@@ -873,7 +899,7 @@ class _DefaultLoop(_Loop):
             check = self.avoidance.guard(q_from, q_to)
             if not check.clear:
                 self.extra["join_collision"] = {"pair": list(check.pair), "distance_m": check.min_distance}
-                return False
+                return self._detour(q_from, q_to, started)
         first = len(self.path)
         for t in range(1, steps + 1):
             q = q_to if t == steps else q_from + delta * (t / steps)
@@ -883,6 +909,45 @@ class _DefaultLoop(_Loop):
                 del self.path[first:], self.poses[first:]
                 return False
         return True
+
+    def _detour(self, q_from: np.ndarray, q_to: np.ndarray, started: float) -> bool:
+        """Append a certified joint-space detour q_from → q_to (:func:`planner.detour.find_detour`), if one is found."""
+        if not self.opts.detour:
+            return False
+        assert self.avoidance is not None
+        found = find_detour(
+            self.avoidance.guard,
+            q_from,
+            q_to,
+            self.lower,
+            self.upper,
+            self.opts.max_joint_step,
+            max_samples=self.opts.detour_samples,
+            max_configurations=self.opts.max_iterations - self.iterations,
+            deadline=started + self.opts.max_time,
+        )
+        self.extra["detour"] = found.summary()
+        if not found.found:
+            return False
+        self.path.extend(found.path[1:])
+        self.poses.extend(self.robot.fk(q) for q in found.path[1:])
+        return True
+
+    def _detour_tried(self) -> str:
+        """What the message adds when a detour was searched and not found ("" otherwise)."""
+        detour = self.extra.get("detour")
+        if detour is None or detour["found"]:
+            return ""
+        why = {
+            "samples": f"within detour_samples = {self.opts.detour_samples}",
+            "time": f"within max_time = {self.opts.max_time} s",
+            "configurations": f"that fits in max_iterations = {self.opts.max_iterations}",
+        }[detour["reason"]]
+        return (
+            f"; a backward pass from the goal was tracked and a certified joint-space detour to join it was "
+            f"searched, none found {why} "
+            f"({detour['samples']} samples, {detour['nodes']} nodes, {detour['seconds']:.3g} s)"
+        )
 
     def _goal_configuration(self, near: list[np.ndarray], blocked: tuple[int, ...] = ()) -> np.ndarray | None:
         """A configuration inside the limits at the goal pose, or None (bounded, seeded IK).
