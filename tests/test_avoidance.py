@@ -84,7 +84,10 @@ def baxter() -> Robot:
 
 
 def test_a_sphere_on_the_tips_own_path_ends_the_plan_with_collision(baxter):
-    """The README's plan, a sphere where its tip passes halfway: ``collision``, named, and never entered."""
+    """The README's plan, a sphere where its tip passes halfway: ``collision``, named, and never entered.
+
+    (Without a detour: with one, the plan goes around the sphere, ``tests/test_detour.py``.)
+    """
     goal = _readme_goal()
     free = plan(baxter, README_Q0, goal, self_collision=False)
     assert free.converged
@@ -92,7 +95,7 @@ def test_a_sphere_on_the_tips_own_path_ends_the_plan_with_collision(baxter):
     scene = Scene([ball])
     reference = DenseReference(baxter, [ball])
     assert reference.path_distance(free.path) < 0  # without avoidance the gripper goes through it
-    p = plan(baxter, README_Q0, goal, scene=scene)
+    p = plan(baxter, README_Q0, goal, scene=scene, detour=False)
     assert p.status == "collision"
     assert "ball" in p.message and p.closest_pair[1] == "ball"
     assert 0 < p.progress < 1
@@ -245,23 +248,31 @@ def _run_cli(tmp_path, *argv):
 
 
 def test_cli_scene_end_to_end(tmp_path, baxter):
-    """``planner plan --scene``: a sphere on the tip's path stops the plan (exit 1, status collision, the file
-    says so); the same plan without the scene converges; ``--no-self-collision`` says nothing was checked."""
+    """``planner plan --scene``: a sphere on the tip's path is gone around (a detour, exit 0); a sphere at the
+    goal stops the plan (exit 1, status collision, the file says so); the same plan without the scene converges;
+    ``--no-self-collision`` says nothing was checked."""
     goal = "0.7463,0.6413,-0.0374,0.0443,-0.5984,0.7993,0.0332"
     q0 = "0,-0.55,0,0.75,0,1.26,0"
     free = plan(baxter, README_Q0, _readme_goal(), self_collision=False)
-    Scene([Sphere("ball", 0.04, free.poses[len(free.poses) // 2][:3, 3])]).save(tmp_path / "scene.json")
+    from planner.io import load_plan
+
+    halfway = Sphere("ball", 0.04, free.poses[len(free.poses) // 2][:3, 3])
+    at_goal = Sphere("ball", 0.04, free.poses[-1][:3, 3])
+    Scene([halfway]).save(tmp_path / "scene.json")
+    Scene([at_goal]).save(tmp_path / "goal_scene.json")
     base = ["plan", "--robot", "baxter", "--q0", q0, "--goal", goal]
-    blocked = _run_cli(tmp_path, *base, "--scene", "scene.json", "--out", "plan.json")
+    around = _run_cli(tmp_path, *base, "--scene", "scene.json", "--out", "around.json")
+    assert around.returncode == 0, around.stderr
+    saved, _ = load_plan(tmp_path / "around.json")
+    assert saved.status == "converged" and "detour" in saved.message
+    assert DenseReference(baxter, [halfway]).path_distance(saved.path) >= 0.01 - 1e-6
+    blocked = _run_cli(tmp_path, *base, "--scene", "goal_scene.json", "--out", "plan.json")
     assert blocked.returncode == 1, blocked.stderr
     assert "collision" in blocked.stdout and "ball" in blocked.stdout
     assert len(blocked.stderr.strip().splitlines()) == 1
-    from planner.io import load_plan
-
     saved, _ = load_plan(tmp_path / "plan.json")
     assert saved.status == "collision"
-    reference = DenseReference(baxter, [Sphere("ball", 0.04, free.poses[len(free.poses) // 2][:3, 3])])
-    assert reference.path_distance(saved.path) >= 0.01 - 1e-6
+    assert DenseReference(baxter, [at_goal]).path_distance(saved.path) >= 0.01 - 1e-6
     clear = _run_cli(tmp_path, *base)
     assert clear.returncode == 0 and "clearance        : " in clear.stdout and "not checked" not in clear.stdout
     unchecked = _run_cli(tmp_path, *base, "--no-self-collision")
