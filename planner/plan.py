@@ -252,6 +252,7 @@ def plan(robot: Kinematics, q0: Any, goal: Any, mode: str = "default", scene: An
     q0 = robot.check_configuration(q0)
     goal = dualquat.check_transform(goal)
     q0, wrapped = _wrap_continuous(robot, q0)
+    q0 = np.array(q0, dtype=float)  # the planner's own, writable copy (a read-only q0, e.g. a Plan's row, is fine)
     if opts.mode == "default":
         outside = [
             f"{name} = {value:.6g} not in [{lo:.6g}, {hi:.6g}]"

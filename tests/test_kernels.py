@@ -227,3 +227,18 @@ def test_one_plan_does_not_import_numba(choice):
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"
+
+
+def test_read_only_inputs_plan_with_the_kernels(baxter_left):
+    """A Plan's rows are read-only; a task starts each segment from one: the kernels take them too."""
+    q0 = np.array([0.0, -0.55, 0.0, 0.75, 0.0, 1.26, 0.0])
+    goal = baxter_left.fk(q0 + 0.2)
+    frozen_q0, frozen_goal = q0.copy(), goal.copy()
+    frozen_q0.setflags(write=False)
+    frozen_goal.setflags(write=False)
+    accel.use("numpy")
+    reference = plan(baxter_left, q0, goal, self_collision=False)
+    accel.use("numba")
+    result = plan(baxter_left, frozen_q0, frozen_goal, self_collision=False)
+    assert result.converged and reference.converged
+    np.testing.assert_allclose(result.path, reference.path, atol=1e-9)
