@@ -21,7 +21,8 @@ algorithm for robot manipulators", MEC 529, 2020, Section 3.3; ``docs/method.md`
     pinned at a limit, a singularity), the planner finds a goal configuration inside the
     limits (:func:`planner.ik.solve_ik`), tracks the same screw backward from it, and joins
     the on-path parts of the two passes where they are closest, by a reconfiguration that
-    holds the tip on the path's position curve and a straight line in joint space;
+    holds the tip on the path's position curve and a straight line in joint space — or, where
+    that line is not collision-free, a certified joint-space detour (:mod:`planner.detour`);
     ``Plan.path_deviation`` and ``Plan.extra`` say how far and where the tip left the path.
     It stops early, with a status that says why, when no progress is made.
 """
@@ -580,7 +581,8 @@ class _DefaultLoop(_Loop):
        configurations are closest: first a reconfiguration in the null space of the tip
        position task (the tip stays on the path's position curve while the orientation
        turns, :meth:`_reconfigure`), then a straight line in joint space for what is left
-       (always feasible in the box of joint limits). The tip leaves the path there, and where
+       (always inside the box of joint limits; where it is not collision-free, a certified
+       detour around the obstacle, :mod:`planner.detour`). The tip leaves the path there, and where
        the reconfiguration cannot hold it (it corrects the tip's position every step).
     """
 
