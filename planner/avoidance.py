@@ -213,6 +213,7 @@ def plan_avoidance(
     checker = model.cached_checker(scene, self_collision)
     if checker.n_pairs == 0:
         return None
+    checker.reset()  # the plan depends on its inputs only, not on earlier queries
     distance, pair = checker.clearance(q0)
     if distance < margin:
         where = f"{distance:.4g} m apart, closer than collision_margin = {margin:g} m"

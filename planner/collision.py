@@ -716,6 +716,19 @@ class CollisionChecker:
         self._base_is_world = bool(np.array_equal(self._base_rot, np.eye(3)) and not self._base_pos.any())
 
     # ---------------------------------------------------------------- basics
+    def reset(self) -> None:
+        """Forget every earlier query: the distance cache and coal's per-pair state (a fresh ``GeometryData``).
+
+        coal warm-starts each pair's distance computation from its last query, so the same
+        configuration can give distances a few 1e-7 m apart after other queries; a plan resets
+        its checker first, so that it depends on its inputs only, not on what was queried before.
+        Costs about 0.5 ms on Baxter (371 pairs).
+        """
+        self._gd = pin.GeometryData(self._gm)
+        self._anchor_d[:] = -np.inf
+        self._security_margin = 0.0
+        self._placed = None
+
     @property
     def n_pairs(self) -> int:
         """Number of active pairs."""

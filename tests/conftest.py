@@ -9,6 +9,7 @@ J₂, eq. (9), twists from finite differences of poses, the adjoint of a pose.
 from __future__ import annotations
 
 import functools
+import os
 import re
 from pathlib import Path
 from types import SimpleNamespace
@@ -17,7 +18,13 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from planner import Robot
+# The numpy implementation throughout (also in the Dask workers and commands the tests start, which
+# inherit it): tests compare plans bitwise across processes, and 'auto' would switch a long test
+# process to the compiled kernels midway (equal to 1e-9, not bitwise). tests/test_kernels.py
+# compares the two implementations explicitly.
+os.environ.setdefault("PLANNER_KERNELS", "numpy")
+
+from planner import Robot  # noqa: E402
 
 # ---------------------------------------------------------------------------------------
 # Robots

@@ -291,3 +291,27 @@ def test_plan_files_keep_what_was_checked(tmp_path, baxter, suffix):
     assert loaded.collision_checked and loaded.closest_pair == p.closest_pair
     assert loaded.min_clearance == pytest.approx(p.min_clearance, abs=1e-12)
     assert np.isfinite(loaded.min_clearance) and loaded.min_clearance >= 0.01
+
+
+def test_a_plan_does_not_depend_on_earlier_queries(baxter):
+    """The same plan, before and after other plans and queries on the same (cached) checker, bit for bit.
+
+    coal warm-starts each pair from its previous query, and the checker caches distances: a plan
+    resets both first, so it is a function of its inputs only. The case is one whose join is
+    shaped by distance rows (found by the batch tests: without the reset it differs by ~1e-6).
+    """
+    from planner.batch import collision_free, random_cases
+
+    cases = random_cases(baxter, 10, seed=7, accept=collision_free(baxter))
+    case = cases[6]
+    plan(baxter, cases[0].q0, cases[0].goal)
+    first = plan(baxter, case.q0, case.goal)  # after case 0
+    assert first.extra["collision"]["row_steps"] > 0  # distance rows shaped the steps: the delicate case
+    for other in cases[:6]:  # after cases 0-5 and other queries on the same checker
+        plan(baxter, other.q0, other.goal)
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        baxter.clearance(baxter.random_configuration(rng, 0.05))
+    again = plan(baxter, case.q0, case.goal)
+    np.testing.assert_array_equal(again.path, first.path)
+    assert again.status == first.status and again.min_clearance == first.min_clearance

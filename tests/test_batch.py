@@ -145,11 +145,9 @@ def test_bad_cases_are_recorded_and_the_rest_planned(baxter_left, cases, serial)
     assert "not a (q0, goal) pair" in errors[3]
     assert "goal has shape (2,)" in errors[4]
     assert all(r.plan is None for r in results[1:6])
-    # Case 6 is joined by a reconfiguration (and a detour), whose distance rows carry coal's GJK tolerance:
-    # coal warm-starts each pair from its previous query, and the shared checker's queries before this
-    # plan differ from the serial loop's (cases 1-5 were not planned here), so the rows agree to ~1e-6.
-    assert results[6].plan.path.shape == serial[6].path.shape
-    np.testing.assert_allclose(results[6].plan.path, serial[6].path, rtol=0, atol=1e-4)
+    # Each plan resets its collision checker (coal's warm starts included): case 6 is the serial
+    # loop's bit for bit, although cases 1-5 were not planned before it here.
+    np.testing.assert_array_equal(results[6].plan.path, serial[6].path)
 
 
 def test_repeated_ids_are_errors(baxter_left, cases):
