@@ -1297,13 +1297,10 @@ def _sigterm_unwinds() -> Iterator[None]:
 def _preload(command: str) -> None:
     """Import what ``command`` needs now, while Ctrl-C and SIGTERM still exit at once (:mod:`planner._signals`).
 
-    trimesh (imported by yourdfpy, which reads URDFs) catches ``BaseException`` around its
-    optional imports and would swallow a ``KeyboardInterrupt`` (or any exception a signal
-    handler raises) during them.
+    (The URDF is read by :mod:`planner.urdf`, not yourdfpy: trimesh, which yourdfpy imports and
+    which catches ``BaseException`` around its optional imports, is not imported by a command.)
     """
     if command in ("plan", "info", "replay"):
-        import yourdfpy  # noqa: F401
-
         import planner.io  # noqa: F401
         import planner.plan  # noqa: F401
         import planner.robot  # noqa: F401
@@ -1361,7 +1358,7 @@ def _run(words: list[str]) -> int:
     # From here a Ctrl-C is a KeyboardInterrupt and SIGTERM a _Terminated: `finally` blocks clean up.
     _signals.restore_defaults()
     logging.basicConfig(level=logging.DEBUG if args.debug else logging.WARNING, format="%(name)s: %(message)s")
-    if not args.debug:  # yourdfpy logs parse errors that the RobotError then reports on one line
+    if not args.debug:  # yourdfpy (planner.poe's second reading of a URDF) logs parse errors; RobotError reports them
         logging.getLogger("yourdfpy").setLevel(logging.CRITICAL)
     with _sigterm_unwinds():
         return int(args.func(args))

@@ -435,7 +435,7 @@ def _signal_outcomes(argv, signum, delays):
     "signum, code, word", [(signal.SIGINT, 130, "interrupted"), (signal.SIGTERM, 143, "terminated")]
 )
 def test_ctrl_c_and_sigterm_at_any_moment_one_line(signum, code, word):
-    argv = ["info", "--robot", "baxter"]  # imports, yourdfpy/trimesh, Baxter's URDF: 1-5 s
+    argv = ["info", "--robot", "baxter"]  # imports, Baxter's URDF: 0.5-5 s
     outcomes = _signal_outcomes(argv, signum, [0.0, 0.4, 1.0, 1.8])
     assert len(outcomes) >= 2, "the command ended before the signals: nothing was tested"
     for delay, returncode, err in outcomes:
