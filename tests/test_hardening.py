@@ -409,13 +409,24 @@ def _wait_until_numpy_is_loaded(pid: int, timeout: float = 60.0) -> None:
         time.sleep(0.01)
 
 
-def _signal_outcomes(argv, signum, delays):
-    """(delay, returncode, stderr) for the command stopped by ``signum`` after each delay (if still running)."""
+def _signal_outcomes(argv, signum, fractions):
+    """(delay, returncode, stderr) for the command stopped by ``signum`` at each fraction of its run (if still running).
+
+    The command's own run time (from numpy's loading to its end) is measured first, uninterrupted;
+    the delays are those fractions of it, so the signals land all along the run, start-up included,
+    however fast or loaded the machine is.
+    """
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     command = [sys.executable, "-m", "planner.cli", *argv]
-    complete = subprocess.run(command, capture_output=True, env=env, timeout=120, check=True).stdout
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    _wait_until_numpy_is_loaded(proc.pid)
+    started = time.monotonic()
+    complete, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 0
+    run_time = time.monotonic() - started
     outcomes = []
-    for delay in delays:
+    for fraction in fractions:
+        delay = fraction * run_time
         proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
         _wait_until_numpy_is_loaded(proc.pid)
         time.sleep(delay)
@@ -435,8 +446,8 @@ def _signal_outcomes(argv, signum, delays):
     "signum, code, word", [(signal.SIGINT, 130, "interrupted"), (signal.SIGTERM, 143, "terminated")]
 )
 def test_ctrl_c_and_sigterm_at_any_moment_one_line(signum, code, word):
-    argv = ["info", "--robot", "baxter"]  # imports, Baxter's URDF: 0.5-5 s
-    outcomes = _signal_outcomes(argv, signum, [0.0, 0.4, 1.0, 1.8])
+    argv = ["info", "--robot", "baxter"]  # imports, Baxter's URDF: 0.3-5 s
+    outcomes = _signal_outcomes(argv, signum, [0.0, 0.2, 0.4, 0.6, 0.8])
     assert len(outcomes) >= 2, "the command ended before the signals: nothing was tested"
     for delay, returncode, err in outcomes:
         assert returncode == code, (delay, returncode, err)
