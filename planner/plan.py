@@ -275,6 +275,7 @@ def plan(robot: Kinematics, q0: Any, goal: Any, mode: str = "default", scene: An
     started = time.perf_counter()  # the loop's time: the collision model is built once per robot, before
     if opts.mode == "default":
         loop = _DefaultLoop(robot, q0, goal, opts, avoidance, accel.for_plan())
+        loop.extra["kernels"] = loop.ops.name  # which implementation ran: "numpy" or "numba" (planner.accel)
     else:
         loop = _ReportLoop(robot, q0, goal, opts, avoidance)
     loop.extra.update(wrapped)

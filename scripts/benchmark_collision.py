@@ -95,6 +95,7 @@ from benchmark import (
 )
 from collision_audit import MARGIN, CollisionAudit, PathAudit
 
+from planner import accel
 from planner.errors import PlannerError
 from planner.plan import plan
 from planner.robot import Robot
@@ -282,6 +283,10 @@ class MethodRun:
     closest_pair: tuple[str, ...] = ()
 
 
+#: Plans per implementation of the planner's hot loops (``plan.extra["kernels"]``: numpy or numba), per arm.
+KERNELS_USED: Counter = Counter()
+
+
 def run_planner(robot: Robot, case: Case, scene: Scene | None, checked: bool) -> MethodRun:
     """Plan one case with the planner; ``checked``: collision-aware (self and ``scene``), else no collision check."""
     options: dict[str, Any] = {"position_tolerance": POSITION_TOLERANCE, "rotation_tolerance": ROTATION_TOLERANCE}
@@ -296,6 +301,7 @@ def run_planner(robot: Robot, case: Case, scene: Scene | None, checked: bool) ->
         wall, cpu = time.perf_counter() - started, time.thread_time() - cpu
         return MethodRun(case.q_start[None, :], f"error:{type(err).__name__}", wall, cpu, 0, 0, {})
     wall, cpu = time.perf_counter() - started, time.thread_time() - cpu
+    KERNELS_USED[result.extra.get("kernels", "?")] += 1
     collision = dict(result.extra.get("collision", {}))
     steps = computed_steps(result)
     return MethodRun(result.path, result.status, wall, cpu, result.iterations, steps, collision, result.closest_pair)
@@ -336,6 +342,7 @@ def run_arm(
     progress: Callable[[str, int, int], None] | None = None,
 ) -> ArmRun:
     """Run ``methods`` on ``n`` collision-free cases of ``arm`` in its scene; see the module docstring."""
+    KERNELS_USED.clear()
     robot = Robot.from_example(arm)
     scene, scene_path = load_scene(arm)
     accept = CountingFilter(robot, scene)
@@ -377,7 +384,11 @@ def run_arm(
         fk_jacobian_us=fkj_us,
         summaries=summaries,
         targets=targets(outcomes) if {"no-check", "planner"} <= set(methods) else None,
-        diagnosis=diagnose(outcomes, scene.names if scene is not None else (), robot.n),
+        diagnosis=[
+            *diagnose(outcomes, scene.names if scene is not None else (), robot.n),
+            f"planner plans by implementation (planner.accel, PLANNER_KERNELS={accel.choice()}): "
+            + ", ".join(f"{k} {v}" for k, v in sorted(KERNELS_USED.items())),
+        ],
         outcomes=outcomes,
     )
 

@@ -242,3 +242,4 @@ def test_read_only_inputs_plan_with_the_kernels(baxter_left):
     result = plan(baxter_left, frozen_q0, frozen_goal, self_collision=False)
     assert result.converged and reference.converged
     np.testing.assert_allclose(result.path, reference.path, atol=1e-9)
+    assert (reference.extra["kernels"], result.extra["kernels"]) == ("numpy", "numba")  # the plan says which ran
