@@ -42,6 +42,8 @@ __all__ = ["CollisionAvoidance", "SAFETY_BUFFER", "plan_avoidance"]
 
 #: d_s − margin, m: the rows aim this far outside the margin, for the linear model's error.
 SAFETY_BUFFER = 2e-3
+#: Largest null-space push of one pair, rad (‖Δq‖₂; the step's own bound, max_joint_step, is 0.05 rad).
+PUSH_LIMIT = 0.05
 
 
 class CollisionAvoidance:
@@ -116,8 +118,11 @@ class CollisionAvoidance:
         G = np.where(carried_a, lin + ang_a, 0.0) - np.where(carried_b, lin + ang_b, 0.0)
         h = self.gain * (d.distance - self.safe)
         self._row_pairs = d.pairs
-        norms2 = np.maximum(np.einsum("ij,ij->i", G, G), 1e-12)
         opening = self.gain * (self.reach - d.distance)  # m, per pair
+        # Each pair's push is at most PUSH_LIMIT rad: a pair whose distance barely changes with the
+        # joints (‖G_i‖ → 0, e.g. a body turning about its own axis of symmetry) would otherwise ask
+        # for an unbounded motion, which damping near a singularity lets leak into the task.
+        norms2 = np.maximum(np.einsum("ij,ij->i", G, G), (opening / PUSH_LIMIT) ** 2 + 1e-24)
         push = -(G.T @ (opening / norms2))
         self.seconds += time.perf_counter() - started
         return G, h, push

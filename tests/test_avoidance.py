@@ -315,3 +315,27 @@ def test_a_plan_does_not_depend_on_earlier_queries(baxter):
     again = plan(baxter, case.q0, case.goal)
     np.testing.assert_array_equal(again.path, first.path)
     assert again.status == first.status and again.min_clearance == first.min_clearance
+
+
+def test_a_pair_whose_distance_barely_changes_does_not_push_the_tip_off_the_path():
+    """UR5's wrist_2_link and ee_link stay about 2 cm apart whatever the joints do: inside the influence
+    distance on every step, with a distance gradient near zero. Its null-space push must stay bounded,
+    so the collision-aware plan follows the screw path as the unchecked one does (Pinocchio FK of the
+    returned path against the ScLERP curve, computed here)."""
+    ur5 = Robot.from_example("ur5")
+    from planner.batch import collision_free, random_cases
+
+    cases = random_cases(ur5, 40, seed=0, margin=0.05, accept=collision_free(ur5), stream="ur5")
+    checked = []
+    for case in cases[:12]:
+        free = plan(ur5, case.q0, case.goal, self_collision=False)
+        aware = plan(ur5, case.q0, case.goal)
+        if free.converged and free.extra.get("left_path_at") is None and aware.extra["collision"]["row_steps"]:
+            checked.append(case.id)
+            start, goal = pin.SE3(ur5.fk(case.q0)), pin.SE3(case.goal)
+            curve = np.array([(start * pin.exp6(s * pin.log6(start.inverse() * goal))).translation
+                              for s in np.linspace(0, 1, 2001)])
+            tips = np.array([ur5.fk(q)[:3, 3] for q in aware.path])
+            far = max(np.min(np.linalg.norm(curve - p, axis=1)) for p in tips)
+            assert aware.converged and far <= 3e-3 + 1e-4, (case.id, far, aware.message)
+    assert len(checked) >= 2, "no single-pass case with distance rows: nothing was tested"
