@@ -201,15 +201,12 @@ def test_self_collision_plans_equal_without_rows(name, request):
         assert row_free >= 3
 
 
-def test_kernel_choice_errors():
+def test_kernel_choice_errors(monkeypatch):
     with pytest.raises(InvalidOptionError, match="'fortran'"):
         accel.use("fortran")
-    os.environ[accel.ENV_VAR] = "cuda"
-    try:
-        with pytest.raises(InvalidOptionError, match="PLANNER_KERNELS='cuda'"):
-            accel.choice()
-    finally:
-        del os.environ[accel.ENV_VAR]
+    monkeypatch.setenv(accel.ENV_VAR, "cuda")  # (restored after the test: conftest sets it for the session)
+    with pytest.raises(InvalidOptionError, match="PLANNER_KERNELS='cuda'"):
+        accel.choice()
 
 
 @pytest.mark.parametrize("choice", ["numpy", "auto"])
