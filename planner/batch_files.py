@@ -156,9 +156,9 @@ def read_cases(path: str | os.PathLike) -> list[Case]:
         )
     if suffix == ".npz":
         return _read_npz(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
+    try:  # (a FIFO or a device is refused, not read; at most 1 GiB)
+        text = pio.read_bounded(path, pio.PLAN_FILE_MAX_BYTES, "cases file").decode("utf-8")
+    except UnicodeDecodeError as err:
         raise PlanFileError(f"cannot read cases file {str(path)!r}: {err}") from err
     return _read_jsonl(path, text) if suffix == ".jsonl" else _read_csv(path, text)
 

@@ -1112,9 +1112,9 @@ def load_waypoints(path: str | os.PathLike) -> list[np.ndarray]:
     """
     path = Path(path)
     where = f"waypoints file {str(path)!r}"
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
+    try:  # (a FIFO or a device is refused, not read)
+        text = read_bounded(path, GOAL_FILE_MAX_BYTES, "waypoints file").decode("utf-8")
+    except UnicodeDecodeError as err:
         raise PlanFileError(f"cannot read {where}: {err}") from err
     items: list[Any] = []
     labels: list[str] = []

@@ -29,7 +29,6 @@ import math
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -205,9 +204,11 @@ def read_joint_limits_yaml(path: str | os.PathLike) -> MoveItLimits:
     import yaml
 
     where = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as err:
+    from planner.io import GOAL_FILE_MAX_BYTES, read_bounded
+
+    try:  # (a FIFO or a device is refused, not read; at most 64 MiB)
+        text = read_bounded(path, GOAL_FILE_MAX_BYTES, "joint limits file").decode("utf-8")
+    except UnicodeDecodeError as err:
         raise PlanFileError(f"cannot read joint limits file {where!r}: {err}") from err
     try:
         doc = yaml.safe_load(text)

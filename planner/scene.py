@@ -43,6 +43,9 @@ from planner.errors import InvalidPoseError, SceneError
 
 __all__ = ["Scene", "Obstacle", "Box", "Sphere", "Cylinder", "Mesh", "parse_pose", "load_mesh", "POSE_TOLERANCE"]
 
+#: Largest scene file read, bytes (64 MiB; a FIFO or a device is refused, not read).
+SCENE_FILE_MAX_BYTES = 64 * 2**20
+
 #: How far a typed pose may be from a rigid transform and still be accepted (then projected
 #: onto SE(3)); the same rule as the CLI's goals (``planner.io.GOAL_TOLERANCE``).
 POSE_TOLERANCE = 1e-3
@@ -517,12 +520,16 @@ class Scene:
         Raises:
             SceneError: unreadable file, invalid JSON, or an invalid obstacle (named with its index).
         """
+        from planner.errors import PlanFileError
+        from planner.io import read_bounded  # (planner.io imports this module)
+
         path = Path(path)
         try:
-            text = path.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as err:
-            reason = err.strerror if isinstance(err, OSError) and err.strerror else err
-            raise SceneError(f"cannot read scene file {str(path)!r}: {reason}") from err
+            text = read_bounded(path, SCENE_FILE_MAX_BYTES, "scene file").decode("utf-8")
+        except PlanFileError as err:  # missing, not a regular file (a FIFO, /dev/zero), too large
+            raise SceneError(str(err)) from err
+        except UnicodeDecodeError as err:
+            raise SceneError(f"cannot read scene file {str(path)!r}: {err}") from err
         try:
             doc = json.loads(text)
         except json.JSONDecodeError as err:

@@ -242,9 +242,11 @@ def load_trajectory(path: str | os.PathLike) -> Trajectory:
     """
     path = Path(path)
     suffix = check_trajectory_path(path, readable=True)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
+    from planner.io import PLAN_FILE_MAX_BYTES, read_bounded
+
+    try:  # (a FIFO or a device is refused, not read; at most 1 GiB)
+        text = read_bounded(path, PLAN_FILE_MAX_BYTES, "trajectory file").decode("utf-8")
+    except UnicodeDecodeError as err:
         raise PlanFileError(f"cannot read trajectory file {str(path)!r}: {err}") from err
     where = f"trajectory file {str(path)!r}"
     times, q, qd, qdd, names, limits = _parse_csv(text, where) if suffix == ".csv" else _parse_json(text, where)

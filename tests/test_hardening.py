@@ -616,3 +616,24 @@ def test_sigterm_of_the_live_viewer_removes_its_server_and_folder(tmp_path, smal
         proc.stderr.close()
     assert not folders[0].exists()
     assert not pio.process_alive(server)  # (an unreaped zombie counts as gone)
+
+
+@pytest.mark.parametrize("name", ["limits.yaml", "cases.csv", "traj.csv", "waypoints.txt"])
+def test_input_files_that_are_fifos_are_refused_at_once(tmp_path, name):
+    """A FIFO with no writer would block a plain read forever: every reader refuses it at once."""
+    from planner.batch_files import read_cases
+    from planner.limits import read_joint_limits_yaml
+    from planner.trajectory_io import load_trajectory
+
+    reader = {
+        "limits.yaml": read_joint_limits_yaml,
+        "cases.csv": read_cases,
+        "traj.csv": load_trajectory,
+        "waypoints.txt": pio.load_waypoints,
+    }[name]
+    fifo = tmp_path / name
+    os.mkfifo(fifo)
+    started = time.monotonic()
+    with pytest.raises(PlanFileError, match="not a regular file"):
+        reader(fifo)
+    assert time.monotonic() - started < 5

@@ -287,3 +287,17 @@ def test_cli_scene_file_end_to_end(tmp_path, mesh_file):
     bad = subprocess.run([*base, "--scene", str(broken)], capture_output=True, text=True, timeout=300, check=False)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "not valid JSON" in bad.stderr
     assert "Traceback" not in bad.stderr
+
+
+def test_a_scene_file_that_is_not_a_regular_file_is_refused_at_once(tmp_path):
+    """/dev/zero (endless) and a FIFO with no writer (would block) are refused, not read."""
+    import os
+    import time
+
+    fifo = tmp_path / "scene.fifo"
+    os.mkfifo(fifo)
+    for path in ("/dev/zero", fifo):
+        started = time.monotonic()
+        with pytest.raises(SceneError, match="not a regular file"):
+            Scene.load(path)
+        assert time.monotonic() - started < 5
