@@ -42,8 +42,8 @@ __all__ = ["CollisionAvoidance", "SAFETY_BUFFER", "plan_avoidance"]
 
 #: d_s − margin, m: the rows aim this far outside the margin, for the linear model's error.
 SAFETY_BUFFER = 2e-3
-#: Largest null-space push of one pair, rad (‖Δq‖₂; the step's own bound, max_joint_step, is 0.05 rad).
-PUSH_LIMIT = 0.05
+#: Largest null-space push of one pair, rad (‖Δq‖₂, before the step is scaled to max_joint_step).
+PUSH_LIMIT = 0.2
 
 
 class CollisionAvoidance:
