@@ -1,8 +1,11 @@
 """Which implementation runs the planner's hot loops: numpy, or the compiled kernels of :mod:`planner.kernels`.
 
 The kernels need numba (the optional extra: ``pip install "sclerp-planner[fast]"``). Both
-implementations give the same plans (joint paths equal to 1e-9 on the benchmark's cases; the
-tests compare them). The choice, for the whole process, comes from :func:`use` or else from the
+implementations give the same plans to 1e-9 on the benchmark's cases, except after a join
+(the reconfiguration amplifies rounding: then no more than numpy differs from itself for a
+1-ulp change of q0) and where collision rows shape the steps (coal's nearest points are not
+unique on parallel faces); ``tests/test_kernels.py`` checks exactly that. The choice, for the
+whole process, comes from :func:`use` or else from the
 environment variable ``PLANNER_KERNELS``:
 
 * ``numpy`` — numpy only (numba is never imported);
