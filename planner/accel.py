@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planner import ik, path, step
+from planner import avoidance, bounds, ik, path, step
 from planner.errors import InvalidOptionError, MissingExtraError
 
 logger = logging.getLogger(__name__)
@@ -79,6 +79,11 @@ class Ops:
         ik_iteration: :func:`planner.ik.ik_iteration`, one iteration of the inverse kinematics.
         curve_distance: :func:`planner.path.curve_distance`, distances to the screw path's curve.
         beyond_curve: :func:`planner.path.beyond_curve`, which positions are farther than a limit.
+        pair_rates: :func:`planner.bounds.pair_rates`, how fast collision pairs' distances can change.
+        proxy_bounds: :func:`planner.bounds.proxy_bounds`, lower bounds on pairs' distances from spheres and boxes.
+        distance_rows: :func:`planner.avoidance.distance_rows`, the collision rows of a step.
+        chain_frames: the joints' placements and the spatial Jacobian of a serial chain
+            (:func:`planner.kernels.chain_frames`); None: Pinocchio's ``computeJointJacobians``.
     """
 
     name: str
@@ -89,6 +94,10 @@ class Ops:
     ik_iteration: Callable[..., tuple[float, float, np.ndarray, np.ndarray, float]]
     curve_distance: Callable[[np.ndarray, np.ndarray], np.ndarray]
     beyond_curve: Callable[..., np.ndarray]
+    pair_rates: Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]]
+    proxy_bounds: Callable[..., np.ndarray]
+    distance_rows: Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]]
+    chain_frames: Callable[..., tuple[np.ndarray, np.ndarray]] | None = None
 
 
 NUMPY = Ops(
@@ -100,6 +109,9 @@ NUMPY = Ops(
     ik_iteration=ik.ik_iteration,
     curve_distance=path.curve_distance,
     beyond_curve=path.beyond_curve,
+    pair_rates=bounds.pair_rates,
+    proxy_bounds=bounds.proxy_bounds,
+    distance_rows=avoidance.distance_rows,
 )
 
 _lock = threading.Lock()
@@ -276,4 +288,8 @@ def _kernel_ops(kernels) -> Ops:
         ik_iteration=kernels.ik_iteration,
         curve_distance=curve_distance,
         beyond_curve=beyond_curve,
+        pair_rates=kernels.pair_rates,
+        proxy_bounds=kernels.proxy_bounds,
+        distance_rows=kernels.distance_rows,
+        chain_frames=kernels.chain_frames,
     )

@@ -38,7 +38,7 @@ from planner.errors import CollisionError, InvalidConfigurationError, InvalidOpt
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["CollisionAvoidance", "SAFETY_BUFFER", "plan_avoidance"]
+__all__ = ["CollisionAvoidance", "SAFETY_BUFFER", "distance_rows", "plan_avoidance"]
 
 #: d_s − margin, m: the rows aim this far outside the margin, for the linear model's error.
 SAFETY_BUFFER = 2e-3
@@ -79,6 +79,7 @@ class CollisionAvoidance:
         # q.tobytes() ↦ (smallest exact distance m of the pairs rows() computed at q, that pair's index):
         # every other pair is certified ≥ ``reach`` there, which lets path_clearance skip queries.
         self._nearest: dict[bytes, tuple[float, int]] = {}
+        self._distance_rows = distance_rows  # or its compiled twin (plan_avoidance: the plan's planner.accel.Ops)
 
     # ---------------------------------------------------------------------------- rows
     def rows(self, q: np.ndarray, T: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -105,25 +106,11 @@ class CollisionAvoidance:
         closest = int(np.argmin(d.distance))
         self._nearest[q.tobytes()] = (float(d.distance[closest]), int(d.pairs[closest]))
         self.row_steps += 1
-        n = J.shape[1]
-        p_tip = T[:3, 3]
-        normal = d.normal
-        # n·(J_a − J_b) column by column: n·ṗ_tip,j + ω_j·((x − p_tip) × n) for the joints that carry x.
-        lin = normal @ J[:3]  # (m, n): n·ṗ_tip,j
-        ang_a = np.cross(d.point_a - p_tip, normal) @ J[3:]
-        ang_b = np.cross(d.point_b - p_tip, normal) @ J[3:]
-        columns = np.arange(1, n + 1)
-        carried_a = columns[None, :] <= d.joint_a[:, None]
-        carried_b = columns[None, :] <= d.joint_b[:, None]
-        G = np.where(carried_a, lin + ang_a, 0.0) - np.where(carried_b, lin + ang_b, 0.0)
-        h = self.gain * (d.distance - self.safe)
+        G, h, push = self._distance_rows(
+            J, T[:3, 3].copy(), d.distance, d.point_a, d.point_b, d.normal, d.joint_a, d.joint_b,
+            self.gain, self.safe, self.reach, PUSH_LIMIT,
+        )
         self._row_pairs = d.pairs
-        opening = self.gain * (self.reach - d.distance)  # m, per pair
-        # Each pair's push is at most PUSH_LIMIT rad: a pair whose distance barely changes with the
-        # joints (‖G_i‖ → 0, e.g. a body turning about its own axis of symmetry) would otherwise ask
-        # for an unbounded motion, which damping near a singularity lets leak into the task.
-        norms2 = np.maximum(np.einsum("ij,ij->i", G, G), (opening / PUSH_LIMIT) ** 2 + 1e-24)
-        push = -(G.T @ (opening / norms2))
         self.seconds += time.perf_counter() - started
         return G, h, push
 
@@ -184,14 +171,70 @@ class CollisionAvoidance:
         return best, pair
 
 
+def distance_rows(
+    J: np.ndarray,
+    p_tip: np.ndarray,
+    distance: np.ndarray,
+    point_a: np.ndarray,
+    point_b: np.ndarray,
+    normal: np.ndarray,
+    joint_a: np.ndarray,
+    joint_b: np.ndarray,
+    gain: float,
+    safe: float,
+    reach: float,
+    push_limit: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(G (m, n), h (m,), push (n,))``: the rows ``G Δq ≤ h`` of m pairs and the null-space push (module docstring).
+
+    G_i = −n_iᵀ (J_b(x_b) − J_a(x_a)) column by column: n·ṗ_tip,j + ω_j·((x − p_tip) × n) for
+    the joints j that carry x (J the tip-point Jacobian (6, n) [ṗ; ω], p_tip (3,) its point,
+    points and unit normals (m, 3) in the same frame, joints 1..n, 0 fixed);
+    h = γ (d − d_s); push = Σ −G_iᵀ Δd_i / ‖G_i‖² with Δd_i = γ (reach − d_i), each pair's
+    part at most ``push_limit`` rad: a pair whose distance barely changes with the joints
+    (‖G_i‖ → 0, e.g. a body turning about its own axis of symmetry) would otherwise ask for an
+    unbounded motion, which damping near a singularity lets leak into the task.
+    """
+    n = J.shape[1]
+    lin = normal @ J[:3]  # (m, n): n·ṗ_tip,j
+    ang_a = _cross_rows(point_a - p_tip, normal) @ J[3:]
+    ang_b = _cross_rows(point_b - p_tip, normal) @ J[3:]
+    columns = np.arange(1, n + 1)
+    carried_a = columns[None, :] <= joint_a[:, None]
+    carried_b = columns[None, :] <= joint_b[:, None]
+    G = np.where(carried_a, lin + ang_a, 0.0) - np.where(carried_b, lin + ang_b, 0.0)
+    h = gain * (distance - safe)
+    opening = gain * (reach - distance)  # m, per pair
+    norms2 = np.maximum(np.einsum("ij,ij->i", G, G), (opening / push_limit) ** 2 + 1e-24)
+    push = -(G.T @ (opening / norms2))
+    return G, h, push
+
+
+def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross products of two (m, 3) arrays (np.cross's axis handling costs ~10× more at this size)."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
 def plan_avoidance(
-    robot: object, q0: np.ndarray, scene: object, self_collision: bool, margin: float, influence: float, gain: float
+    robot: object,
+    q0: np.ndarray,
+    scene: object,
+    self_collision: bool,
+    margin: float,
+    influence: float,
+    gain: float,
+    ops: object = None,
 ) -> CollisionAvoidance | None:
     """The avoidance part of one plan, or None when nothing is checked.
 
     Nothing is checked when the robot has no collision geometry (a URDF without
     ``<collision>``, or kinematics without a collision model such as ``PoeRobot``) and no scene
-    is given, or when ``self_collision`` is off and there is no scene. A collision model that
+    is given, or when ``self_collision`` is off and there is no scene. ``ops`` (a
+    :class:`planner.accel.Ops`) computes the checker's distance bounds. A collision model that
     cannot be built for this chain (mimic joints on it) is a warning without a scene, the
     ``CollisionError`` with one.
 
@@ -219,6 +262,8 @@ def plan_avoidance(
     if checker.n_pairs == 0:
         return None
     checker.reset()  # the plan depends on its inputs only, not on earlier queries
+    if ops is not None:
+        checker.use_kernels(ops)  # (planner.accel's choice for this plan: the distance bounds compiled or numpy)
     distance, pair = checker.clearance(q0)
     if distance < margin:
         where = f"{distance:.4g} m apart, closer than collision_margin = {margin:g} m"
@@ -227,4 +272,7 @@ def plan_avoidance(
             f"q0 is {where}: {pair[0]} and {pair[1]} (plan from a configuration clear of everything, or lower "
             f"collision_margin)"
         )
-    return CollisionAvoidance(checker, margin, influence, gain, (distance, pair))
+    avoidance = CollisionAvoidance(checker, margin, influence, gain, (distance, pair))
+    if ops is not None:
+        avoidance._distance_rows = ops.distance_rows
+    return avoidance

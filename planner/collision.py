@@ -40,8 +40,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import coal
 import pinocchio as pin
 
+from planner import bounds as bounds_numpy
 from planner.errors import CollisionError, InvalidOptionError, SceneError
 from planner.scene import Box, Cylinder, Mesh, Obstacle, Scene, Sphere
 from planner.srdf import REASONS, DisabledPair, read_srdf, srdf_text, write_srdf
@@ -211,7 +213,8 @@ class _ChainBounds:
         self.n = n
         self.joint = np.zeros(0, dtype=int)
         self.has_prismatic = False
-        self._radii = np.zeros((0, n))
+        self._radii = self._reach_radii = np.zeros((0, n))
+        self.centre, self.radius = np.zeros((0, 3)), np.zeros(0)
         if not geometries:  # nothing moves
             return
         if model.njoints - 1 != n:
@@ -234,6 +237,7 @@ class _ChainBounds:
             S = pin.getJointJacobian(model, data, i, pin.LOCAL).reshape(6, -1)[:, model.idx_vs[i]]
             self.prismatic[i - 1] = np.linalg.norm(S[3:]) < 1e-12
             axes[i - 1] = S[:3] if self.prismatic[i - 1] else S[3:]
+        self.axes = axes  # (n, 3) each joint's unit axis in its own frame
         self.link_length = np.array([np.linalg.norm(model.jointPlacements[i].translation) for i in range(1, n + 1)])
         lower = np.array([model.lowerPositionLimit[model.idx_qs[i]] for i in range(1, n + 1)])
         upper = np.array([model.upperPositionLimit[model.idx_qs[i]] for i in range(1, n + 1)])
@@ -242,20 +246,29 @@ class _ChainBounds:
         self.joint = np.array([g.parentJoint for g in geometries], dtype=int)
         self.reach = np.zeros(G)  # ‖c‖ + ρ in the joint frame
         self.own_radius = np.zeros(G)  # distance from the own (revolute) axis
+        self.centre = np.zeros((G, 3))  # bounding-sphere centre c in the carrying joint's frame
+        self.radius = np.zeros(G)  # its radius ρ
         for gi, g in enumerate(geometries):
             k = self.joint[gi]
             if k == 0:
                 continue
             centre, radius = _bounding_sphere(g.geometry)
             c = g.placement.act(centre)
+            self.centre[gi], self.radius[gi] = c, radius
             a = axes[k - 1]
             self.reach[gi] = np.linalg.norm(c) + radius
             self.own_radius[gi] = np.linalg.norm(c - np.dot(c, a) * a) + radius
         self.has_prismatic = bool(self.prismatic.any())
         self._radii = self.radii(self.limit_extent)
+        self._reach_radii = self.radii(self.limit_extent, own_axis=False)
 
-    def radii(self, extent: np.ndarray) -> np.ndarray:
-        """(G, n) radii for prismatic joints whose |q| stays within ``extent`` (n,) [m]."""
+    def radii(self, extent: np.ndarray, own_axis: bool = True) -> np.ndarray:
+        """(G, n) radii for prismatic joints whose |q| stays within ``extent`` (n,) [m].
+
+        With ``own_axis=False`` the carrying joint's entry is the distance from its origin
+        (‖c‖ + ρ) instead of from its axis: R_j ≥ |x − p_j| for every j, as the second-order
+        bound of :meth:`CollisionChecker._rates` needs.
+        """
         seg = self.link_length + np.where(self.prismatic, extent, 0.0)  # bound on |p_i − p_{i−1}|
         cum = np.concatenate(([0.0], np.cumsum(seg)))  # cum[i] = Σ_{m≤i} seg_m (joint i = 1..n)
         R = np.zeros((len(self.joint), self.n))
@@ -264,20 +277,21 @@ class _ChainBounds:
                 continue
             j = np.arange(1, k + 1)
             r = cum[k] - cum[j] + self.reach[gi]  # Σ_{i=j+1..k} seg_i + ‖c‖ + ρ
-            r[k - 1] = self.own_radius[gi]
+            if own_axis:
+                r[k - 1] = self.own_radius[gi]
             r[self.prismatic[:k]] = 1.0
             R[gi, :k] = r
         return R
 
-    def matrix(self, *configurations: np.ndarray) -> np.ndarray:
+    def matrix(self, *configurations: np.ndarray, own_axis: bool = True) -> np.ndarray:
         """Static radii (G, n) valid between any of ``configurations`` ((n,) or (m, n) arrays)."""
         if self.has_prismatic:
             reach = np.max([np.abs(np.atleast_2d(c)[:, self.prismatic]).max(axis=0) for c in configurations], axis=0)
             if np.any(reach > self.limit_extent[self.prismatic]):
                 extent = self.limit_extent.copy()
                 extent[self.prismatic] = np.maximum(extent[self.prismatic], reach)
-                return self.radii(extent)
-        return self._radii
+                return self.radii(extent, own_axis)
+        return self._radii if own_axis else self._reach_radii
 
 
 # ---------------------------------------------------------------------------------------------
@@ -697,6 +711,7 @@ class CollisionChecker:
         self.geometry_names = tuple(g.name for g in gm.geometryObjects)
         self.geometry_joints = np.array([g.parentJoint for g in gm.geometryObjects], dtype=int)
         self.geometry_joints.setflags(write=False)
+        self._geometry_joint = self.geometry_joints.copy()  # (writable: the compiled kernels take no read-only arrays)
         self._pairs = np.array([(cp.first, cp.second) for cp in gm.collisionPairs], dtype=int).reshape(-1, 2)
         self.pair_names: list[tuple[str, str]] = [(names[a], names[b]) for a, b in self._pairs]
         self._centres = np.array([_bounding_sphere(g.geometry)[0] for g in gm.geometryObjects]).reshape(-1, 3)
@@ -705,9 +720,53 @@ class CollisionChecker:
         shared = self.geometry_joints[self._pairs].min(axis=1) if len(self._pairs) else np.zeros(0, dtype=int)
         self._relative_mask = (np.arange(1, robot.n + 1)[None, :] > shared[:, None]).astype(float)
         self._weights = self._pair_weights(bounds._radii)
+        self._reach_weights = self._pair_weights(bounds._reach_radii)
+        # For the first-order bound (_rates): the pair's "mover" is its body farther down the chain
+        # (a robot link; the other may be fixed), seen moving in the other body's frame.
+        pj = self.geometry_joints[self._pairs] if len(self._pairs) else np.zeros((0, 2), dtype=int)
+        swap = pj[:, 1] > pj[:, 0]
+        self._mover = np.where(swap, self._pairs[:, 1], self._pairs[:, 0])
+        self._mover_joint = pj.max(axis=1)
+        self._frame_joint = pj.min(axis=1)
+        joints = np.arange(1, robot.n + 1)[None, :]
+        self._between_mask = ((joints > self._frame_joint[:, None]) & (joints <= self._mover_joint[:, None])).astype(float)
+        R = len(bounds.joint)
+        self._mover_centre = np.zeros((len(self._pairs), 3))  # in the mover's joint frame
+        self._mover_radius = np.zeros(len(self._pairs))
+        robot_movers = self._mover < R
+        self._mover_centre[robot_movers] = bounds.centre[self._mover[robot_movers]]
+        self._mover_radius[robot_movers] = bounds.radius[self._mover[robot_movers]]
+        # Proxies for a cheap lower bound at a configuration (_proxy_bounds): each geometry's bounding
+        # sphere (centre in its joint's frame; fixed ones in the world), and fixed boxes as boxes.
+        spheres = [_bounding_sphere(g.geometry) for g in gm.geometryObjects]
+        self._proxy_centre = np.array([g.placement.act(c) for g, (c, _) in zip(gm.geometryObjects, spheres)]).reshape(-1, 3)
+        self._proxy_radius = np.array([r for _, r in spheres])
+        fixed_box = [g.parentJoint == 0 and isinstance(g.geometry, coal.Box) for g in gm.geometryObjects]
+        box_index = np.cumsum(fixed_box) - 1
+        self._box_rotation = np.array([g.placement.rotation for g, b in zip(gm.geometryObjects, fixed_box) if b]).reshape(-1, 3, 3)
+        self._box_position = np.array([g.placement.translation for g, b in zip(gm.geometryObjects, fixed_box) if b]).reshape(-1, 3)
+        self._box_half = np.array([g.geometry.halfSide for g, b in zip(gm.geometryObjects, fixed_box) if b]).reshape(-1, 3)
+        is_box = np.array(fixed_box, dtype=bool)
+        a_box, b_box = is_box[self._pairs[:, 0]], is_box[self._pairs[:, 1]]
+        self._pair_box = np.where(b_box, box_index[self._pairs[:, 1]], np.where(a_box, box_index[self._pairs[:, 0]], -1))
+        self._pair_ball = np.where(b_box, self._pairs[:, 0], self._pairs[:, 1])  # the other body, as a sphere
+        self._every_pair = np.arange(len(self._pairs))
+        self._kernels: Any = bounds_numpy  # planner.bounds, or the compiled twins (use_kernels)
+        self._frames_key: bytes | None = None
+        self._frames = np.zeros((robot.n + 1, 4, 4))
+        self._jacobian = np.zeros((6, robot.n))
+        # the chain for the compiled forward kinematics: each joint's placement in its parent and its axis
+        chain = [pin.SE3.Identity()] * robot.n
+        if model.robot.model.njoints - 1 == robot.n:
+            chain = [robot.model.jointPlacements[j] for j in range(1, robot.n + 1)]
+        self._chain_placements = np.array([M.homogeneous for M in chain]).reshape(robot.n, 4, 4)
+        self._chain_axes = self._bounds.axes.copy() if len(self._bounds.joint) else np.zeros((robot.n, 3))
+        self._chain_prismatic = self._bounds.prismatic.copy() if len(self._bounds.joint) else np.zeros(robot.n, dtype=bool)
         P, n = len(self._pairs), robot.n
         self._anchor_q = np.zeros((P, n))
-        self._anchor_d = np.full(P, -np.inf)  # unknown: certifies nothing
+        self._anchor_d = np.full(P, -np.inf)  # a lower bound on the pair's distance at _anchor_q; -inf: unknown
+        self._anchor_exact = np.zeros(P, dtype=bool)  # whether _anchor_d is a computed distance (less the slack)
+        self._anchor_key: bytes | None = None  # q.tobytes() when every pair's anchor is that q
         self._security_margin = 0.0
         self._placed: bytes | None = None
         baseMo = oMbase.inverse()
@@ -726,8 +785,14 @@ class CollisionChecker:
         """
         self._gd = pin.GeometryData(self._gm)
         self._anchor_d[:] = -np.inf
+        self._anchor_exact[:] = False
+        self._anchor_key = None
         self._security_margin = 0.0
         self._placed = None
+
+    def use_kernels(self, ops: Any) -> None:
+        """Compute the distance bounds with ``ops.pair_rates`` / ``ops.proxy_bounds`` (a :class:`planner.accel.Ops`)."""
+        self._kernels = ops
 
     @property
     def n_pairs(self) -> int:
@@ -813,8 +878,7 @@ class CollisionChecker:
             return math.inf, ("", "")
         index = pin.computeDistances(self._model, self._data, self._gm, self._gd, self.robot.to_pinocchio(q))
         self._placed = q.tobytes()
-        self._anchor_q[:] = q  # every pair's distance is now known here: refresh the cache
-        self._anchor_d[:] = [r.min_distance - DISTANCE_SLACK for r in self._gd.distanceResults]
+        self._set_anchors(slice(None), q, [r.min_distance - DISTANCE_SLACK for r in self._gd.distanceResults], True)
         return float(self._gd.distanceResults[index].min_distance), self.pair_names[index]
 
     def distances(self, q: Any, pairs: Sequence[int] | np.ndarray | None = None, within: float = math.inf) -> Distances:
@@ -844,8 +908,7 @@ class CollisionChecker:
             results = [compute(gm, gd, i) for i in idx.tolist()]
         if within < math.inf or within != within:
             dist = np.array([r.min_distance for r in results], dtype=float).reshape(m)
-            self._anchor_q[idx] = q
-            self._anchor_d[idx] = dist - DISTANCE_SLACK
+            self._set_anchors(idx, q, dist - DISTANCE_SLACK, True)
             keep = np.flatnonzero(dist < within)
             idx, m = idx[keep], keep.size
             results = [results[k] for k in keep.tolist()]
@@ -874,8 +937,7 @@ class CollisionChecker:
         if not self._base_is_world:
             R, t = self._base_rot, self._base_pos
             pa, pb, nrm = pa @ R.T + t, pb @ R.T + t, nrm @ R.T
-        self._anchor_q[idx] = q
-        self._anchor_d[idx] = dist - DISTANCE_SLACK
+        self._set_anchors(idx, q, dist - DISTANCE_SLACK, True)
         joints = self.geometry_joints[self._pairs[idx]] if m else np.zeros((0, 2), dtype=int)
         arrays = [idx, dist, pa, pb, nrm, joints[:, 0], joints[:, 1]]
         for a in arrays:
@@ -897,8 +959,7 @@ class CollisionChecker:
             return math.inf, -1, 0
         self._place(q)
         d = self._distances(near)
-        self._anchor_q[near] = q
-        self._anchor_d[near] = d - DISTANCE_SLACK
+        self._set_anchors(near, q, d - DISTANCE_SLACK, True)
         k = int(np.argmin(d))
         return float(d[k]), int(near[k]), int(near.size)
 
@@ -913,8 +974,63 @@ class CollisionChecker:
         q = self.robot._q(q)
         if not self.n_pairs:
             return np.zeros(0, dtype=int)
-        lower = self._anchor_d - np.einsum("pn,pn->p", self._weights, np.abs(q - self._anchor_q))
-        return np.flatnonzero(lower < distance)
+        lower = self._lower_at(q)
+        near = np.flatnonzero(lower < distance)
+        if near.size:
+            proxy = self._proxy_bounds(q, near)
+            better = proxy > lower[near]
+            if better.any():
+                self._set_anchors(near[better], q, proxy[better], False)
+            near = near[proxy < distance]
+        return near
+
+    def _frames_at(self, q: np.ndarray) -> np.ndarray:
+        """(n + 1, 4, 4) the placements of the model's joints at q; ``self._jacobian`` (6, n) the spatial Jacobian (world frame)."""
+        key = q.tobytes()
+        if key != self._frames_key:
+            chain = getattr(self._kernels, "chain_frames", None)
+            if chain is not None:  # the compiled forward kinematics (one call; Pinocchio's data.oMi costs ~1 µs a joint to read)
+                self._frames, self._jacobian = chain(q, self._chain_placements, self._chain_axes, self._chain_prismatic)
+            else:
+                pin.computeJointJacobians(self._model, self._data, self.robot.to_pinocchio(q))
+                self._frames = np.array([M.homogeneous for M in self._data.oMi])
+                self._jacobian = np.asarray(self._data.J).reshape(6, -1)  # (flat for a one-joint model)
+            self._frames_key = key
+        return self._frames
+
+    def _proxy_bounds(self, q: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+        """(p,) lower bounds [m] on the distances of ``pairs`` at q, from bounding spheres and fixed boxes (:func:`planner.bounds.proxy_bounds`)."""
+        return self._kernels.proxy_bounds(
+            self._frames_at(q),
+            pairs,
+            self._pairs,
+            self._geometry_joint,
+            self._proxy_centre,
+            self._proxy_radius,
+            self._pair_box,
+            self._pair_ball,
+            self._box_rotation,
+            self._box_position,
+            self._box_half,
+        )
+
+    def _lower_at(self, q: np.ndarray) -> np.ndarray:
+        """(P,) the cached lower bounds [m] on every pair's distance at q (D − W |q − A|)."""
+        if self._anchor_key == q.tobytes():
+            return self._anchor_d
+        W = self._weights_for(q, self._anchor_q)
+        return self._anchor_d - np.einsum("pn,pn->p", W, np.abs(q - self._anchor_q))
+
+    def _set_anchors(self, idx: Any, q: np.ndarray, d: Any, exact: bool) -> None:
+        """Cache lower bounds ``d`` at q for the pairs ``idx`` (a slice(None): all of them)."""
+        self._anchor_q[idx] = q
+        self._anchor_d[idx] = d
+        self._anchor_exact[idx] = exact
+        key = q.tobytes()
+        if isinstance(idx, slice):
+            self._anchor_key = key
+        elif self._anchor_key != key:
+            self._anchor_key = None
 
     # ---------------------------------------------------------------- segments
     def displacement_bounds(self, q_a: Any, q_b: Any) -> np.ndarray:
@@ -945,14 +1061,18 @@ class CollisionChecker:
     ) -> MotionCheck:
         """Certify that the straight joint-space segment q_a → q_b keeps every active pair ≥ ``margin``.
 
-        Conservative advancement (Schwarzer, Saha & Latombe 2005): a pair's distance changes
-        by at most B_p = Σ_j (r_aj + r_bj) |Δq_j| over the segment (the two bodies' displacement
-        bounds), so from distances d₀ at t₀ and d₁ at t₁ it stays ≥ (d₀ + d₁ − B_p (t₁ − t₀))/2
-        in between. A pair is first tried against its cached distance (from an earlier call, at
-        another configuration: the bound holds between any two configurations); only pairs
-        not certified that way are computed at the ends, then bisected where the bound is not
-        enough, until the interval's B_p (t₁ − t₀) falls below ``resolution`` (then: not
-        clear, ``reason="unresolved"``) or ``max_queries`` distance computations are spent.
+        Conservative advancement (Schwarzer, Saha & Latombe 2005) with a tighter rate: along
+        q(t) = q_a + t Δq a pair's distance changes by at most δ(t₀, t₁) ≤ (t₁ − t₀) L(t₁) between
+        t₀ and t₁, L(t) = min(B, f + t M) (:meth:`_rates`: B the static bound Σ_j w_j |Δq_j|, f the
+        relative speed of the pair's bodies at q_a, M a bound on its change), so from distances
+        d₀ at t₀ and d₁ at t₁ it stays ≥ (d₀ + d₁ − (t₁ − t₀) L(t₁))/2 in between. A pair is
+        first tried against its cached lower bound (from an earlier call, at another
+        configuration: B holds between any two configurations), then against its bound at q_a
+        less δ(0, 1); only the pairs still not certified are computed at the ends, then bisected
+        where the bound is not enough, until an interval's bound falls below ``resolution``
+        (then: not clear, ``reason="unresolved"``) or ``max_queries`` distance computations are
+        spent. Every pair's bound at q_b is left in the cache (the next step's queries start from
+        it).
 
         Args:
             q_a: the segment's start (n,).
@@ -972,14 +1092,57 @@ class CollisionChecker:
         if P == 0:
             return MotionCheck(True, math.inf, ("", ""), -1, None, 0, "clear")
         A, D = self._anchor_q, self._anchor_d
+        dq = qb - qa
+        if self._anchor_key == qa.tobytes():  # every bound is at q_a (the planner's next step): all pairs at once
+            d0, d0_exact = D.copy(), self._anchor_exact.copy()
+            B, f, M = self._rates(qa, qb)
+            lower = d0 - np.minimum(B, f + 0.5 * M)  # over the whole segment: δ(0, t) ≤ t f + t² M / 2 and ≤ t B
+            self._set_anchors(slice(None), qb, lower, False)
+            todo = np.flatnonzero(lower < margin)
+            if todo.size == 0:
+                k = int(np.argmin(lower))
+                return MotionCheck(True, float(lower[k]), self.pair_names[k], k, None, 0, "clear")
+            d0, d0_exact, B, f, M = d0[todo], d0_exact[todo], B[todo], f[todo], M[todo]
+            return self._advance(qa, qb, margin, resolution, max_queries, lower, todo, d0, d0_exact, B, f, M)
+        # Bounds cached at other configurations (after a jump: another pass, an IK solution, a detour).
         W = self._weights_for(qa, qb, A)
-        span = np.maximum(np.abs(qa - A), np.abs(qb - A))
-        lower = D - np.einsum("pn,pn->p", W, span)  # certified over the whole segment, from the cache
+        from_a, from_b = np.abs(qa - A), np.abs(qb - A)
+        lower = D - np.einsum("pn,pn->p", W, np.maximum(from_a, from_b))  # certified over the whole segment
+        d0 = D - np.einsum("pn,pn->p", W, from_a)  # lower bounds at q_a
+        d0_exact = self._anchor_exact & ~from_a.any(axis=1)
+        B, f, M = self._rates(qa, qb)
+        through = d0 - np.minimum(B, f + 0.5 * M)
+        lower = np.maximum(lower, through)
+        at_b = D - np.einsum("pn,pn->p", W, from_b)
+        exact_b = self._anchor_exact & ~from_b.any(axis=1) & (at_b >= through)
+        self._set_anchors(slice(None), qb, np.maximum(at_b, through), False)
+        self._anchor_exact[:] = exact_b
         todo = np.flatnonzero(lower < margin)
         if todo.size == 0:
             k = int(np.argmin(lower))
             return MotionCheck(True, float(lower[k]), self.pair_names[k], k, None, 0, "clear")
-        return self._advance(qa, qb, margin, resolution, max_queries, W, lower, todo)
+        d0, d0_exact, B, f, M = d0[todo], d0_exact[todo], B[todo], f[todo], M[todo]
+        return self._advance(qa, qb, margin, resolution, max_queries, lower, todo, d0, d0_exact, B, f, M)
+
+    def _rates(self, qa: np.ndarray, qb: np.ndarray, pairs: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(B, f, M)`` of the pairs ``pairs`` (default all) for the segment q_a → q_b (:func:`planner.bounds.pair_rates`)."""
+        frames = self._frames_at(qa)
+        if self._bounds.has_prismatic:
+            R, r = (self._pair_weights(self._bounds.matrix(qa, qb, own_axis=flag)) for flag in (False, True))
+        else:
+            R, r = self._reach_weights, self._weights
+        return self._kernels.pair_rates(
+            self._jacobian,
+            frames,
+            qb - qa,
+            self._every_pair if pairs is None else pairs,
+            self._mover_joint,
+            self._frame_joint,
+            self._mover_centre,
+            self._mover_radius,
+            R,
+            r,
+        )
 
     def _advance(
         self,
@@ -988,28 +1151,30 @@ class CollisionChecker:
         margin: float,
         resolution: float,
         max_queries: int,
-        W: np.ndarray,
         lower: np.ndarray,
         todo: np.ndarray,
+        d0: np.ndarray,
+        d0_exact: np.ndarray,
+        B: np.ndarray,
+        f: np.ndarray,
+        M: np.ndarray,
     ) -> MotionCheck:
-        """Conservative advancement for the pairs ``todo`` the cache did not certify."""
+        """Conservative advancement for the pairs ``todo`` no bound certified (d0: their bounds at q_a, exact where d0_exact)."""
         dq = qb - qa
-        A, D = self._anchor_q, self._anchor_d
-        Wt = W[todo]
-        B = Wt @ np.abs(dq)  # motion bound of each pair over the whole segment
-        # Lower bound at q_a from the cache (exact when cached at q_a), then the true distance at q_b.
-        d0 = D[todo] - np.einsum("pn,pn->p", Wt, np.abs(qa - A[todo]))
         queries = 0
+
+        def rate(i: int, t1: float) -> float:  # Lipschitz bound of pair row i's distance on [t0, t1] ⊂ [0, t1]
+            return min(B[i], f[i] + t1 * M[i])
 
         def fail(kind: str, p: int, distance: float, at: float) -> MotionCheck:
             return MotionCheck(False, float(distance), self.pair_names[p], int(p), float(at), queries, kind)
 
-        at_qa = np.all(A[todo] == qa, axis=1) & np.isfinite(D[todo])
         self._place(qb)
         d1 = self._distances(todo) - DISTANCE_SLACK
         queries += todo.size
-        A[todo], D[todo] = qb, d1
-        need = np.flatnonzero(((d0 < margin) | (d0 + d1 - B < 2 * margin)) & ~at_qa)
+        self._set_anchors(todo, qb, d1, True)
+        L = np.minimum(B, f + M)
+        need = np.flatnonzero(((d0 < margin) | (d0 + d1 - L < 2 * margin)) & ~d0_exact)
         if need.size:
             self._place(qa)
             d0[need] = self._distances(todo[need]) - DISTANCE_SLACK
@@ -1021,14 +1186,14 @@ class CollisionChecker:
             i = int(np.argmin(d1))
             return fail("violated", todo[i], d1[i], 1.0)
         best = lower.copy()
-        certified = np.minimum(np.minimum(d0, d1), 0.5 * (d0 + d1 - B))
+        certified = np.minimum(np.minimum(d0, d1), 0.5 * (d0 + d1 - L))
         best[todo] = np.where(certified >= margin, certified, np.inf)
         # Intervals still to certify: (pair row, t0, t1, d0, d1).
         intervals = [(i, 0.0, 1.0, d0[i], d1[i]) for i in np.flatnonzero(certified < margin)]
         while intervals:
             split: dict[float, list[tuple[int, float, float, float, float]]] = {}
             for i, t0, t1, e0, e1 in intervals:
-                bound = B[i] * (t1 - t0)
+                bound = rate(i, t1) * (t1 - t0)
                 certified = min(e0, e1, 0.5 * (e0 + e1 - bound))
                 if certified >= margin:
                     best[todo[i]] = min(best[todo[i]], certified)
@@ -1039,7 +1204,7 @@ class CollisionChecker:
             if queries + sum(len(v) for v in split.values()) > max_queries and split:
                 t, items = min(split.items())
                 i, t0, t1, e0, e1 = items[0]
-                return fail("budget", todo[i], min(e0, e1, 0.5 * (e0 + e1 - B[i] * (t1 - t0))), t)
+                return fail("budget", todo[i], min(e0, e1, 0.5 * (e0 + e1 - rate(i, t1) * (t1 - t0))), t)
             intervals = []
             for t in sorted(split):
                 self._place(qa + t * dq)

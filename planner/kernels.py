@@ -39,6 +39,10 @@ __all__ = [
     "ik_iteration",
     "curve_distance",
     "beyond_curve",
+    "pair_rates",
+    "proxy_bounds",
+    "chain_frames",
+    "distance_rows",
 ]
 
 _jit = numba.njit(cache=True, nogil=True)  # helpers, compiled for the types their callers give
@@ -652,3 +656,249 @@ def position_task(T: np.ndarray, curve: np.ndarray, s: float, max_position_step:
         for d in range(3):
             error[d] *= f
     return error
+
+
+# ------------------------------------------------------------------------------------ distance bounds
+
+
+@numba.njit(
+    "Tuple((f8[:], f8[:], f8[:]))(f8[:, :], f8[:, :, :], f8[:], i8[:], i8[:], i8[:], f8[:, :], f8[:], f8[:, :], f8[:, :])",
+    cache=True,
+    nogil=True,
+)
+def pair_rates(
+    J: np.ndarray,
+    frames: np.ndarray,
+    dq: np.ndarray,
+    pairs: np.ndarray,
+    mover_joint: np.ndarray,
+    frame_joint: np.ndarray,
+    mover_centre: np.ndarray,
+    mover_radius: np.ndarray,
+    reach_weights: np.ndarray,
+    weights: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``planner.bounds.pair_rates``: ``(B, f, M)`` (each (p,)) of the pairs ``pairs`` for the segment Δq."""
+    n = dq.size
+    twists = np.zeros((n + 1, 6))
+    for k in range(n):
+        for d in range(6):
+            twists[k + 1, d] = twists[k, d] + J[d, k] * dq[k]
+    adq = np.abs(dq)
+    before = np.empty(n)  # 2 |Δq_j| Σ_{i<j} |Δq_i|
+    upto = np.empty(n)  # |Δq_j| Σ_{i≤j} |Δq_i|
+    total = 0.0
+    for j in range(n):
+        before[j] = 2.0 * adq[j] * total
+        total += adq[j]
+        upto[j] = adq[j] * total
+    p = pairs.size
+    B = np.empty(p)
+    f = np.empty(p)
+    M = np.empty(p)
+    for row in range(p):
+        i = pairs[row]
+        km, kf = mover_joint[i], frame_joint[i]
+        x, y, z = mover_centre[i, 0], mover_centre[i, 1], mover_centre[i, 2]
+        c0 = frames[km, 0, 0] * x + frames[km, 0, 1] * y + frames[km, 0, 2] * z + frames[km, 0, 3]
+        c1 = frames[km, 1, 0] * x + frames[km, 1, 1] * y + frames[km, 1, 2] * z + frames[km, 1, 3]
+        c2 = frames[km, 2, 0] * x + frames[km, 2, 1] * y + frames[km, 2, 2] * z + frames[km, 2, 3]
+        w0 = twists[km, 3] - twists[kf, 3]
+        w1 = twists[km, 4] - twists[kf, 4]
+        w2 = twists[km, 5] - twists[kf, 5]
+        v0 = twists[km, 0] - twists[kf, 0] + w1 * c2 - w2 * c1
+        v1 = twists[km, 1] - twists[kf, 1] + w2 * c0 - w0 * c2
+        v2 = twists[km, 2] - twists[kf, 2] + w0 * c1 - w1 * c0
+        f[row] = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2) + math.sqrt(w0 * w0 + w1 * w1 + w2 * w2) * mover_radius[i]
+        b = 0.0
+        m = 0.0
+        for j in range(n):
+            b += weights[i, j] * adq[j]
+            m += reach_weights[i, j] * before[j] + weights[i, j] * upto[j]
+        B[row] = b
+        M[row] = m
+    return B, f, M
+
+
+@numba.njit(
+    "f8[:](f8[:, :, :], i8[:], i8[:, :], i8[:], f8[:, :], f8[:], i8[:], i8[:], f8[:, :, :], f8[:, :], f8[:, :])",
+    cache=True,
+    nogil=True,
+)
+def proxy_bounds(
+    frames: np.ndarray,
+    pairs: np.ndarray,
+    pair_geometries: np.ndarray,
+    geometry_joint: np.ndarray,
+    centre: np.ndarray,
+    radius: np.ndarray,
+    pair_box: np.ndarray,
+    pair_ball: np.ndarray,
+    box_rotation: np.ndarray,
+    box_position: np.ndarray,
+    box_half: np.ndarray,
+) -> np.ndarray:
+    """``planner.bounds.proxy_bounds``: (p,) lower bounds on the distances of ``pairs`` at ``frames``."""
+    p = pairs.size
+    out = np.empty(p)
+    ca = np.empty(3)
+    cb = np.empty(3)
+    for row in range(p):
+        i = pairs[row]
+        a, b = pair_geometries[i, 0], pair_geometries[i, 1]
+        ka, kb = geometry_joint[a], geometry_joint[b]
+        for d in range(3):
+            ca[d] = (
+                frames[ka, d, 0] * centre[a, 0] + frames[ka, d, 1] * centre[a, 1] + frames[ka, d, 2] * centre[a, 2]
+            ) + frames[ka, d, 3]
+            cb[d] = (
+                frames[kb, d, 0] * centre[b, 0] + frames[kb, d, 1] * centre[b, 1] + frames[kb, d, 2] * centre[b, 2]
+            ) + frames[kb, d, 3]
+        g0, g1, g2 = ca[0] - cb[0], ca[1] - cb[1], ca[2] - cb[2]
+        lower = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2) - radius[a] - radius[b]
+        k = pair_box[i]
+        if k >= 0:
+            ball = pair_ball[i]
+            c = ca if ball == a else cb
+            deepest = -math.inf
+            outside = 0.0
+            for d in range(3):
+                local = (
+                    box_rotation[k, 0, d] * (c[0] - box_position[k, 0])
+                    + box_rotation[k, 1, d] * (c[1] - box_position[k, 1])
+                    + box_rotation[k, 2, d] * (c[2] - box_position[k, 2])
+                )
+                excess = abs(local) - box_half[k, d]
+                deepest = max(deepest, excess)
+                if excess > 0.0:
+                    outside += excess * excess
+            gap = math.sqrt(outside) if deepest > 0.0 else deepest
+            lower = max(lower, gap - radius[ball])
+        out[row] = lower
+    return out
+
+
+@_jit
+def _rigid_product(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """A · B of two 4×4 rigid transforms (the last rows [0, 0, 0, 1]), written out (no BLAS)."""
+    out = np.zeros((4, 4))
+    for r in range(3):
+        for c in range(4):
+            out[r, c] = A[r, 0] * B[0, c] + A[r, 1] * B[1, c] + A[r, 2] * B[2, c]
+        out[r, 3] += A[r, 3]
+    out[3, 3] = 1.0
+    return out
+
+
+@numba.njit("Tuple((f8[:, :, :], f8[:, :]))(f8[:], f8[:, :, :], f8[:, :], b1[:])", cache=True, nogil=True)
+def chain_frames(
+    q: np.ndarray, placements: np.ndarray, axes: np.ndarray, prismatic: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Forward kinematics of a serial chain of 1-dof joints: ``(frames (n + 1, 4, 4), J (6, n))``.
+
+    frames[k] = frames[k − 1] · placements[k − 1] · exp(axis_k q_k) (frames[0] the world; a
+    revolute joint turns about its unit axis through its origin (Rodrigues), a prismatic one
+    slides along it), as Pinocchio's ``forwardKinematics`` gives ``data.oMi``; J the spatial
+    Jacobian in the world frame, columns [p × ω; ω] (revolute, p the joint's origin, ω its
+    world axis) or [a; 0] (prismatic), as ``computeJointJacobians`` gives ``data.J``.
+    """
+    n = q.size
+    frames = np.zeros((n + 1, 4, 4))
+    J = np.zeros((6, n))
+    for d in range(4):
+        frames[0, d, d] = 1.0
+    local = np.zeros((4, 4))
+    for k in range(n):
+        a0, a1, a2 = axes[k, 0], axes[k, 1], axes[k, 2]
+        for r in range(4):
+            for c in range(4):
+                local[r, c] = 0.0
+        local[3, 3] = 1.0
+        if prismatic[k]:
+            for d in range(3):
+                local[d, d] = 1.0
+            local[0, 3], local[1, 3], local[2, 3] = a0 * q[k], a1 * q[k], a2 * q[k]
+        else:
+            s, c_ = math.sin(q[k]), math.cos(q[k])
+            v = 1.0 - c_
+            local[0, 0] = c_ + a0 * a0 * v
+            local[0, 1] = a0 * a1 * v - a2 * s
+            local[0, 2] = a0 * a2 * v + a1 * s
+            local[1, 0] = a1 * a0 * v + a2 * s
+            local[1, 1] = c_ + a1 * a1 * v
+            local[1, 2] = a1 * a2 * v - a0 * s
+            local[2, 0] = a2 * a0 * v - a1 * s
+            local[2, 1] = a2 * a1 * v + a0 * s
+            local[2, 2] = c_ + a2 * a2 * v
+        parent = _rigid_product(frames[k], placements[k])
+        frames[k + 1] = _rigid_product(parent, local)
+        w = np.empty(3)
+        for d in range(3):
+            w[d] = parent[d, 0] * a0 + parent[d, 1] * a1 + parent[d, 2] * a2
+        if prismatic[k]:
+            for d in range(3):
+                J[d, k] = w[d]
+        else:
+            p = parent[:3, 3]
+            J[0, k] = p[1] * w[2] - p[2] * w[1]
+            J[1, k] = p[2] * w[0] - p[0] * w[2]
+            J[2, k] = p[0] * w[1] - p[1] * w[0]
+            for d in range(3):
+                J[3 + d, k] = w[d]
+    return frames, J
+
+
+_RO_F1 = numba.types.Array(numba.float64, 1, "A", readonly=True)
+_RO_F2 = numba.types.Array(numba.float64, 2, "A", readonly=True)
+_RO_I1 = numba.types.Array(numba.int64, 1, "A", readonly=True)
+
+
+@numba.njit(
+    numba.types.Tuple((numba.float64[:, :], numba.float64[:], numba.float64[:]))(
+        numba.float64[:, :], numba.float64[:], _RO_F1, _RO_F2, _RO_F2, _RO_F2, _RO_I1, _RO_I1,
+        numba.float64, numba.float64, numba.float64, numba.float64,
+    ),
+    cache=True,
+    nogil=True,
+)
+def distance_rows(
+    J: np.ndarray,
+    p_tip: np.ndarray,
+    distance: np.ndarray,
+    point_a: np.ndarray,
+    point_b: np.ndarray,
+    normal: np.ndarray,
+    joint_a: np.ndarray,
+    joint_b: np.ndarray,
+    gain: float,
+    safe: float,
+    reach: float,
+    push_limit: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``planner.avoidance.distance_rows``: ``(G (m, n), h (m,), push (n,))`` (the pairs' arrays may be read-only)."""
+    m, n = distance.size, J.shape[1]
+    G = np.zeros((m, n))
+    h = np.empty(m)
+    push = np.zeros(n)
+    for i in range(m):
+        n0, n1, n2 = normal[i, 0], normal[i, 1], normal[i, 2]
+        for side in range(2):
+            if side == 0:
+                x0, x1, x2, k, sign = point_a[i, 0], point_a[i, 1], point_a[i, 2], joint_a[i], 1.0
+            else:
+                x0, x1, x2, k, sign = point_b[i, 0], point_b[i, 1], point_b[i, 2], joint_b[i], -1.0
+            r0, r1, r2 = x0 - p_tip[0], x1 - p_tip[1], x2 - p_tip[2]
+            c0, c1, c2 = r1 * n2 - r2 * n1, r2 * n0 - r0 * n2, r0 * n1 - r1 * n0  # (x − p_tip) × n
+            for j in range(min(k, n)):
+                G[i, j] += sign * (
+                    n0 * J[0, j] + n1 * J[1, j] + n2 * J[2, j] + c0 * J[3, j] + c1 * J[4, j] + c2 * J[5, j]
+                )
+        h[i] = gain * (distance[i] - safe)
+        opening = gain * (reach - distance[i])
+        norm2 = 0.0
+        for j in range(n):
+            norm2 += G[i, j] * G[i, j]
+        norm2 = max(norm2, (opening / push_limit) ** 2 + 1e-24)
+        for j in range(n):
+            push[j] -= G[i, j] * (opening / norm2)
+    return G, h, push

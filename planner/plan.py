@@ -269,12 +269,13 @@ def plan(robot: Kinematics, q0: Any, goal: Any, mode: str = "default", scene: An
         loop.extra.update(beyond[1])
         loop.extra.update(wrapped)
         return loop.result("unreachable", beyond[0], time.perf_counter() - started)
+    ops = accel.for_plan() if opts.mode == "default" else accel.NUMPY
     avoidance = plan_avoidance(
-        robot, q0, scene, opts.self_collision, opts.collision_margin, opts.influence_distance, opts.avoidance_gain
+        robot, q0, scene, opts.self_collision, opts.collision_margin, opts.influence_distance, opts.avoidance_gain, ops
     )
     started = time.perf_counter()  # the loop's time: the collision model is built once per robot, before
     if opts.mode == "default":
-        loop = _DefaultLoop(robot, q0, goal, opts, avoidance, accel.for_plan())
+        loop = _DefaultLoop(robot, q0, goal, opts, avoidance, ops)
         loop.extra["kernels"] = loop.ops.name  # which implementation ran: "numpy" or "numba" (planner.accel)
     else:
         loop = _ReportLoop(robot, q0, goal, opts, avoidance)

@@ -1,0 +1,126 @@
+r"""Cheap lower bounds on the distances of a collision checker's pairs, without computing any distance.
+
+Two bounds, used by :class:`planner.collision.CollisionChecker` to skip coal's distance
+computations (each a few µs) for the pairs they show to be far enough:
+
+* :func:`proxy_bounds` — *at a configuration*: each geometry lies inside its bounding sphere, so
+  two geometries are at least ‖c_a − c_b‖ − ρ_a − ρ_b apart (also as a penetration depth, which is
+  at most the spheres' overlap); a fixed box (half-sides h, frame R, t) is at least
+  ‖max(|Rᵀ(c − t)| − h, 0)‖ − ρ from a sphere (c, ρ) whose centre is outside it, and
+  −ρ − minᵢ (hᵢ − |Rᵀ(c − t)|ᵢ) (the way out) from one inside.
+* :func:`pair_rates` — *along a joint-space segment* q(t) = q_a + t Δq, t ∈ [0, 1]: the pair's
+  distance moves by at most ``min(t B, t f + t² M / 2)`` from t = 0 (see the function).
+
+Both are numpy functions on whole arrays of pairs; :mod:`planner.kernels` has compiled twins
+with the same signatures (:mod:`planner.accel` chooses). The arrays come from the checker:
+pair rows index its pairs, geometry rows its geometries, joint rows 0..n (0: the world).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["pair_rates", "proxy_bounds"]
+
+
+def pair_rates(
+    J: np.ndarray,
+    frames: np.ndarray,
+    dq: np.ndarray,
+    pairs: np.ndarray,
+    mover_joint: np.ndarray,
+    frame_joint: np.ndarray,
+    mover_centre: np.ndarray,
+    mover_radius: np.ndarray,
+    reach_weights: np.ndarray,
+    weights: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    r"""``(B, f, M)`` (each (p,), m) of the pairs ``pairs`` for the segment q_a → q_a + Δq.
+
+    Seen from the pair's body nearer the base (the "frame", carried by joint k_f), a point x of
+    the other body (the "mover", joint k_m > k_f; bounding sphere (c, ρ), c in joint k_m's
+    frame) moves at q_a with the relative twist ξ = Σ_{k_f<j≤k_m} ξ_j Δq_j (ξ_j = [v_j; ω_j]
+    the spatial Jacobian's columns), at speed at most f = ‖v + ω × c‖ + ‖ω‖ ρ (c in the world).
+    Along the segment its acceleration is at most
+
+    .. math:: M = \sum_j |Δq_j| \big(2 R_j \sum_{i<j} |Δq_i| + \sum_{i \ge j} |Δq_i| r_i\big)
+
+    (R_j ≥ |x − p_j| and r_j ≥ the distance of x from joint j's axis, static bounds:
+    ``reach_weights`` and ``weights``, zero outside the joints between the bodies):
+    differentiating ẋ = Σ_j ω_j × (x − p_j) q̇_j once more gives Σ_j q̇_j (ω̇_j × (x − p_j)
+    + ω_j × (ẋ − ṗ_j)), with ‖ω̇_j‖ ≤ Σ_{i<j} |q̇_i| and ‖ẋ − ṗ_j‖ ≤ Σ_{i<j} |q̇_i| R_j
+    + Σ_{i≥j} |q̇_i| r_i. (The sums over i < j run from the first joint here: larger, so still
+    bounds.) B = Σ_j r_j |Δq_j| is Schwarzer, Saha & Latombe's (2005) bound on the whole motion.
+    So between t = 0 and t the distance changes by at most t B and by at most t f + t² M / 2.
+
+    Args:
+        J: (6, n) spatial Jacobian at q_a, world frame, rows [v; ω] (Pinocchio's ``data.J``).
+        frames: (n + 1, 4, 4) the joints' placements at q_a (frames[0]: the world).
+        dq: (n,) the segment's Δq.
+        pairs: (p,) rows of the pair arrays.
+        mover_joint, frame_joint: (P,) k_m, k_f of every pair.
+        mover_centre: (P, 3) c in joint k_m's frame. mover_radius: (P,) ρ.
+        reach_weights, weights: (P, n) R and r.
+    """
+    n = dq.size
+    adq = np.abs(dq)
+    twists = np.zeros((n + 1, 6))  # twists[k] = Σ_{j≤k} ξ_j Δq_j
+    np.cumsum((J * dq).T, axis=0, out=twists[1:])
+    km, kf = mover_joint[pairs], frame_joint[pairs]
+    xi = twists[km] - twists[kf]
+    c = np.einsum("pij,pj->pi", frames[km, :3, :3], mover_centre[pairs]) + frames[km, :3, 3]
+    w = xi[:, 3:]
+    v = xi[:, :3] + np.cross(w, c)
+    f = np.sqrt(np.einsum("pi,pi->p", v, v)) + np.sqrt(np.einsum("pi,pi->p", w, w)) * mover_radius[pairs]
+    total = np.cumsum(adq)
+    r = weights[pairs]
+    B = r @ adq
+    M = reach_weights[pairs] @ (2.0 * adq * (total - adq)) + r @ (adq * total)
+    return B, f, M
+
+
+def proxy_bounds(
+    frames: np.ndarray,
+    pairs: np.ndarray,
+    pair_geometries: np.ndarray,
+    geometry_joint: np.ndarray,
+    centre: np.ndarray,
+    radius: np.ndarray,
+    pair_box: np.ndarray,
+    pair_ball: np.ndarray,
+    box_rotation: np.ndarray,
+    box_position: np.ndarray,
+    box_half: np.ndarray,
+) -> np.ndarray:
+    """(p,) lower bounds [m] on the distances of the pairs ``pairs`` at the configuration of ``frames``.
+
+    Args:
+        frames: (n + 1, 4, 4) the joints' placements (frames[0]: the world).
+        pairs: (p,) rows of the pair arrays.
+        pair_geometries: (P, 2) the two geometries of every pair.
+        geometry_joint: (G,) the joint carrying every geometry (0: fixed).
+        centre: (G, 3) bounding-sphere centres in their joint's frame. radius: (G,) their radii.
+        pair_box: (P,) the row in the box arrays of the pair's fixed box, -1 for none.
+        pair_ball: (P,) the pair's other geometry (the one taken as a sphere against the box).
+        box_rotation, box_position, box_half: (K, 3, 3), (K, 3), (K, 3) the fixed boxes' world
+            frames and half-sides.
+    """
+    a, b = pair_geometries[pairs, 0], pair_geometries[pairs, 1]
+    ka, kb = geometry_joint[a], geometry_joint[b]
+    ca = np.einsum("pij,pj->pi", frames[ka, :3, :3], centre[a]) + frames[ka, :3, 3]
+    cb = np.einsum("pij,pj->pi", frames[kb, :3, :3], centre[b]) + frames[kb, :3, 3]
+    gap = ca - cb
+    lower = np.sqrt(np.einsum("pi,pi->p", gap, gap)) - radius[a] - radius[b]
+    box = pair_box[pairs]
+    rows = np.flatnonzero(box >= 0)
+    if rows.size:
+        i = box[rows]
+        ball = pair_ball[pairs[rows]]
+        c = np.where((ball == a[rows])[:, None], ca[rows], cb[rows])
+        local = np.einsum("pji,pj->pi", box_rotation[i], c - box_position[i])
+        excess = np.abs(local) - box_half[i]
+        out = np.maximum(excess, 0.0)
+        deepest = excess.max(axis=1)
+        gap_box = np.where(deepest > 0.0, np.sqrt(np.einsum("pi,pi->p", out, out)), deepest)
+        lower[rows] = np.maximum(lower[rows], gap_box - radius[ball])
+    return lower
