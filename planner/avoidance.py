@@ -33,7 +33,7 @@ import time
 
 import numpy as np
 
-from planner.collision import CollisionChecker, MotionCheck
+from planner.collision import DISTANCE_SLACK, CollisionChecker, MotionCheck
 from planner.errors import CollisionError, InvalidConfigurationError, InvalidOptionError
 
 logger = logging.getLogger(__name__)
@@ -76,9 +76,9 @@ class CollisionAvoidance:
         self.seconds = 0.0  # time spent here
         self._row_pairs = np.zeros(0, dtype=int)  # the pair of each row of the last rows()
         self.row_steps = 0  # rows() calls that returned rows (steps with distance constraints)
-        # q.tobytes() ↦ (smallest exact distance m of the pairs rows() computed at q, that pair's index):
-        # every other pair is certified ≥ ``reach`` there, which lets path_clearance skip queries.
-        self._nearest: dict[bytes, tuple[float, int]] = {}
+        # q.tobytes() ↦ (smallest exact distance m of the pairs rows() computed at q, that pair's index,
+        # a lower bound m on every pair's distance at q): lets path_clearance skip queries (_record).
+        self._nearest: dict[bytes, tuple[float, int, float]] = {}
         self._distance_rows = distance_rows  # or its compiled twin (plan_avoidance: the plan's planner.accel.Ops)
 
     # ---------------------------------------------------------------------------- rows
@@ -91,28 +91,39 @@ class CollisionAvoidance:
         arm it moves the links away before a row has to stop them (Maciejewski & Klein 1985).
         """
         started = time.perf_counter()
-        near = self.checker.near_pairs(q, self.reach)
+        checker = self.checker
+        near = checker._near(q, self.reach)  # (q: the planner's own float (n,) array)
         self._row_pairs = near[:0]
-        if not near.size:
-            self._nearest[q.tobytes()] = (math.inf, -1)
-            self.seconds += time.perf_counter() - started
-            return None
-        d = self.checker.distances(q, near, within=self.reach)  # (points and normals of those within reach only)
+        details = checker._near_details(q, near, self.reach) if near.size else None  # (points, normals: within reach)
         self.queries += len(near)
-        if not d.pairs.size:  # (every pair computed is at least reach apart)
-            self._nearest[q.tobytes()] = (math.inf, -1)
+        self._record(q, near)
+        if details is None:  # (every pair is at least reach apart)
             self.seconds += time.perf_counter() - started
             return None
-        closest = int(np.argmin(d.distance))
-        self._nearest[q.tobytes()] = (float(d.distance[closest]), int(d.pairs[closest]))
+        pairs, distance, point_a, point_b, normal, joint_a, joint_b = details
         self.row_steps += 1
         G, h, push = self._distance_rows(
-            J, T[:3, 3].copy(), d.distance, d.point_a, d.point_b, d.normal, d.joint_a, d.joint_b,
+            J, T[:3, 3].copy(), distance, point_a, point_b, normal, joint_a, joint_b,
             self.gain, self.safe, self.reach, PUSH_LIMIT,
         )
-        self._row_pairs = d.pairs
+        self._row_pairs = pairs
         self.seconds += time.perf_counter() - started
         return G, h, push
+
+    def _record(self, q: np.ndarray, computed: np.ndarray) -> None:
+        """Remember at q: the smallest exact distance of the pairs ``computed`` there, and a lower bound on every pair's.
+
+        ``self._nearest[q] = (d, pair, lower)``: d the smallest computed distance [m] (inf when
+        none) and its pair; lower ≤ every pair's distance at q (the checker's cache, where the
+        computed pairs hold their distances): where lower ≥ d − slack, d is q's clearance.
+        """
+        D = self.checker._anchor_d  # (the computed pairs' distances at q, less the slack)
+        lower = float(self.checker._lower_at(q).min())
+        if computed.size:
+            k = int(computed[np.argmin(D[computed])])
+            self._nearest[q.tobytes()] = (float(D[k]) + DISTANCE_SLACK, k, lower)
+        else:
+            self._nearest[q.tobytes()] = (math.inf, -1, lower)
 
     def pair_names_of(self, rows: tuple[int, ...]) -> list[tuple[str, str]]:
         """The body pairs of rows (indices into the last :meth:`rows`' G)."""
@@ -131,7 +142,7 @@ class CollisionAvoidance:
     def guard(self, q_from: np.ndarray, q_to: np.ndarray) -> MotionCheck:
         """Certify the straight joint-space motion q_from → q_to keeps the margin (conservative advancement)."""
         started = time.perf_counter()
-        check = self.checker.motion_clearance(q_from, q_to, self.margin)
+        check = self.checker._motion(q_from, q_to, self.margin)  # (the planner's own float (n,) arrays)
         self.queries += check.queries
         self.guards += 1
         self.seconds += time.perf_counter() - started
@@ -148,21 +159,26 @@ class CollisionAvoidance:
     def path_clearance(self, path: np.ndarray) -> tuple[float, tuple[str, str]]:
         """The smallest exact pair distance over the configurations of ``path`` (k, n; path[0] = q0), and that pair.
 
-        Only pairs whose certified lower bound at a configuration is below the smallest distance
-        found so far are computed there (the checker's distance cache), so a path far from
-        everything costs few queries; none at a configuration where :meth:`rows` measured every
-        pair that may be within ``margin + influence`` once the smallest distance so far is
-        below that (the others are certified farther).
+        What :meth:`rows` measured at a configuration is used as it is: its smallest computed
+        distance, exact, and a lower bound on all the others (``_record``). Only configurations
+        whose bound is below the smallest distance found so far are looked at again, lowest bound
+        first (so the search stops early), and there only the pairs whose bound is below it are
+        computed (the checker's distance cache and proxies): a path far from everything costs
+        few queries.
         """
         started = time.perf_counter()
         best, pair = self.start_clearance
-        nearest = self._nearest
+        todo = []  # (lower bound at q, q) of the configurations whose clearance is not known exactly
         for q in path[1:]:
-            known = nearest.get(q.tobytes()) if best <= self.reach else None
-            if known is not None:
-                if known[0] < best:
-                    best, pair = known[0], self.checker.pair_names[known[1]]
-                continue
+            d, k, lower = self._nearest.get(q.tobytes(), (math.inf, -1, -math.inf))
+            if d < best:
+                best, pair = d, self.checker.pair_names[k]
+            if lower < d - 2 * DISTANCE_SLACK:
+                todo.append((lower, q))
+        todo.sort(key=lambda item: item[0])  # (the likeliest minimum first: the bound rises, the search stops)
+        for lower, q in todo:
+            if lower >= best:
+                break
             distance, index, queries = self.checker.nearest(q, best)
             self.queries += queries
             if distance < best:

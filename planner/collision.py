@@ -714,6 +714,7 @@ class CollisionChecker:
         self._geometry_joint = self.geometry_joints.copy()  # (writable: the compiled kernels take no read-only arrays)
         self._pairs = np.array([(cp.first, cp.second) for cp in gm.collisionPairs], dtype=int).reshape(-1, 2)
         self.pair_names: list[tuple[str, str]] = [(names[a], names[b]) for a, b in self._pairs]
+        self._pair_joints = self._geometry_joint[self._pairs]  # (P, 2)
         self._centres = np.array([_bounding_sphere(g.geometry)[0] for g in gm.geometryObjects]).reshape(-1, 3)
         bounds = model.bounds
         self._bounds = bounds
@@ -767,6 +768,8 @@ class CollisionChecker:
         self._anchor_d = np.full(P, -np.inf)  # a lower bound on the pair's distance at _anchor_q; -inf: unknown
         self._anchor_exact = np.zeros(P, dtype=bool)  # whether _anchor_d is a computed distance (less the slack)
         self._anchor_key: bytes | None = None  # q.tobytes() when every pair's anchor is that q
+        self._anchor_all = np.zeros(n)  # that q
+        self._anchor_pending = False  # whether _anchor_q still has to be set to it (_anchors)
         self._security_margin = 0.0
         self._placed: bytes | None = None
         baseMo = oMbase.inverse()
@@ -787,6 +790,7 @@ class CollisionChecker:
         self._anchor_d[:] = -np.inf
         self._anchor_exact[:] = False
         self._anchor_key = None
+        self._anchor_pending = False
         self._security_margin = 0.0
         self._placed = None
 
@@ -923,26 +927,63 @@ class CollisionChecker:
         dist, pa, pb, nrm = table[:, 0], table[:, 1:4], table[:, 4:7], table[:, 7:10]
         # Where coal gives no normal (meshes in contact), use the points, else the bodies' centres.
         weak = np.abs(np.einsum("ij,ij->i", nrm, nrm) - 1.0) > 2e-6
-        if weak.any():
-            for row in np.flatnonzero(weak):
-                gap = pb[row] - pa[row]
-                if abs(dist[row]) > 1e-9 and np.linalg.norm(gap) > 1e-9:
-                    nrm[row] = gap / dist[row]
-                else:
-                    a, b = (int(g) for g in self._pairs[idx[row]])
-                    gap = gd.oMg[b].act(self._centres[b]) - gd.oMg[a].act(self._centres[a])
-                    norm = np.linalg.norm(gap)
-                    nrm[row] = gap / norm if norm > 1e-12 else (0.0, 0.0, 1.0)
-                nrm[row] /= np.linalg.norm(nrm[row])
+        for row in np.flatnonzero(weak).tolist():
+            nrm[row] = self._fallback_normal(int(idx[row]), dist[row], pa[row], pb[row])
         if not self._base_is_world:
             R, t = self._base_rot, self._base_pos
             pa, pb, nrm = pa @ R.T + t, pb @ R.T + t, nrm @ R.T
         self._set_anchors(idx, q, dist - DISTANCE_SLACK, True)
-        joints = self.geometry_joints[self._pairs[idx]] if m else np.zeros((0, 2), dtype=int)
+        joints = self._pair_joints[idx] if m else np.zeros((0, 2), dtype=int)
         arrays = [idx, dist, pa, pb, nrm, joints[:, 0], joints[:, 1]]
         for a in arrays:
             a.setflags(write=False)
         return Distances(*arrays)
+
+    def _near_details(self, q: np.ndarray, near: np.ndarray, within: float) -> tuple[np.ndarray, ...] | None:
+        """``(pairs, distance, point_a, point_b, normal, joint_a, joint_b)`` of the pairs ``near`` closer than ``within`` at q, or None.
+
+        What :meth:`distances` returns, without its checks and its frozen value: the planner's
+        rows ask for it at every step (a handful of pairs). Refreshes the cache of every pair
+        computed.
+        """
+        self._place(q)
+        compute, gm, gd = pin.computeDistance, self._gm, self._gd
+        rows = []
+        for i in near.tolist():
+            r = compute(gm, gd, i)
+            d = r.min_distance
+            self._anchor_d[i] = d - DISTANCE_SLACK
+            self._anchor_exact[i] = True
+            if d < within:
+                rows.append((i, d, *r.getNearestPoint1().tolist(), *r.getNearestPoint2().tolist(), *r.normal.tolist()))
+        if self._anchor_key != q.tobytes():  # (the anchors of the pairs computed are q now)
+            self._anchors()[near] = q
+            self._anchor_key = None
+        if not rows:
+            return None
+        table = np.array(rows, dtype=float)
+        idx = table[:, 0].astype(np.int64)
+        dist, pa, pb, nrm = table[:, 1], table[:, 2:5], table[:, 5:8], table[:, 8:11]
+        for row, (x, y, z) in enumerate(nrm.tolist()):  # (coal gives no normal for two meshes in contact)
+            if abs(x * x + y * y + z * z - 1.0) > 2e-6:
+                nrm[row] = self._fallback_normal(int(idx[row]), dist[row], pa[row], pb[row])
+        if not self._base_is_world:
+            R, t = self._base_rot, self._base_pos
+            pa, pb, nrm = pa @ R.T + t, pb @ R.T + t, nrm @ R.T
+        joints = self._pair_joints[idx]
+        return idx, dist, pa, pb, nrm, joints[:, 0].copy(), joints[:, 1].copy()
+
+    def _fallback_normal(self, pair: int, distance: float, point_a: np.ndarray, point_b: np.ndarray) -> np.ndarray:
+        """A unit normal from a to b where coal gives none: along the nearest points, else between the bodies' centres."""
+        gap = point_b - point_a
+        if abs(distance) > 1e-9 and np.linalg.norm(gap) > 1e-9:
+            normal = gap / distance
+        else:
+            a, b = (int(g) for g in self._pairs[pair])
+            gap = self._gd.oMg[b].act(self._centres[b]) - self._gd.oMg[a].act(self._centres[a])
+            norm = np.linalg.norm(gap)
+            normal = gap / norm if norm > 1e-12 else np.array([0.0, 0.0, 1.0])
+        return normal / np.linalg.norm(normal)
 
     def nearest(self, q: Any, distance: float) -> tuple[float, int, int]:
         """``(d, pair, queries)``: the smallest distance d [m] at q of the pairs that may be closer than ``distance``.
@@ -974,6 +1015,10 @@ class CollisionChecker:
         q = self.robot._q(q)
         if not self.n_pairs:
             return np.zeros(0, dtype=int)
+        return self._near(q, distance)
+
+    def _near(self, q: np.ndarray, distance: float) -> np.ndarray:
+        """:meth:`near_pairs` for a checked q (n,) float array and a checker with pairs."""
         lower = self._lower_at(q)
         near = np.flatnonzero(lower < distance)
         if near.size:
@@ -1018,19 +1063,29 @@ class CollisionChecker:
         """(P,) the cached lower bounds [m] on every pair's distance at q (D − W |q − A|)."""
         if self._anchor_key == q.tobytes():
             return self._anchor_d
-        W = self._weights_for(q, self._anchor_q)
-        return self._anchor_d - np.einsum("pn,pn->p", W, np.abs(q - self._anchor_q))
+        A = self._anchors()
+        W = self._weights_for(q, A)
+        return self._anchor_d - np.einsum("pn,pn->p", W, np.abs(q - A))
+
+    def _anchors(self) -> np.ndarray:
+        """(P, n) every pair's anchor configuration (written out when they all sit at one, lazily)."""
+        if self._anchor_pending:
+            self._anchor_q[:] = self._anchor_all
+            self._anchor_pending = False
+        return self._anchor_q
 
     def _set_anchors(self, idx: Any, q: np.ndarray, d: Any, exact: bool) -> None:
         """Cache lower bounds ``d`` at q for the pairs ``idx`` (a slice(None): all of them)."""
-        self._anchor_q[idx] = q
-        self._anchor_d[idx] = d
-        self._anchor_exact[idx] = exact
         key = q.tobytes()
-        if isinstance(idx, slice):
+        if isinstance(idx, slice):  # all pairs at q: the (P, n) anchors are written when read
+            self._anchor_all = q.copy()
+            self._anchor_pending = True
             self._anchor_key = key
         elif self._anchor_key != key:
+            self._anchors()[idx] = q
             self._anchor_key = None
+        self._anchor_d[idx] = d
+        self._anchor_exact[idx] = exact
 
     # ---------------------------------------------------------------- segments
     def displacement_bounds(self, q_a: Any, q_b: Any) -> np.ndarray:
@@ -1088,10 +1143,13 @@ class CollisionChecker:
         margin = _margin(margin)
         if not (math.isfinite(resolution) and resolution > 0):
             raise InvalidOptionError(f"resolution {resolution!r} must be a positive distance (m)")
-        P = self.n_pairs
-        if P == 0:
+        if self.n_pairs == 0:
             return MotionCheck(True, math.inf, ("", ""), -1, None, 0, "clear")
-        A, D = self._anchor_q, self._anchor_d
+        return self._motion(qa, qb, margin, resolution, max_queries)
+
+    def _motion(self, qa: np.ndarray, qb: np.ndarray, margin: float, resolution: float = 1e-4, max_queries: int = 20_000) -> MotionCheck:
+        """:meth:`motion_clearance` for checked arguments ((n,) float arrays, margin ≥ 0) and a checker with pairs."""
+        D = self._anchor_d
         dq = qb - qa
         if self._anchor_key == qa.tobytes():  # every bound is at q_a (the planner's next step): all pairs at once
             d0, d0_exact = D.copy(), self._anchor_exact.copy()
@@ -1105,6 +1163,7 @@ class CollisionChecker:
             d0, d0_exact, B, f, M = d0[todo], d0_exact[todo], B[todo], f[todo], M[todo]
             return self._advance(qa, qb, margin, resolution, max_queries, lower, todo, d0, d0_exact, B, f, M)
         # Bounds cached at other configurations (after a jump: another pass, an IK solution, a detour).
+        A = self._anchors()
         W = self._weights_for(qa, qb, A)
         from_a, from_b = np.abs(qa - A), np.abs(qb - A)
         lower = D - np.einsum("pn,pn->p", W, np.maximum(from_a, from_b))  # certified over the whole segment

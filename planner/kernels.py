@@ -660,6 +660,11 @@ def position_task(T: np.ndarray, curve: np.ndarray, s: float, max_position_step:
 
 # ------------------------------------------------------------------------------------ distance bounds
 
+# (read-only arrays are taken too: a Plan's rows, a Distances' arrays)
+_RO_F1 = numba.types.Array(numba.float64, 1, "A", readonly=True)
+_RO_F2 = numba.types.Array(numba.float64, 2, "A", readonly=True)
+_RO_I1 = numba.types.Array(numba.int64, 1, "A", readonly=True)
+
 
 @numba.njit(
     "Tuple((f8[:], f8[:], f8[:]))(f8[:, :], f8[:, :, :], f8[:], i8[:], i8[:], i8[:], f8[:, :], f8[:], f8[:, :], f8[:, :])",
@@ -790,7 +795,13 @@ def _rigid_product(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     return out
 
 
-@numba.njit("Tuple((f8[:, :, :], f8[:, :]))(f8[:], f8[:, :, :], f8[:, :], b1[:])", cache=True, nogil=True)
+@numba.njit(
+    numba.types.Tuple((numba.float64[:, :, :], numba.float64[:, :]))(
+        _RO_F1, numba.float64[:, :, :], numba.float64[:, :], numba.boolean[:]
+    ),
+    cache=True,
+    nogil=True,
+)
 def chain_frames(
     q: np.ndarray, placements: np.ndarray, axes: np.ndarray, prismatic: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -847,10 +858,6 @@ def chain_frames(
                 J[3 + d, k] = w[d]
     return frames, J
 
-
-_RO_F1 = numba.types.Array(numba.float64, 1, "A", readonly=True)
-_RO_F2 = numba.types.Array(numba.float64, 2, "A", readonly=True)
-_RO_I1 = numba.types.Array(numba.int64, 1, "A", readonly=True)
 
 
 @numba.njit(
