@@ -82,6 +82,8 @@ class Ops:
         pair_rates: :func:`planner.bounds.pair_rates`, how fast collision pairs' distances can change.
         proxy_bounds: :func:`planner.bounds.proxy_bounds`, lower bounds on pairs' distances from spheres and boxes.
         distance_rows: :func:`planner.avoidance.distance_rows`, the collision rows of a step.
+        near_candidates: :func:`planner.bounds.near_candidates`, the pairs a configuration's rows must measure.
+        carry_bounds: :func:`planner.bounds.carry_bounds`, every pair's bound carried over a step.
         chain_frames: the joints' placements and the spatial Jacobian of a serial chain
             (:func:`planner.kernels.chain_frames`); None: Pinocchio's ``computeJointJacobians``.
     """
@@ -97,6 +99,8 @@ class Ops:
     pair_rates: Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]]
     proxy_bounds: Callable[..., np.ndarray]
     distance_rows: Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]]
+    near_candidates: Callable[..., np.ndarray]
+    carry_bounds: Callable[..., tuple]
     chain_frames: Callable[..., tuple[np.ndarray, np.ndarray]] | None = None
 
 
@@ -112,6 +116,8 @@ NUMPY = Ops(
     pair_rates=bounds.pair_rates,
     proxy_bounds=bounds.proxy_bounds,
     distance_rows=avoidance.distance_rows,
+    near_candidates=bounds.near_candidates,
+    carry_bounds=bounds.carry_bounds,
 )
 
 _lock = threading.Lock()
@@ -291,5 +297,7 @@ def _kernel_ops(kernels) -> Ops:
         pair_rates=kernels.pair_rates,
         proxy_bounds=kernels.proxy_bounds,
         distance_rows=kernels.distance_rows,
+        near_candidates=kernels.near_candidates,
+        carry_bounds=kernels.carry_bounds,
         chain_frames=kernels.chain_frames,
     )

@@ -125,6 +125,11 @@ class CollisionAvoidance:
         else:
             self._nearest[q.tobytes()] = (math.inf, -1, lower)
 
+    def bound_at(self, configurations: list[np.ndarray], lower: float) -> None:
+        """Remember ``lower`` [m] as a lower bound on every pair's distance at each of ``configurations`` (a certified segment's)."""
+        for q in configurations:
+            self._nearest.setdefault(q.tobytes(), (math.inf, -1, lower))
+
     def pair_names_of(self, rows: tuple[int, ...]) -> list[tuple[str, str]]:
         """The body pairs of rows (indices into the last :meth:`rows`' G)."""
         return [self.checker.pair_names[int(self._row_pairs[i])] for i in rows]

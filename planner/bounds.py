@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["pair_rates", "proxy_bounds"]
+__all__ = ["carry_bounds", "near_candidates", "pair_rates", "proxy_bounds"]
 
 
 def pair_rates(
@@ -124,3 +124,69 @@ def proxy_bounds(
         gap_box = np.where(deepest > 0.0, np.sqrt(np.einsum("pi,pi->p", out, out)), deepest)
         lower[rows] = np.maximum(lower[rows], gap_box - radius[ball])
     return lower
+
+
+def carry_bounds(
+    J: np.ndarray,
+    frames: np.ndarray,
+    dq: np.ndarray,
+    lower: np.ndarray,
+    exact: np.ndarray,
+    margin: float,
+    mover_joint: np.ndarray,
+    frame_joint: np.ndarray,
+    mover_centre: np.ndarray,
+    mover_radius: np.ndarray,
+    reach_weights: np.ndarray,
+    weights: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """Carry every pair's lower bound at q_a over the segment q_a → q_a + Δq, in place; what is left to check.
+
+    ``lower`` (P,) holds lower bounds [m] at q_a (``exact`` (P,) where they are computed
+    distances); on return it holds bounds over the whole segment (so at its end, too):
+    lower − min(B, f + M / 2) (:func:`pair_rates`), and ``exact`` is all False. Returns
+    ``(todo, d0, d0_exact, B, f, M, k)``: the pairs whose carried bound is below ``margin``,
+    their bounds at q_a before, whether those were exact, their rates; k the pair with the
+    smallest carried bound.
+    """
+    every = np.arange(lower.size)
+    B, f, M = pair_rates(J, frames, dq, every, mover_joint, frame_joint, mover_centre, mover_radius, reach_weights, weights)
+    d0, d0_exact = lower.copy(), exact.copy()
+    lower -= np.minimum(B, f + 0.5 * M)
+    exact[:] = False
+    todo = np.flatnonzero(lower < margin)
+    return todo, d0[todo], d0_exact[todo], B[todo], f[todo], M[todo], int(np.argmin(lower))
+
+
+def near_candidates(
+    frames: np.ndarray,
+    lower: np.ndarray,
+    exact: np.ndarray,
+    distance: float,
+    pair_geometries: np.ndarray,
+    geometry_joint: np.ndarray,
+    centre: np.ndarray,
+    radius: np.ndarray,
+    pair_box: np.ndarray,
+    pair_ball: np.ndarray,
+    box_rotation: np.ndarray,
+    box_position: np.ndarray,
+    box_half: np.ndarray,
+) -> np.ndarray:
+    """The pairs that may be closer than ``distance`` at the configuration of ``frames``, their bounds raised in place.
+
+    ``lower`` (P,) holds lower bounds [m] at that configuration; each one below ``distance``
+    is raised to its :func:`proxy_bounds` where that is larger (``exact`` cleared there), and
+    the pairs still below are returned (P,) int64 indices, in order.
+    """
+    near = np.flatnonzero(lower < distance)
+    if near.size:
+        proxy = proxy_bounds(
+            frames, near, pair_geometries, geometry_joint, centre, radius, pair_box, pair_ball,
+            box_rotation, box_position, box_half,
+        )
+        better = proxy > lower[near]
+        lower[near[better]] = proxy[better]
+        exact[near[better]] = False
+        near = near[proxy < distance]
+    return near

@@ -33,6 +33,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+import warnings
 import weakref
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -706,13 +707,15 @@ class CollisionChecker:
         for a, b in pairs:
             gm.addCollisionPair(pin.CollisionPair(a, b))
         self._gm = gm
-        self._gd = pin.GeometryData(gm)
+        for g in gm.geometryObjects:
+            g.geometry.computeLocalAABB()  # (for GJK's bounding-volume initial guess, _geometry_data)
         self._names = names
         self.geometry_names = tuple(g.name for g in gm.geometryObjects)
         self.geometry_joints = np.array([g.parentJoint for g in gm.geometryObjects], dtype=int)
         self.geometry_joints.setflags(write=False)
         self._geometry_joint = self.geometry_joints.copy()  # (writable: the compiled kernels take no read-only arrays)
         self._pairs = np.array([(cp.first, cp.second) for cp in gm.collisionPairs], dtype=int).reshape(-1, 2)
+        self._gd = self._geometry_data()
         self.pair_names: list[tuple[str, str]] = [(names[a], names[b]) for a, b in self._pairs]
         self._pair_joints = self._geometry_joint[self._pairs]  # (P, 2)
         self._centres = np.array([_bounding_sphere(g.geometry)[0] for g in gm.geometryObjects]).reshape(-1, 3)
@@ -778,15 +781,33 @@ class CollisionChecker:
         self._base_is_world = bool(np.array_equal(self._base_rot, np.eye(3)) and not self._base_pos.any())
 
     # ---------------------------------------------------------------- basics
-    def reset(self) -> None:
-        """Forget every earlier query: the distance cache and coal's per-pair state (a fresh ``GeometryData``).
+    def _geometry_data(self) -> pin.GeometryData:
+        """A ``pin.GeometryData`` whose distance queries start GJK from the shapes' bounding boxes.
 
-        coal warm-starts each pair's distance computation from its last query, so the same
-        configuration can give distances a few 1e-7 m apart after other queries; a plan resets
-        its checker first, so that it depends on its inputs only, not on what was queried before.
-        Costs about 0.5 ms on Baxter (371 pairs).
+        Pinocchio's default warm-starts each pair from its last query (GJK's cached guess and
+        support hints), so the same configuration gave distances up to ~2e-6 m apart after other
+        queries; with the bounding-volume guess a distance depends on the configuration only
+        (checked bit for bit on Baxter, panda and UR5), and the queries were as fast or faster
+        (1.4, 3.9, 5.9 µs against 1.6, 6.1, 13.9 µs). A pair with a triangle mesh starts from
+        GJK's fixed default guess instead.
         """
-        self._gd = pin.GeometryData(self._gm)
+        gd = pin.GeometryData(self._gm)
+        objects = self._gm.geometryObjects
+        for request, (a, b) in zip(gd.distanceRequests, self._pairs.tolist()):
+            mesh = isinstance(objects[a].geometry, coal.BVHModelBase) or isinstance(objects[b].geometry, coal.BVHModelBase)
+            # (a triangle mesh's leaf triangles have no bounding box for the guess: GJK's fixed default there)
+            request.gjk_initial_guess = coal.GJKInitialGuess.DefaultGuess if mesh else coal.GJKInitialGuess.BoundingVolumeGuess
+            with warnings.catch_warnings():  # (deprecated; gjk_initial_guess supersedes it, but it is still read)
+                warnings.simplefilter("ignore", DeprecationWarning)
+                request.enable_cached_gjk_guess = False
+        return gd
+
+    def reset(self) -> None:
+        """Forget every earlier query: the distance cache (coal's queries keep no state: ``_geometry_data``).
+
+        A plan resets its checker first, so that it depends on its inputs only, not on what
+        was queried before.
+        """
         self._anchor_d[:] = -np.inf
         self._anchor_exact[:] = False
         self._anchor_key = None
@@ -876,14 +897,27 @@ class CollisionChecker:
         """The smallest distance [m] over the active pairs at ``q`` and that pair's names.
 
         Negative is a penetration (see the module docstring); ``(inf, ("", ""))`` without pairs.
+        Exact, without computing every pair: pairs are computed in the order of their proxy
+        bounds (:func:`planner.bounds.proxy_bounds`) until the next bound is no smaller than the
+        smallest distance found; every pair's bound at q is left in the cache.
         """
         q = self.robot._q(q)
         if not self.n_pairs:
             return math.inf, ("", "")
-        index = pin.computeDistances(self._model, self._data, self._gm, self._gd, self.robot.to_pinocchio(q))
-        self._placed = q.tobytes()
-        self._set_anchors(slice(None), q, [r.min_distance - DISTANCE_SLACK for r in self._gd.distanceResults], True)
-        return float(self._gd.distanceResults[index].min_distance), self.pair_names[index]
+        proxy = self._proxy_bounds(q, self._every_pair)
+        self._set_anchors(slice(None), q, proxy, False)
+        self._place(q)
+        compute, gm, gd = pin.computeDistance, self._gm, self._gd
+        best, index = math.inf, -1
+        for p in np.argsort(proxy, kind="stable").tolist():
+            if proxy[p] >= best:
+                break
+            d = compute(gm, gd, p).min_distance
+            self._anchor_d[p] = d - DISTANCE_SLACK
+            self._anchor_exact[p] = True
+            if d < best:
+                best, index = d, p
+        return float(best), self.pair_names[index]
 
     def distances(self, q: Any, pairs: Sequence[int] | np.ndarray | None = None, within: float = math.inf) -> Distances:
         """Distances, nearest points and normals of the active pairs ``pairs`` (indices; default all) at ``q``.
@@ -1019,6 +1053,14 @@ class CollisionChecker:
 
     def _near(self, q: np.ndarray, distance: float) -> np.ndarray:
         """:meth:`near_pairs` for a checked q (n,) float array and a checker with pairs."""
+        if self._anchor_key == q.tobytes():  # every bound is at q (the planner's next step): one pass over all pairs
+            if not self._anchor_d.min() < distance:
+                return self._every_pair[:0]
+            return self._kernels.near_candidates(
+                self._frames_at(q), self._anchor_d, self._anchor_exact, distance, self._pairs, self._geometry_joint,
+                self._proxy_centre, self._proxy_radius, self._pair_box, self._pair_ball, self._box_rotation,
+                self._box_position, self._box_half,
+            )
         lower = self._lower_at(q)
         near = np.flatnonzero(lower < distance)
         if near.size:
@@ -1152,16 +1194,15 @@ class CollisionChecker:
         D = self._anchor_d
         dq = qb - qa
         if self._anchor_key == qa.tobytes():  # every bound is at q_a (the planner's next step): all pairs at once
-            d0, d0_exact = D.copy(), self._anchor_exact.copy()
-            B, f, M = self._rates(qa, qb)
-            lower = d0 - np.minimum(B, f + 0.5 * M)  # over the whole segment: δ(0, t) ≤ t f + t² M / 2 and ≤ t B
-            self._set_anchors(slice(None), qb, lower, False)
-            todo = np.flatnonzero(lower < margin)
+            R, r = self._segment_weights(qa, qb)
+            todo, d0, d0_exact, B, f, M, k = self._kernels.carry_bounds(
+                self._jacobian_at(qa), self._frames, qb - qa, D, self._anchor_exact, margin, self._mover_joint,
+                self._frame_joint, self._mover_centre, self._mover_radius, R, r,
+            )
+            self._set_anchors(slice(None), qb, D, False)  # (D, exact: carried in place)
             if todo.size == 0:
-                k = int(np.argmin(lower))
-                return MotionCheck(True, float(lower[k]), self.pair_names[k], k, None, 0, "clear")
-            d0, d0_exact, B, f, M = d0[todo], d0_exact[todo], B[todo], f[todo], M[todo]
-            return self._advance(qa, qb, margin, resolution, max_queries, lower, todo, d0, d0_exact, B, f, M)
+                return MotionCheck(True, float(D[k]), self.pair_names[k], k, None, 0, "clear")
+            return self._advance(qa, qb, margin, resolution, max_queries, D.copy(), todo, d0, d0_exact, B, f, M)
         # Bounds cached at other configurations (after a jump: another pass, an IK solution, a detour).
         A = self._anchors()
         W = self._weights_for(qa, qb, A)
@@ -1183,16 +1224,24 @@ class CollisionChecker:
         d0, d0_exact, B, f, M = d0[todo], d0_exact[todo], B[todo], f[todo], M[todo]
         return self._advance(qa, qb, margin, resolution, max_queries, lower, todo, d0, d0_exact, B, f, M)
 
+    def _segment_weights(self, qa: np.ndarray, qb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(P, n) the static radii R (from each joint's origin) and r (from its axis) of every pair, valid on q_a → q_b."""
+        if self._bounds.has_prismatic:
+            return tuple(self._pair_weights(self._bounds.matrix(qa, qb, own_axis=flag)) for flag in (False, True))
+        return self._reach_weights, self._weights
+
+    def _jacobian_at(self, q: np.ndarray) -> np.ndarray:
+        """(6, n) the spatial Jacobian at q (world frame, columns [v; ω]); ``self._frames`` then holds q's placements."""
+        self._frames_at(q)
+        return self._jacobian
+
     def _rates(self, qa: np.ndarray, qb: np.ndarray, pairs: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(B, f, M)`` of the pairs ``pairs`` (default all) for the segment q_a → q_b (:func:`planner.bounds.pair_rates`)."""
-        frames = self._frames_at(qa)
-        if self._bounds.has_prismatic:
-            R, r = (self._pair_weights(self._bounds.matrix(qa, qb, own_axis=flag)) for flag in (False, True))
-        else:
-            R, r = self._reach_weights, self._weights
+        R, r = self._segment_weights(qa, qb)
+        J = self._jacobian_at(qa)
         return self._kernels.pair_rates(
-            self._jacobian,
-            frames,
+            J,
+            self._frames,
             qb - qa,
             self._every_pair if pairs is None else pairs,
             self._mover_joint,
@@ -1218,62 +1267,74 @@ class CollisionChecker:
         f: np.ndarray,
         M: np.ndarray,
     ) -> MotionCheck:
-        """Conservative advancement for the pairs ``todo`` no bound certified (d0: their bounds at q_a, exact where d0_exact)."""
+        """Conservative advancement for the pairs ``todo`` no bound certified (d0: their bounds at q_a, exact where d0_exact).
+
+        ``lower`` (P,) holds every pair's certified bound over the segment (below the margin for
+        ``todo``); the anchors are at q_b. A handful of pairs, usually: plain Python floats.
+        """
         dq = qb - qa
         queries = 0
+        pairs, e0s, known = todo.tolist(), d0.tolist(), d0_exact.tolist()
+        rates = [(b, fi, m) for b, fi, m in zip(B.tolist(), f.tolist(), M.tolist())]
 
-        def rate(i: int, t1: float) -> float:  # Lipschitz bound of pair row i's distance on [t0, t1] ⊂ [0, t1]
-            return min(B[i], f[i] + t1 * M[i])
+        def rate(i: int, t1: float) -> float:  # Lipschitz bound of row i's distance on [t0, t1] ⊂ [0, t1]
+            b, fi, m = rates[i]
+            return min(b, fi + t1 * m)
 
-        def fail(kind: str, p: int, distance: float, at: float) -> MotionCheck:
-            return MotionCheck(False, float(distance), self.pair_names[p], int(p), float(at), queries, kind)
+        def fail(kind: str, i: int, distance: float, at: float) -> MotionCheck:
+            p = pairs[i]
+            return MotionCheck(False, float(distance), self.pair_names[p], p, float(at), queries, kind)
 
+        compute, gm, gd = pin.computeDistance, self._gm, self._gd
         self._place(qb)
-        d1 = self._distances(todo) - DISTANCE_SLACK
-        queries += todo.size
-        self._set_anchors(todo, qb, d1, True)
-        L = np.minimum(B, f + M)
-        need = np.flatnonzero(((d0 < margin) | (d0 + d1 - L < 2 * margin)) & ~d0_exact)
-        if need.size:
+        e1s = [compute(gm, gd, p).min_distance - DISTANCE_SLACK for p in pairs]
+        queries += len(pairs)
+        self._set_anchors(todo, qb, e1s, True)
+        need = [i for i, (e0, e1) in enumerate(zip(e0s, e1s)) if not known[i] and (e0 < margin or e0 + e1 - rate(i, 1.0) < 2 * margin)]
+        if need:
             self._place(qa)
-            d0[need] = self._distances(todo[need]) - DISTANCE_SLACK
-            queries += need.size
-        if np.any(d0 < margin):  # every d0 below the margin is exact here (cached at q_a, or just computed)
-            i = int(np.argmin(d0))
-            return fail("violated", todo[i], d0[i], 0.0)
-        if np.any(d1 < margin):
-            i = int(np.argmin(d1))
-            return fail("violated", todo[i], d1[i], 1.0)
+            for i in need:
+                e0s[i] = compute(gm, gd, pairs[i]).min_distance - DISTANCE_SLACK
+            queries += len(need)
+        i = min(range(len(pairs)), key=e0s.__getitem__)
+        if e0s[i] < margin:  # (every d0 below the margin is exact here: cached at q_a, or just computed)
+            return fail("violated", i, e0s[i], 0.0)
+        i = min(range(len(pairs)), key=e1s.__getitem__)
+        if e1s[i] < margin:
+            return fail("violated", i, e1s[i], 1.0)
         best = lower.copy()
-        certified = np.minimum(np.minimum(d0, d1), 0.5 * (d0 + d1 - L))
-        best[todo] = np.where(certified >= margin, certified, np.inf)
-        # Intervals still to certify: (pair row, t0, t1, d0, d1).
-        intervals = [(i, 0.0, 1.0, d0[i], d1[i]) for i in np.flatnonzero(certified < margin)]
+        best[todo] = np.inf
+        smallest = math.inf, -1  # (certified bound, row) over the rows of todo
+        # Intervals still to certify: (row, t0, t1, d0, d1).
+        intervals = [(i, 0.0, 1.0, e0s[i], e1s[i]) for i in range(len(pairs))]
         while intervals:
             split: dict[float, list[tuple[int, float, float, float, float]]] = {}
             for i, t0, t1, e0, e1 in intervals:
                 bound = rate(i, t1) * (t1 - t0)
                 certified = min(e0, e1, 0.5 * (e0 + e1 - bound))
                 if certified >= margin:
-                    best[todo[i]] = min(best[todo[i]], certified)
+                    smallest = min(smallest, (certified, i))
                     continue
                 if bound <= resolution:
-                    return fail("unresolved", todo[i], certified, 0.5 * (t0 + t1))
+                    return fail("unresolved", i, certified, 0.5 * (t0 + t1))
                 split.setdefault(0.5 * (t0 + t1), []).append((i, t0, t1, e0, e1))
             if queries + sum(len(v) for v in split.values()) > max_queries and split:
                 t, items = min(split.items())
                 i, t0, t1, e0, e1 = items[0]
-                return fail("budget", todo[i], min(e0, e1, 0.5 * (e0 + e1 - rate(i, t1) * (t1 - t0))), t)
+                return fail("budget", i, min(e0, e1, 0.5 * (e0 + e1 - rate(i, t1) * (t1 - t0))), t)
             intervals = []
             for t in sorted(split):
                 self._place(qa + t * dq)
                 for i, t0, t1, e0, e1 in split[t]:
-                    dm = self._distance(todo[i]) - DISTANCE_SLACK
+                    dm = compute(gm, gd, pairs[i]).min_distance - DISTANCE_SLACK
                     queries += 1
                     if dm < margin:
-                        return fail("violated", todo[i], dm, t)
+                        return fail("violated", i, dm, t)
                     intervals += [(i, t0, t, e0, dm), (i, t, t1, dm, e1)]
         k = int(np.argmin(best))
+        if smallest[0] < best[k]:
+            k = pairs[smallest[1]]
+            return MotionCheck(True, float(smallest[0]), self.pair_names[k], k, None, queries, "clear")
         return MotionCheck(True, float(best[k]), self.pair_names[k], k, None, queries, "clear")
 
 

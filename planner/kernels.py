@@ -43,6 +43,8 @@ __all__ = [
     "proxy_bounds",
     "chain_frames",
     "distance_rows",
+    "near_candidates",
+    "carry_bounds",
 ]
 
 _jit = numba.njit(cache=True, nogil=True)  # helpers, compiled for the types their callers give
@@ -725,6 +727,42 @@ def pair_rates(
     return B, f, M
 
 
+@_jit
+def _proxy_bound(
+    frames, i, pair_geometries, geometry_joint, centre, radius, pair_box, pair_ball, box_rotation, box_position, box_half
+) -> float:
+    """``planner.bounds.proxy_bounds`` of one pair i."""
+    a, b = pair_geometries[i, 0], pair_geometries[i, 1]
+    ka, kb = geometry_joint[a], geometry_joint[b]
+    a0 = frames[ka, 0, 0] * centre[a, 0] + frames[ka, 0, 1] * centre[a, 1] + frames[ka, 0, 2] * centre[a, 2] + frames[ka, 0, 3]
+    a1 = frames[ka, 1, 0] * centre[a, 0] + frames[ka, 1, 1] * centre[a, 1] + frames[ka, 1, 2] * centre[a, 2] + frames[ka, 1, 3]
+    a2 = frames[ka, 2, 0] * centre[a, 0] + frames[ka, 2, 1] * centre[a, 1] + frames[ka, 2, 2] * centre[a, 2] + frames[ka, 2, 3]
+    b0 = frames[kb, 0, 0] * centre[b, 0] + frames[kb, 0, 1] * centre[b, 1] + frames[kb, 0, 2] * centre[b, 2] + frames[kb, 0, 3]
+    b1 = frames[kb, 1, 0] * centre[b, 0] + frames[kb, 1, 1] * centre[b, 1] + frames[kb, 1, 2] * centre[b, 2] + frames[kb, 1, 3]
+    b2 = frames[kb, 2, 0] * centre[b, 0] + frames[kb, 2, 1] * centre[b, 1] + frames[kb, 2, 2] * centre[b, 2] + frames[kb, 2, 3]
+    g0, g1, g2 = a0 - b0, a1 - b1, a2 - b2
+    lower = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2) - radius[a] - radius[b]
+    k = pair_box[i]
+    if k >= 0:
+        ball = pair_ball[i]
+        c0, c1, c2 = (a0, a1, a2) if ball == a else (b0, b1, b2)
+        deepest = -math.inf
+        outside = 0.0
+        for d in range(3):
+            local = (
+                box_rotation[k, 0, d] * (c0 - box_position[k, 0])
+                + box_rotation[k, 1, d] * (c1 - box_position[k, 1])
+                + box_rotation[k, 2, d] * (c2 - box_position[k, 2])
+            )
+            excess = abs(local) - box_half[k, d]
+            deepest = max(deepest, excess)
+            if excess > 0.0:
+                outside += excess * excess
+        gap = math.sqrt(outside) if deepest > 0.0 else deepest
+        lower = max(lower, gap - radius[ball])
+    return lower
+
+
 @numba.njit(
     "f8[:](f8[:, :, :], i8[:], i8[:, :], i8[:], f8[:, :], f8[:], i8[:], i8[:], f8[:, :, :], f8[:, :], f8[:, :])",
     cache=True,
@@ -744,42 +782,12 @@ def proxy_bounds(
     box_half: np.ndarray,
 ) -> np.ndarray:
     """``planner.bounds.proxy_bounds``: (p,) lower bounds on the distances of ``pairs`` at ``frames``."""
-    p = pairs.size
-    out = np.empty(p)
-    ca = np.empty(3)
-    cb = np.empty(3)
-    for row in range(p):
-        i = pairs[row]
-        a, b = pair_geometries[i, 0], pair_geometries[i, 1]
-        ka, kb = geometry_joint[a], geometry_joint[b]
-        for d in range(3):
-            ca[d] = (
-                frames[ka, d, 0] * centre[a, 0] + frames[ka, d, 1] * centre[a, 1] + frames[ka, d, 2] * centre[a, 2]
-            ) + frames[ka, d, 3]
-            cb[d] = (
-                frames[kb, d, 0] * centre[b, 0] + frames[kb, d, 1] * centre[b, 1] + frames[kb, d, 2] * centre[b, 2]
-            ) + frames[kb, d, 3]
-        g0, g1, g2 = ca[0] - cb[0], ca[1] - cb[1], ca[2] - cb[2]
-        lower = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2) - radius[a] - radius[b]
-        k = pair_box[i]
-        if k >= 0:
-            ball = pair_ball[i]
-            c = ca if ball == a else cb
-            deepest = -math.inf
-            outside = 0.0
-            for d in range(3):
-                local = (
-                    box_rotation[k, 0, d] * (c[0] - box_position[k, 0])
-                    + box_rotation[k, 1, d] * (c[1] - box_position[k, 1])
-                    + box_rotation[k, 2, d] * (c[2] - box_position[k, 2])
-                )
-                excess = abs(local) - box_half[k, d]
-                deepest = max(deepest, excess)
-                if excess > 0.0:
-                    outside += excess * excess
-            gap = math.sqrt(outside) if deepest > 0.0 else deepest
-            lower = max(lower, gap - radius[ball])
-        out[row] = lower
+    out = np.empty(pairs.size)
+    for row in range(pairs.size):
+        out[row] = _proxy_bound(
+            frames, pairs[row], pair_geometries, geometry_joint, centre, radius, pair_box, pair_ball,
+            box_rotation, box_position, box_half,
+        )
     return out
 
 
@@ -909,3 +917,58 @@ def distance_rows(
         for j in range(n):
             push[j] -= G[i, j] * (opening / norm2)
     return G, h, push
+
+
+@numba.njit(
+    "i8[:](f8[:, :, :], f8[:], b1[:], f8, i8[:, :], i8[:], f8[:, :], f8[:], i8[:], i8[:], f8[:, :, :], f8[:, :], f8[:, :])",
+    cache=True,
+    nogil=True,
+)
+def near_candidates(
+    frames, lower, exact, distance, pair_geometries, geometry_joint, centre, radius, pair_box, pair_ball,
+    box_rotation, box_position, box_half,
+) -> np.ndarray:
+    """``planner.bounds.near_candidates``: the pairs that may be closer than ``distance``; ``lower`` raised in place."""
+    out = np.empty(lower.size, dtype=np.int64)
+    k = 0
+    for i in range(lower.size):
+        if lower[i] < distance:
+            proxy = _proxy_bound(
+                frames, i, pair_geometries, geometry_joint, centre, radius, pair_box, pair_ball,
+                box_rotation, box_position, box_half,
+            )
+            if proxy > lower[i]:
+                lower[i] = proxy
+                exact[i] = False
+            if proxy < distance:
+                out[k] = i
+                k += 1
+    return out[:k]
+
+
+@numba.njit(
+    "Tuple((i8[:], f8[:], b1[:], f8[:], f8[:], f8[:], i8))"
+    "(f8[:, :], f8[:, :, :], f8[:], f8[:], b1[:], f8, i8[:], i8[:], f8[:, :], f8[:], f8[:, :], f8[:, :])",
+    cache=True,
+    nogil=True,
+)
+def carry_bounds(J, frames, dq, lower, exact, margin, mover_joint, frame_joint, mover_centre, mover_radius, reach_weights, weights):
+    """``planner.bounds.carry_bounds``: every pair's bound carried over the segment, in place; what is left to check."""
+    P = lower.size
+    B, f, M = pair_rates(J, frames, dq, np.arange(P), mover_joint, frame_joint, mover_centre, mover_radius, reach_weights, weights)
+    todo = np.empty(P, dtype=np.int64)
+    d0 = np.empty(P)
+    d0_exact = np.empty(P, dtype=np.bool_)
+    k = 0
+    smallest = 0
+    for i in range(P):
+        before = lower[i]
+        lower[i] = before - min(B[i], f[i] + 0.5 * M[i])
+        if lower[i] < margin:
+            todo[k], d0[k], d0_exact[k] = i, before, exact[i]
+            k += 1
+        exact[i] = False
+        if lower[i] < lower[smallest]:
+            smallest = i
+    rows = todo[:k]
+    return rows, d0[:k], d0_exact[:k], B[rows], f[rows], M[rows], smallest

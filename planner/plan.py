@@ -946,6 +946,8 @@ class _DefaultLoop(_Loop):
             if t % 64 == 0 and self.out_of_time(started):
                 del self.path[first:], self.poses[first:]
                 return False
+        if self.avoidance is not None:  # (the line's certified bound holds at each of its configurations)
+            self.avoidance.bound_at(self.path[first:], check.min_distance)
         return True
 
     def _detour(self, q_from: np.ndarray, q_to: np.ndarray, started: float) -> bool:
