@@ -133,6 +133,7 @@ def carry_bounds(
     lower: np.ndarray,
     exact: np.ndarray,
     margin: float,
+    tight_within: float,
     mover_joint: np.ndarray,
     frame_joint: np.ndarray,
     mover_centre: np.ndarray,
@@ -144,16 +145,24 @@ def carry_bounds(
 
     ``lower`` (P,) holds lower bounds [m] at q_a (``exact`` (P,) where they are computed
     distances); on return it holds bounds over the whole segment (so at its end, too):
-    lower − min(B, f + M / 2) (:func:`pair_rates`), and ``exact`` is all False. Returns
+    lower − min(B, f + M / 2) (:func:`pair_rates`) where lower − B < ``tight_within`` [m],
+    lower − B elsewhere (pairs that far need no tight bound: f = M = inf there), and ``exact``
+    is all False. Returns
     ``(todo, d0, d0_exact, B, f, M, k)``: the pairs whose carried bound is below ``margin``,
     their bounds at q_a before, whether those were exact, their rates; k the pair with the
     smallest carried bound.
     """
-    every = np.arange(lower.size)
-    B, f, M = pair_rates(J, frames, dq, every, mover_joint, frame_joint, mover_centre, mover_radius, reach_weights, weights)
+    B = weights @ np.abs(dq)
     d0, d0_exact = lower.copy(), exact.copy()
-    lower -= np.minimum(B, f + 0.5 * M)
+    lower -= B
     exact[:] = False
+    close = np.flatnonzero(lower < tight_within)
+    f, M = np.full(lower.size, np.inf), np.full(lower.size, np.inf)
+    if close.size:
+        _, f[close], M[close] = pair_rates(
+            J, frames, dq, close, mover_joint, frame_joint, mover_centre, mover_radius, reach_weights, weights
+        )
+        lower[close] = d0[close] - np.minimum(B[close], f[close] + 0.5 * M[close])
     todo = np.flatnonzero(lower < margin)
     return todo, d0[todo], d0_exact[todo], B[todo], f[todo], M[todo], int(np.argmin(lower))
 

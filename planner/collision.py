@@ -77,6 +77,9 @@ ALWAYS_SAMPLES = 100
 ALWAYS_FRACTION = 0.95
 #: Slack [m] taken off every computed distance before it certifies anything (GJK's tolerance).
 DISTANCE_SLACK = 1e-6
+#: Pairs whose cached bound, carried over a step by the static bound alone, stays above this [m]
+#: keep that bound; the others get the tighter rate (:func:`planner.bounds.carry_bounds`).
+TIGHT_WITHIN = 0.15
 
 
 @dataclass(frozen=True)
@@ -1196,7 +1199,7 @@ class CollisionChecker:
         if self._anchor_key == qa.tobytes():  # every bound is at q_a (the planner's next step): all pairs at once
             R, r = self._segment_weights(qa, qb)
             todo, d0, d0_exact, B, f, M, k = self._kernels.carry_bounds(
-                self._jacobian_at(qa), self._frames, qb - qa, D, self._anchor_exact, margin, self._mover_joint,
+                self._jacobian_at(qa), self._frames, qb - qa, D, self._anchor_exact, margin, TIGHT_WITHIN, self._mover_joint,
                 self._frame_joint, self._mover_centre, self._mover_radius, R, r,
             )
             self._set_anchors(slice(None), qb, D, False)  # (D, exact: carried in place)

@@ -669,7 +669,7 @@ _RO_I1 = numba.types.Array(numba.int64, 1, "A", readonly=True)
 
 
 @numba.njit(
-    "Tuple((f8[:], f8[:], f8[:]))(f8[:, :], f8[:, :, :], f8[:], i8[:], i8[:], i8[:], f8[:, :], f8[:], f8[:, :], f8[:, :])",
+    "Tuple((f8[:], f8[:], f8[:]))(f8[:, ::1], f8[:, :, ::1], f8[::1], i8[::1], i8[::1], i8[::1], f8[:, ::1], f8[::1], f8[:, ::1], f8[:, ::1])",
     cache=True,
     nogil=True,
 )
@@ -948,14 +948,35 @@ def near_candidates(
 
 @numba.njit(
     "Tuple((i8[:], f8[:], b1[:], f8[:], f8[:], f8[:], i8))"
-    "(f8[:, :], f8[:, :, :], f8[:], f8[:], b1[:], f8, i8[:], i8[:], f8[:, :], f8[:], f8[:, :], f8[:, :])",
+    "(f8[:, ::1], f8[:, :, ::1], f8[::1], f8[::1], b1[::1], f8, f8, i8[::1], i8[::1], f8[:, ::1], f8[::1], f8[:, ::1], f8[:, ::1])",
     cache=True,
     nogil=True,
 )
-def carry_bounds(J, frames, dq, lower, exact, margin, mover_joint, frame_joint, mover_centre, mover_radius, reach_weights, weights):
+def carry_bounds(
+    J, frames, dq, lower, exact, margin, tight_within, mover_joint, frame_joint, mover_centre, mover_radius,
+    reach_weights, weights,
+):
     """``planner.bounds.carry_bounds``: every pair's bound carried over the segment, in place; what is left to check."""
-    P = lower.size
-    B, f, M = pair_rates(J, frames, dq, np.arange(P), mover_joint, frame_joint, mover_centre, mover_radius, reach_weights, weights)
+    P, n = lower.size, dq.size
+    adq = np.abs(dq)
+    B = np.empty(P)
+    for i in range(P):
+        b = 0.0
+        for j in range(n):
+            b += weights[i, j] * adq[j]
+        B[i] = b
+    close = np.empty(P, dtype=np.int64)
+    c = 0
+    for i in range(P):
+        if lower[i] - B[i] < tight_within:
+            close[c] = i
+            c += 1
+    _, fc, Mc = pair_rates(J, frames, dq, close[:c], mover_joint, frame_joint, mover_centre, mover_radius, reach_weights, weights)
+    f = np.full(P, np.inf)
+    M = np.full(P, np.inf)
+    for k in range(c):
+        f[close[k]] = fc[k]
+        M[close[k]] = Mc[k]
     todo = np.empty(P, dtype=np.int64)
     d0 = np.empty(P)
     d0_exact = np.empty(P, dtype=np.bool_)
