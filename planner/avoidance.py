@@ -33,7 +33,7 @@ import time
 
 import numpy as np
 
-from planner.collision import DISTANCE_SLACK, CollisionChecker, MotionCheck
+from planner.collision import DISTANCE_SLACK, CollisionChecker, MotionCheck, certified
 from planner.errors import CollisionError, InvalidConfigurationError, InvalidOptionError
 
 logger = logging.getLogger(__name__)
@@ -117,11 +117,10 @@ class CollisionAvoidance:
         none) and its pair; lower ≤ every pair's distance at q (the checker's cache, where the
         computed pairs hold their distances): where lower ≥ d − slack, d is q's clearance.
         """
-        D = self.checker._anchor_d  # (the computed pairs' distances at q, less the slack)
         lower = float(self.checker._lower_at(q).min())
         if computed.size:
-            k = int(computed[np.argmin(D[computed])])
-            self._nearest[q.tobytes()] = (float(D[k]) + DISTANCE_SLACK, k, lower)
+            d, k = self.checker.smallest  # (of _near_details)
+            self._nearest[q.tobytes()] = (d, k, lower)
         else:
             self._nearest[q.tobytes()] = (math.inf, -1, lower)
 
@@ -178,7 +177,7 @@ class CollisionAvoidance:
             d, k, lower = self._nearest.get(q.tobytes(), (math.inf, -1, -math.inf))
             if d < best:
                 best, pair = d, self.checker.pair_names[k]
-            if lower < d - 2 * DISTANCE_SLACK:
+            if d == math.inf or lower < certified(d) - DISTANCE_SLACK:  # (then d may not be q's clearance)
                 todo.append((lower, q))
         todo.sort(key=lambda item: item[0])  # (the likeliest minimum first: the bound rises, the search stops)
         for lower, q in todo:

@@ -25,7 +25,9 @@ signed for pairs of convex shapes (boxes, spheres, cylinders, capsules, convex h
 negative value is the penetration depth, from GJK/EPA); a triangle mesh (a scene's mesh
 obstacle, or the robot's with ``convex=False``) is a surface, so for a pair with one the
 distance is to its triangles (negative, but not the depth, when a shape crosses them; a shape
-wholly inside a closed mesh is not in contact) and two meshes in contact report 0.
+wholly inside a closed mesh is not in contact) and two meshes in contact report 0. (coal 3.0.3
+reports a sphere whose centre is inside a cylinder as leaving through the side even where a cap
+is nearer: a depth too large, by up to the sphere's radius; distances outside contact are right.)
 """
 
 from __future__ import annotations
@@ -75,11 +77,19 @@ DEFAULT_SAMPLES = 1000
 #: Samples of the "Always" test and the fraction of them in collision it needs (MoveIt's values).
 ALWAYS_SAMPLES = 100
 ALWAYS_FRACTION = 0.95
-#: Slack [m] taken off every computed distance before it certifies anything (GJK's tolerance).
+#: Slack [m] taken off every computed distance before it certifies anything (GJK's tolerance),
+#: plus RELATIVE_SLACK of the distance: coal's default GJK criterion is relative (1e-6), and on
+#: Baxter its distances of pairs 1–3 m apart were up to 3.3e-6 m above the converged ones.
 DISTANCE_SLACK = 1e-6
+RELATIVE_SLACK = 3e-6
 #: Pairs whose cached bound, carried over a step by the static bound alone, stays above this [m]
 #: keep that bound; the others get the tighter rate (:func:`planner.bounds.carry_bounds`).
 TIGHT_WITHIN = 0.15
+
+
+def certified(distance: Any) -> Any:
+    """A lower bound [m] on the true distance from coal's computed one (a finite float or array): d − slack − relative slack·|d|."""
+    return distance - DISTANCE_SLACK - RELATIVE_SLACK * abs(distance)
 
 
 @dataclass(frozen=True)
@@ -820,7 +830,9 @@ class CollisionChecker:
 
     def use_kernels(self, ops: Any) -> None:
         """Compute the distance bounds with ``ops.pair_rates`` / ``ops.proxy_bounds`` (a :class:`planner.accel.Ops`)."""
-        self._kernels = ops
+        if ops is not self._kernels:
+            self._kernels = ops
+            self._frames_key = None  # (the frames are the implementation's own: recompute them)
 
     @property
     def n_pairs(self) -> int:
@@ -916,7 +928,7 @@ class CollisionChecker:
             if proxy[p] >= best:
                 break
             d = compute(gm, gd, p).min_distance
-            self._anchor_d[p] = d - DISTANCE_SLACK
+            self._anchor_d[p] = certified(d)
             self._anchor_exact[p] = True
             if d < best:
                 best, index = d, p
@@ -949,7 +961,7 @@ class CollisionChecker:
             results = [compute(gm, gd, i) for i in idx.tolist()]
         if within < math.inf or within != within:
             dist = np.array([r.min_distance for r in results], dtype=float).reshape(m)
-            self._set_anchors(idx, q, dist - DISTANCE_SLACK, True)
+            self._set_anchors(idx, q, certified(dist), True)
             keep = np.flatnonzero(dist < within)
             idx, m = idx[keep], keep.size
             results = [results[k] for k in keep.tolist()]
@@ -969,7 +981,7 @@ class CollisionChecker:
         if not self._base_is_world:
             R, t = self._base_rot, self._base_pos
             pa, pb, nrm = pa @ R.T + t, pb @ R.T + t, nrm @ R.T
-        self._set_anchors(idx, q, dist - DISTANCE_SLACK, True)
+        self._set_anchors(idx, q, certified(dist), True)
         joints = self._pair_joints[idx] if m else np.zeros((0, 2), dtype=int)
         arrays = [idx, dist, pa, pb, nrm, joints[:, 0], joints[:, 1]]
         for a in arrays:
@@ -981,18 +993,21 @@ class CollisionChecker:
 
         What :meth:`distances` returns, without its checks and its frozen value: the planner's
         rows ask for it at every step (a handful of pairs). Refreshes the cache of every pair
-        computed.
+        computed; ``self.smallest`` is then (the smallest distance computed, its pair), or (inf, -1).
         """
         self._place(q)
         compute, gm, gd = pin.computeDistance, self._gm, self._gd
         rows = []
+        smallest = math.inf, -1
         for i in near.tolist():
             r = compute(gm, gd, i)
             d = r.min_distance
-            self._anchor_d[i] = d - DISTANCE_SLACK
+            self._anchor_d[i] = certified(d)
             self._anchor_exact[i] = True
+            smallest = min(smallest, (d, i))
             if d < within:
                 rows.append((i, d, *r.getNearestPoint1().tolist(), *r.getNearestPoint2().tolist(), *r.normal.tolist()))
+        self.smallest = smallest
         if self._anchor_key != q.tobytes():  # (the anchors of the pairs computed are q now)
             self._anchors()[near] = q
             self._anchor_key = None
@@ -1037,7 +1052,7 @@ class CollisionChecker:
             return math.inf, -1, 0
         self._place(q)
         d = self._distances(near)
-        self._set_anchors(near, q, d - DISTANCE_SLACK, True)
+        self._set_anchors(near, q, certified(d), True)
         k = int(np.argmin(d))
         return float(d[k]), int(near[k]), int(near.size)
 
@@ -1290,14 +1305,14 @@ class CollisionChecker:
 
         compute, gm, gd = pin.computeDistance, self._gm, self._gd
         self._place(qb)
-        e1s = [compute(gm, gd, p).min_distance - DISTANCE_SLACK for p in pairs]
+        e1s = [certified(compute(gm, gd, p).min_distance) for p in pairs]
         queries += len(pairs)
         self._set_anchors(todo, qb, e1s, True)
         need = [i for i, (e0, e1) in enumerate(zip(e0s, e1s)) if not known[i] and (e0 < margin or e0 + e1 - rate(i, 1.0) < 2 * margin)]
         if need:
             self._place(qa)
             for i in need:
-                e0s[i] = compute(gm, gd, pairs[i]).min_distance - DISTANCE_SLACK
+                e0s[i] = certified(compute(gm, gd, pairs[i]).min_distance)
             queries += len(need)
         i = min(range(len(pairs)), key=e0s.__getitem__)
         if e0s[i] < margin:  # (every d0 below the margin is exact here: cached at q_a, or just computed)
@@ -1314,12 +1329,12 @@ class CollisionChecker:
             split: dict[float, list[tuple[int, float, float, float, float]]] = {}
             for i, t0, t1, e0, e1 in intervals:
                 bound = rate(i, t1) * (t1 - t0)
-                certified = min(e0, e1, 0.5 * (e0 + e1 - bound))
-                if certified >= margin:
-                    smallest = min(smallest, (certified, i))
+                kept = min(e0, e1, 0.5 * (e0 + e1 - bound))
+                if kept >= margin:
+                    smallest = min(smallest, (kept, i))
                     continue
                 if bound <= resolution:
-                    return fail("unresolved", i, certified, 0.5 * (t0 + t1))
+                    return fail("unresolved", i, kept, 0.5 * (t0 + t1))
                 split.setdefault(0.5 * (t0 + t1), []).append((i, t0, t1, e0, e1))
             if queries + sum(len(v) for v in split.values()) > max_queries and split:
                 t, items = min(split.items())
@@ -1329,7 +1344,7 @@ class CollisionChecker:
             for t in sorted(split):
                 self._place(qa + t * dq)
                 for i, t0, t1, e0, e1 in split[t]:
-                    dm = compute(gm, gd, pairs[i]).min_distance - DISTANCE_SLACK
+                    dm = certified(compute(gm, gd, pairs[i]).min_distance)
                     queries += 1
                     if dm < margin:
                         return fail("violated", i, dm, t)

@@ -870,7 +870,7 @@ def chain_frames(
 
 @numba.njit(
     numba.types.Tuple((numba.float64[:, :], numba.float64[:], numba.float64[:]))(
-        numba.float64[:, :], numba.float64[:], _RO_F1, _RO_F2, _RO_F2, _RO_F2, _RO_I1, _RO_I1,
+        _RO_F2, _RO_F1, _RO_F1, _RO_F2, _RO_F2, _RO_F2, _RO_I1, _RO_I1,
         numba.float64, numba.float64, numba.float64, numba.float64,
     ),
     cache=True,

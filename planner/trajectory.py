@@ -1431,10 +1431,10 @@ def _at_rest(q: np.ndarray, limits: JointLimits, plan: Any, started: float, coll
     check = _combine(check_limits(traj, limits), 0.0, TIP_TOLERANCE, 0.0)
     if collisions.checker is None:
         return replace(traj, check=_with_clearance(check, collisions, [], []))
-    from planner.collision import DISTANCE_SLACK
+    from planner.collision import certified
 
     distance, pair = collisions.checker.clearance(q)
-    ok = distance - DISTANCE_SLACK >= collisions.margin
+    ok = certified(distance) >= collisions.margin
     clause = (
         f"clearance >= {collisions.margin:g} m at rest ({collisions.what}; {distance:.4g} m, {pair[0]} and {pair[1]})"
         if ok
@@ -1443,7 +1443,7 @@ def _at_rest(q: np.ndarray, limits: JointLimits, plan: Any, started: float, coll
     )
     check = replace(
         check, collision_checked=True, min_clearance=distance, closest_pair=pair, clearance_time=0.0,
-        clearance_bound=distance - DISTANCE_SLACK, collision_margin=collisions.margin,
+        clearance_bound=certified(distance), collision_margin=collisions.margin,
         passed=check.passed and ok, message=f"{check.message}; {clause}",
     )  # fmt: skip
     return replace(traj, check=check)

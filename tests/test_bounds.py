@@ -443,8 +443,9 @@ def test_chained_motion_checks_are_sound(name, which, request):
         samples = np.array([reference(q + t * (qb - q)) for t in ts])
         dense = float(samples.min())
         # every pair's bound left in the cache is a lower bound on its distance where it is anchored
-        for anchor in np.unique(checker._anchor_q, axis=0):
-            rows = np.flatnonzero(np.all(checker._anchor_q == anchor, axis=1))
+        anchors = checker._anchors()  # (written out: the checker keeps "all at one q" lazily)
+        for anchor in np.unique(anchors, axis=0):
+            rows = np.flatnonzero(np.all(anchors == anchor, axis=1))
             exact = samples[-1] if np.array_equal(anchor, qb) else reference(anchor)
             bad = rows[checker._anchor_d[rows] > exact[rows] + COAL_ERROR]
             assert not bad.size, [
@@ -520,17 +521,12 @@ def test_grazing_steps_are_refused(baxter_left):
     assert grazed == 3
 
 
-@pytest.mark.xfail(
-    strict=True, reason="collision.DISTANCE_SLACK (1e-6 m, absolute) is less than coal's default GJK error on far pairs"
-)
 def test_distance_slack_covers_coal_error(baxter_left):
-    """The checker's cached distances (coal's, less DISTANCE_SLACK) are at most the converged distances.
+    """The checker's cached distances (coal's, less the slack: ``collision.certified``) are at most the converged distances.
 
-    Known to fail: coal's default GJK criterion is relative (tolerance 1e-6), and on Baxter with
-    its tabletop scene its distances exceed the converged ones (GJK tolerance 1e-9) by up to
-    ~3.3e-6 m on pairs 1–3 m apart (by more than 1e-6 m on ~5 % of the pairs beyond 0.5 m, and
-    on a few between 0.05 and 0.2 m): the "exact" bounds the cache then carries are up to
-    ~2.3e-6 m above the true distance.
+    coal's default GJK criterion is relative (tolerance 1e-6): on Baxter with its tabletop scene
+    its distances exceeded the converged ones (GJK tolerance 1e-9) by up to ~3.3e-6 m on pairs
+    1–3 m apart, more than an absolute slack of 1e-6 m; the slack has a relative part for that.
     """
     checker = baxter_left.collision_model.checker(_tabletop("baxter"))
     reference = CoalReference(baxter_left, checker)
