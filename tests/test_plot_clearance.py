@@ -99,11 +99,13 @@ def test_clearance_series_is_coal_distance_at_each_configuration(baxter, case):
     ref = Reference(baxter, scene)
     rows = np.array([ref.distances(q) for q in result.path])  # (m+1, pairs)
     owner = np.array(ref.owner)
-    np.testing.assert_allclose(c.distance, rows.min(axis=1), atol=1e-9)
+    # (to coal's accuracy: GJK stops at a relative 1e-6, and the checker starts it from the shapes'
+    # bounding boxes where the reference's coal warm-starts, so the two agree to ~1e-7 m, not to rounding)
+    np.testing.assert_allclose(c.distance, rows.min(axis=1), atol=2e-6)
     assert list(c.by_body) == ["ball", "table", "post", plot.SELF]
     for name in scene.names:
-        np.testing.assert_allclose(c.by_body[name], rows[:, owner == name].min(axis=1), atol=1e-9)
-    np.testing.assert_allclose(c.by_body[plot.SELF], rows[:, owner == "self"].min(axis=1), atol=1e-9)
+        np.testing.assert_allclose(c.by_body[name], rows[:, owner == name].min(axis=1), atol=2e-6)
+    np.testing.assert_allclose(c.by_body[plot.SELF], rows[:, owner == "self"].min(axis=1), atol=2e-6)
     # the closest pair of the worst row, named as the planner names it (link, obstacle)
     k = int(np.argmin(rows.min(axis=1)))
     assert c.index == k and c.closest_pair[1] == owner[int(np.argmin(rows[k]))] == "ball"
