@@ -21,10 +21,9 @@ environment variable ``PLANNER_KERNELS``:
   ``python -m planner.kernels`` compiles the kernels into the cache ahead of time.
 
 The kernels cover the steps without distance rows (the joint-limit box; most steps, also with
-collision checks on), the target advance, the reconfiguration's position task, the IK iteration
-and the distances to the screw curve. A step with distance rows (:mod:`planner.avoidance`) runs
-numpy's active set (:func:`planner.step._constrained_step`) around the compiled box step: it is
-a few percent of the steps, and its cost is the collision queries around it, not its algebra.
+collision checks on), the active set of a step whose distance rows (:mod:`planner.avoidance`)
+bind (:func:`planner.step._constrained_step`), the target advance, the reconfiguration's
+position task, the IK iteration and the distances to the screw curve.
 """
 
 from __future__ import annotations
@@ -73,6 +72,7 @@ class Ops:
     Attributes:
         name: ``"numpy"`` or ``"numba"``.
         box_step: :func:`planner.step._box_step`, the step inside the joint limits.
+        constrained_step: :func:`planner.step._constrained_step`, the step with distance rows too.
         joint_step: :func:`planner.step.joint_step`, the same from a configuration, and the next one.
         advance_target: :func:`planner.path.advance_target`, the screw-path target to track.
         position_task: :func:`planner.path.position_task`, the reconfiguration's position error.
@@ -90,6 +90,7 @@ class Ops:
 
     name: str
     box_step: Callable[..., step.StepResult]
+    constrained_step: Callable[..., step.StepResult]
     joint_step: Callable[..., tuple[np.ndarray, step.StepResult]]
     advance_target: Callable[..., tuple[int, np.ndarray, float, bool]]
     position_task: Callable[[np.ndarray, np.ndarray, float, float], np.ndarray]
@@ -107,6 +108,7 @@ class Ops:
 NUMPY = Ops(
     name="numpy",
     box_step=step._box_step,
+    constrained_step=step._constrained_step,
     joint_step=step.joint_step,
     advance_target=path.advance_target,
     position_task=path.position_task,
@@ -259,6 +261,24 @@ def _kernel_ops(kernels) -> Ops:
         )
         return step.StepResult(dq, saturated, sigma_min, scale)
 
+    def constrained_step(
+        J: np.ndarray,
+        twist: np.ndarray,
+        room_low: np.ndarray,
+        room_high: np.ndarray,
+        max_joint_step: float,
+        singular_threshold: float,
+        max_damping: float,
+        null_velocity: np.ndarray | None,
+        G: np.ndarray,
+        h: np.ndarray,
+    ) -> step.StepResult:
+        z = np.zeros(J.shape[1]) if null_velocity is None else null_velocity
+        dq, saturated, sigma_min, scale, held = kernels.constrained_step(
+            J, twist, room_low, room_high, max_joint_step, singular_threshold, max_damping, z, G, h
+        )
+        return step.StepResult(dq, saturated, sigma_min, scale, tuple(held.tolist()))
+
     def joint_step(
         J: np.ndarray,
         task: np.ndarray,
@@ -288,6 +308,7 @@ def _kernel_ops(kernels) -> Ops:
     return Ops(
         name="numba",
         box_step=box_step,
+        constrained_step=constrained_step,
         joint_step=joint_step,
         advance_target=kernels.advance_target,
         position_task=kernels.position_task,

@@ -12,7 +12,8 @@ This module imports numba: only :mod:`planner.accel` imports it, when the kernel
 
 Small dense linear algebra is written out here (a Cholesky factorization, triangular solves,
 and the cyclic Jacobi eigenvalue method for the near-singular case, Golub & Van Loan,
-*Matrix Computations*, 4th ed., §8.5), so the kernels need no LAPACK binding. No
+*Matrix Computations*, 4th ed., §8.5; its one-sided form for the SVD of held collision rows,
+§8.6), so the kernels need no LAPACK binding. No
 ``fastmath``: the arithmetic is IEEE, as in numpy.
 """
 
@@ -33,6 +34,7 @@ import numpy as np  # noqa: E402
 
 __all__ = [
     "box_step",
+    "constrained_step",
     "joint_step",
     "advance_target",
     "position_task",
@@ -972,3 +974,359 @@ def carry_bounds(J, frames, dq, lower, exact, margin, mover_joint, frame_joint, 
             smallest = i
     rows = todo[:k]
     return rows, d0[:k], d0_exact[:k], B[rows], f[rows], M[rows], smallest
+
+
+# ------------------------------------------------------------------------------------ constrained step (collision rows)
+
+
+@_jit
+def _column_svd(E: np.ndarray, U: np.ndarray, S: np.ndarray, W: np.ndarray) -> int:
+    """The SVD E = U diag(S) Wᵀ of E (k, m) by one-sided Jacobi (Hestenes): U (k, m), S (m,), W (m, m), E unchanged.
+
+    Plane rotations of E's columns (accumulated in the orthogonal W) until every pair of
+    columns of B = E W is orthogonal to working precision (|b_pᵀb_q| ≤ 1e-15 ‖b_p‖ ‖b_q‖), or
+    one of the two is rounding noise (‖b‖ ≤ 1e-15 ‖E‖_F: leaving it is a backward error of
+    that size), at most ``_JACOBI_SWEEPS`` sweeps; then S_j = ‖b_j‖ and U's columns are
+    b_j / S_j. W holds all m right singular vectors, those of the (numerically) zero S_j
+    spanning E's null space; with m > k, m − k of the S_j are zero to rounding (without the
+    noise test, rotating such columns would shrink them by ~1e-16 a sweep down to underflow).
+    Works on E itself, not EᵀE: a small singular value (two nearly parallel rows) keeps its
+    accuracy relative to ‖E‖, as LAPACK's. The rotation is that of :func:`_jacobi_eigh` on the
+    Gram matrix's 2 × 2 block. Returns the sweeps made.
+    """
+    k, m = E.shape
+    B = E.copy()
+    total = 0.0
+    for i in range(k):
+        for j in range(m):
+            total += E[i, j] * E[i, j]
+    noise = 1e-30 * total  # (1e-15 ‖E‖_F)²
+    sweeps = 0
+    for i in range(m):
+        for j in range(m):
+            W[i, j] = 1.0 if i == j else 0.0
+    for _ in range(_JACOBI_SWEEPS):
+        rotated = False
+        for p in range(m - 1):
+            for q in range(p + 1, m):
+                alpha = 0.0
+                beta = 0.0
+                gamma = 0.0
+                for i in range(k):
+                    alpha += B[i, p] * B[i, p]
+                    beta += B[i, q] * B[i, q]
+                    gamma += B[i, p] * B[i, q]
+                if alpha <= noise or beta <= noise:
+                    continue
+                if abs(gamma) <= 1e-15 * math.sqrt(alpha) * math.sqrt(beta):
+                    continue
+                rotated = True
+                theta = (beta - alpha) / (2.0 * gamma)
+                t = 1.0 / (abs(theta) + math.sqrt(1.0 + theta * theta))
+                if theta < 0.0:
+                    t = -t
+                c = 1.0 / math.sqrt(1.0 + t * t)
+                s = t * c
+                for i in range(k):
+                    bp, bq = B[i, p], B[i, q]
+                    B[i, p] = c * bp - s * bq
+                    B[i, q] = s * bp + c * bq
+                for i in range(m):
+                    wp, wq = W[i, p], W[i, q]
+                    W[i, p] = c * wp - s * wq
+                    W[i, q] = s * wp + c * wq
+        sweeps += 1
+        if not rotated:
+            break
+    for j in range(m):
+        s = 0.0
+        for i in range(k):
+            s += B[i, j] * B[i, j]
+        S[j] = math.sqrt(s)
+    for j in range(m):
+        for i in range(k):
+            U[i, j] = B[i, j] / S[j] if S[j] > 0.0 else 0.0
+    return sweeps
+
+
+@_jit
+def _damped_eigen_solve(A: np.ndarray, b: np.ndarray, eps: float, max_damping: float, out: np.ndarray) -> float:
+    """``(A + λ²I)⁻¹ b`` into out, by the eigen-decomposition of the symmetric A (s, s); returns max(e_min, 0).
+
+    ``planner.step._damped_inverse`` (applied to b) and ``_damped_columns``: always decomposed,
+    λ² by Chiaverini's rule (``planner.step._damping``).
+    """
+    size = A.shape[0]
+    e = np.empty(size)
+    V = np.empty((size, size))
+    _jacobi_eigh(A, e, V)
+    sigma2 = max(e[0], 0.0)
+    eps2 = eps * eps
+    lam2 = (1.0 - sigma2 / eps2) * max_damping * max_damping if sigma2 < eps2 else 0.0
+    w = np.empty(size)
+    for j in range(size):  # (Vᵀ b) / (e + λ²)
+        s = 0.0
+        for i in range(size):
+            s += V[i, j] * b[i]
+        w[j] = s / (e[j] + lam2)
+    for i in range(size):
+        s = 0.0
+        for j in range(size):
+            s += V[i, j] * w[j]
+        out[i] = s
+    return sigma2
+
+
+@_jit
+def _solve_held(
+    J: np.ndarray,
+    twist: np.ndarray,
+    z: np.ndarray,
+    free: np.ndarray,
+    fixed: np.ndarray,
+    G: np.ndarray,
+    h: np.ndarray,
+    held: np.ndarray,
+    count: int,
+    eps: float,
+    max_damping: float,
+    x: np.ndarray,
+) -> float:
+    """``planner.step._solve_held`` for the rows ``held[:count]``: Δq into x (n,), returns σ²_min of J N.
+
+    E = G[held][:, free] = U S Wᵀ by :func:`_column_svd`; its rank counts S_j > 1e-10 · S_max
+    (numpy's rule), u = E⁺ f, and the null space N is the rest of W's columns. The damped
+    solve on J N is basis-free (N enters as N Nᵀ), so another orthonormal N than numpy's
+    gives the same step.
+    """
+    rows, n = J.shape
+    for i in range(n):
+        x[i] = fixed[i]
+    cols = np.flatnonzero(free)
+    m = cols.size
+    if m == 0:
+        return 0.0
+    rhs = np.empty(rows)
+    for r in range(rows):
+        t = 0.0
+        for c in range(n):
+            t += J[r, c] * fixed[c]
+        rhs[r] = twist[r] - t
+    u = np.zeros(m)
+    if count > 0:
+        E = np.empty((count, m))
+        f = np.empty(count)
+        for a in range(count):
+            i = held[a]
+            t = 0.0
+            for c in range(n):
+                t += G[i, c] * fixed[c]
+            f[a] = h[i] - t
+            for b in range(m):
+                E[a, b] = G[i, cols[b]]
+        U = np.empty((count, m))
+        S = np.empty(m)
+        W = np.empty((m, m))
+        _column_svd(E, U, S, W)
+        largest = 0.0
+        for j in range(m):
+            largest = max(largest, S[j])
+        cut = 1e-10 * max(largest, 1e-300)
+        d = 0
+        for j in range(m):
+            if S[j] > cut:
+                t = 0.0
+                for a in range(count):
+                    t += U[a, j] * f[a]
+                t /= S[j]
+                for b in range(m):
+                    u[b] += W[b, j] * t
+            else:
+                d += 1
+        N = np.empty((m, d))
+        d = 0
+        for j in range(m):
+            if not S[j] > cut:
+                for b in range(m):
+                    N[b, d] = W[b, j]
+                d += 1
+    else:
+        d = m
+        N = np.zeros((m, m))
+        for b in range(m):
+            N[b, b] = 1.0
+    sigma2 = 0.0
+    if d > 0:
+        JN = np.empty((rows, d))
+        for r in range(rows):
+            for j in range(d):
+                t = 0.0
+                for b in range(m):
+                    t += J[r, cols[b]] * N[b, j]
+                JN[r, j] = t
+        y = np.empty(d)  # y0 = Nᵀ (z_f − u)
+        for j in range(d):
+            t = 0.0
+            for b in range(m):
+                t += N[b, j] * (z[cols[b]] - u[b])
+            y[j] = t
+        residual = np.empty(rows)  # rhs − J_f u − J N y0
+        for r in range(rows):
+            t = 0.0
+            for b in range(m):
+                t += J[r, cols[b]] * u[b]
+            s = 0.0
+            for j in range(d):
+                s += JN[r, j] * y[j]
+            residual[r] = rhs[r] - t - s
+        if d >= rows:  # y = y0 + (J N)ᵀ (J N (J N)ᵀ + λ²I)⁻¹ residual
+            A = np.empty((rows, rows))
+            for i in range(rows):
+                for j in range(i + 1):
+                    t = 0.0
+                    for c in range(d):
+                        t += JN[i, c] * JN[j, c]
+                    A[i, j] = t
+                    A[j, i] = t
+            w = np.empty(rows)
+            sigma2 = _damped_eigen_solve(A, residual, eps, max_damping, w)
+            for j in range(d):
+                t = 0.0
+                for r in range(rows):
+                    t += JN[r, j] * w[r]
+                y[j] += t
+        else:  # y = y0 + ((J N)ᵀ J N + λ²I)⁻¹ (J N)ᵀ residual
+            A = np.empty((d, d))
+            b_ = np.empty(d)
+            for i in range(d):
+                t = 0.0
+                for r in range(rows):
+                    t += JN[r, i] * residual[r]
+                b_[i] = t
+                for j in range(i + 1):
+                    t = 0.0
+                    for r in range(rows):
+                        t += JN[r, i] * JN[r, j]
+                    A[i, j] = t
+                    A[j, i] = t
+            w = np.empty(d)
+            sigma2 = _damped_eigen_solve(A, b_, eps, max_damping, w)
+            for j in range(d):
+                y[j] += w[j]
+        for b in range(m):  # u + N y
+            t = 0.0
+            for j in range(d):
+                t += N[b, j] * y[j]
+            u[b] += t
+    for b in range(m):
+        x[cols[b]] = u[b]
+    return sigma2
+
+
+#: ``planner.step._ROW_TOLERANCE``: relative slack when testing G Δq ≤ h.
+_ROW_TOLERANCE = 1e-12
+
+
+@numba.njit(
+    numba.types.Tuple(
+        (numba.float64[:], numba.boolean[:], numba.float64, numba.float64, numba.int64[:])
+    )(_RO_F2, _RO_F1, _RO_F1, _RO_F1, numba.float64, numba.float64, numba.float64, _RO_F1, _RO_F2, _RO_F1),
+    cache=True,
+    nogil=True,
+)
+def constrained_step(
+    J: np.ndarray,
+    twist: np.ndarray,
+    room_low: np.ndarray,
+    room_high: np.ndarray,
+    max_joint_step: float,
+    singular_threshold: float,
+    max_damping: float,
+    null_velocity: np.ndarray,
+    G: np.ndarray,
+    h: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, float, float, np.ndarray]:
+    """``planner.step._constrained_step``: ``(dq (n,), saturated (n,), σ_min, scale, held rows (sorted))``.
+
+    The same greedy active set, round for round (null_velocity zeros for none; the arrays may
+    be read-only).
+    """
+    rows, n = J.shape
+    m = G.shape[0]
+    z = null_velocity
+    norms = np.empty(m)
+    for i in range(m):
+        s = 0.0
+        for c in range(n):
+            s += G[i, c] * G[i, c]
+        norms[i] = max(math.sqrt(s), 1e-300)
+    free = np.ones(n, dtype=np.bool_)
+    fixed = np.zeros(n)
+    held = np.empty(m, dtype=np.int64)
+    count = 0
+    rest = np.empty(m, dtype=np.int64)
+    x = np.empty(n)
+    x_rest = np.empty(n)
+    sigma2 = _solve_held(J, twist, z, free, fixed, G, h, held, count, singular_threshold, max_damping, x)
+    for _ in range(2 * (m + n)):
+        if count > 1:  # a row held earlier that the later ones make needless is let go
+            for a in range(count - 1):
+                i = held[a]
+                k = 0
+                for b in range(count):
+                    if b != a:
+                        rest[k] = held[b]
+                        k += 1
+                sigma2_rest = _solve_held(
+                    J, twist, z, free, fixed, G, h, rest, k, singular_threshold, max_damping, x_rest
+                )
+                t = 0.0
+                for c in range(n):
+                    t += G[i, c] * x_rest[c]
+                if t <= h[i] + _ROW_TOLERANCE * (1.0 + abs(h[i])):
+                    for b in range(k):
+                        held[b] = rest[b]
+                    count = k
+                    x[:] = x_rest
+                    sigma2 = sigma2_rest
+                    break
+        worst_row, excess_worst = 0, -math.inf  # (numpy's argmax: the first largest, the first NaN first)
+        for i in range(m):
+            is_held = False
+            for a in range(count):
+                if held[a] == i:
+                    is_held = True
+                    break
+            if is_held:
+                continue
+            t = 0.0
+            for c in range(n):
+                t += G[i, c] * x[c]
+            excess = (t - h[i]) / norms[i]
+            if excess != excess:
+                worst_row, excess_worst = i, excess
+                break
+            if excess > excess_worst:
+                worst_row, excess_worst = i, excess
+        if excess_worst > _ROW_TOLERANCE * (1.0 + abs(h[worst_row])):
+            held[count] = worst_row
+            count += 1
+        else:
+            worst, over_worst = -1, -math.inf
+            for i in range(n):
+                if free[i]:
+                    over = _nan_max(x[i] - room_high[i], room_low[i] - x[i])
+                    if over != over:
+                        worst, over_worst = i, over
+                        break
+                    if over > over_worst:
+                        worst, over_worst = i, over
+            if over_worst <= 0.0:
+                break
+            fixed[worst] = room_high[worst] if x[worst] > room_high[worst] else room_low[worst]
+            free[worst] = False
+        sigma2 = _solve_held(J, twist, z, free, fixed, G, h, held, count, singular_threshold, max_damping, x)
+    for i in range(n):
+        x[i] = _clip(x[i], room_low[i], room_high[i])
+    scale = _scale_to(x, max_joint_step)
+    return x, ~free, math.sqrt(sigma2), scale, np.sort(held[:count])

@@ -837,6 +837,7 @@ class _DefaultLoop(_Loop):
                 G=G,
                 h=h,
                 box_step=self.ops.box_step,
+                constrained_step=self.ops.constrained_step,
             )
             q_next = self.limits.clip(q + step.dq)
         if not math.isfinite(sum(step.dq.tolist())):

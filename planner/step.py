@@ -168,6 +168,7 @@ def limited_step(
     G: np.ndarray | None = None,
     h: np.ndarray | None = None,
     box_step: Callable[..., StepResult] | None = None,
+    constrained_step: Callable[..., StepResult] | None = None,
 ) -> StepResult:
     r"""Damped least-squares step, saturating joints at their limits, bounded in size.
 
@@ -214,6 +215,8 @@ def limited_step(
         h: their bounds, shape (m,).
         box_step: the implementation of the step without G (the joint limits only), with the
             signature of :func:`_box_step` (the default): ``planner.accel.Ops.box_step``.
+        constrained_step: the implementation of the step with G, with the signature of
+            :func:`_constrained_step` (the default): ``planner.accel.Ops.constrained_step``.
 
     Returns:
         A :class:`StepResult`.
@@ -225,7 +228,7 @@ def limited_step(
         G, h = np.asarray(G, dtype=float), np.asarray(h, dtype=float)
     if G is None or len(G) == 0 or bool(np.all(G @ step.dq <= h + _ROW_TOLERANCE * (1.0 + np.abs(h)))):
         return step
-    return _constrained_step(
+    return (constrained_step or _constrained_step)(
         J, twist, room_low, room_high, max_joint_step, singular_threshold, max_damping, null_velocity, G, h
     )
 

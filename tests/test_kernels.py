@@ -6,11 +6,13 @@ Plans: on Baxter, panda and UR5 the joint paths of the two implementations agree
 kinematic planning and for collision-aware plans whose steps never got a distance row. With
 distance rows the rows come from coal's nearest points, which jump by millimetres between
 configurations 1e-15 apart (several nearest points on parallel faces): there both plans keep the
-margin but need not be the same path.
+margin but need not be the same path. The compiled active set of those steps is compared with
+numpy's directly, and on a tabletop plan whose rows bind in many steps (without such jumps).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -19,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planner import accel, plan, step
+from planner import Scene, accel, plan, step
 from planner.errors import InvalidOptionError
 from planner.ik import ik_iteration
 from planner.path import ScrewTargets, advance_target, beyond_curve, curve_distance, position_task, screw_positions
@@ -74,6 +76,69 @@ def test_box_step_matches_numpy(kernels, n):
         _same_step(a, b)
         saturated += bool(a.saturated.any())
     assert saturated >= 10  # the clamping rounds were exercised
+
+
+def _row_cases(rng, count, n):
+    """Inputs of ``step._constrained_step``: 1–5 rows G Δq ≤ h that the box step violates (some, not all).
+
+    Mixed in: near-singular J (from :func:`_jacobians`), nearly parallel rows (two links near one
+    obstacle), joints at a limit (no room on one side), null_velocity None, zero or not.
+    """
+    out = []
+    for k, J in enumerate(_jacobians(rng, count, n)):
+        twist = rng.normal(size=6) * 0.05
+        room_low, room_high = -rng.uniform(0.0, 0.1, n), rng.uniform(0.0, 0.1, n)
+        for j in np.flatnonzero(rng.random(n) < 0.15):  # a joint at a limit: no room on one side
+            if rng.random() < 0.5:
+                room_low[j] = 0.0
+            else:
+                room_high[j] = 0.0
+        z = (None, np.zeros(n), rng.normal(size=n) * 0.02)[k % 3]
+        m = int(rng.integers(1, 6))
+        G = rng.normal(size=(m, n)) * rng.uniform(0.05, 1.0, size=(m, 1))
+        if m > 1 and rng.random() < 0.4:
+            G[1] = G[0] * rng.uniform(0.7, 1.4) + 10.0 ** rng.uniform(-4, -2) * rng.normal(size=n)
+        box = step._box_step(J, twist, room_low, room_high, 0.05, 0.04, 0.04, z)
+        # violated by up to 5 mm, or slack by up to 2 mm (per unit ‖G_i‖)
+        h = G @ box.dq - np.linalg.norm(G, axis=1) * rng.uniform(-0.002, 0.005, m)
+        out.append((J, twist, room_low, room_high, 0.05, 0.04, 0.04, z, G, h))
+    return out
+
+
+@pytest.mark.parametrize("n", [7, 6])
+def test_constrained_step_matches_numpy(kernels, n):
+    """The compiled active set against ``step._constrained_step``: the same step, clamps, σ_min, scale and held rows."""
+    rng = np.random.default_rng(40 + n)
+    held_two, clamped, parallel = 0, 0, 0
+    for args in _row_cases(rng, 400, n):
+        a = step._constrained_step(*args)
+        b = kernels.constrained_step(*args)
+        assert b.constrained == a.constrained
+        np.testing.assert_array_equal(b.saturated, a.saturated)
+        np.testing.assert_allclose(b.dq, a.dq, rtol=0, atol=1e-9 * float(np.abs(a.dq).max()))
+        assert b.scale == pytest.approx(a.scale, rel=1e-9)
+        assert b.sigma_min**2 == pytest.approx(a.sigma_min**2, rel=1e-8, abs=1e-13)
+        held_two += len(a.constrained) >= 2
+        clamped += bool(a.saturated.any())
+        G = args[8]
+        parallel += len(G) > 1 and abs(G[0] @ G[1]) > 0.9999 * np.linalg.norm(G[0]) * np.linalg.norm(G[1])
+    assert held_two >= 40 and clamped >= 40 and parallel >= 40  # every branch was exercised
+    # through limited_step (the box step first, as the planner calls it); and read-only inputs
+    holding = 0
+    for args in _row_cases(rng, 20, n):
+        a = step.limited_step(*args)
+        b = step.limited_step(*args, box_step=kernels.box_step, constrained_step=kernels.constrained_step)
+        assert b.constrained == a.constrained
+        holding += bool(a.constrained)
+        np.testing.assert_allclose(b.dq, a.dq, rtol=0, atol=1e-9 * float(np.abs(a.dq).max()))
+        frozen = [v.copy() if isinstance(v, np.ndarray) else v for v in args]
+        for v in frozen:
+            if isinstance(v, np.ndarray):
+                v.setflags(write=False)
+        c, d = kernels.constrained_step(*frozen), kernels.constrained_step(*args)
+        assert c.constrained == d.constrained
+        np.testing.assert_array_equal(c.dq, d.dq)
+    assert holding >= 10
 
 
 def test_joint_step_matches_numpy(kernels):
@@ -199,6 +264,40 @@ def test_self_collision_plans_equal_without_rows(name, request):
             np.testing.assert_allclose(b.path, a.path, rtol=0, atol=1e-9)
     if name != "ur5":  # (UR5's rows are active on almost every step: a pair is always ~0.02 m apart)
         assert row_free >= 3
+
+
+def test_collision_plans_with_constrained_steps_equal(baxter_left, monkeypatch):
+    """A Baxter plan in the tabletop scene whose steps hold collision rows: the same path with both implementations.
+
+    Benchmark case 0 of ``scripts/benchmark_collision.py`` (seed 0): 78 of its steps go through the
+    constrained step (up to 10 rows, two held at once), each implementation's own.
+    """
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from benchmark import make_cases
+
+    scene = Scene.load(ROOT / "scripts" / "scenes" / "baxter_tabletop.json")
+    clear = lambda q: not baxter_left.collisions(q, scene, margin=0.01)  # noqa: E731 (the benchmark's filter)
+    case = make_cases(baxter_left, "baxter", 1, 0, accept=clear)[0]
+    calls = {"numpy": 0, "numba": 0}
+
+    def counted(name, function):
+        def run(*args):
+            calls[name] += 1
+            return function(*args)
+
+        return run
+
+    compiled = accel._load()
+    numpy_ops = dataclasses.replace(accel.NUMPY, constrained_step=counted("numpy", step._constrained_step))
+    numba_ops = dataclasses.replace(compiled, constrained_step=counted("numba", compiled.constrained_step))
+    monkeypatch.setattr(accel, "NUMPY", numpy_ops)
+    monkeypatch.setattr(accel, "_compiled", numba_ops)
+    a, b = _both(baxter_left, case.q_start, case.goal, scene=scene, collision_margin=0.01)
+    assert (a.extra["kernels"], b.extra["kernels"]) == ("numpy", "numba")
+    assert a.converged and b.converged, (a.message, b.message)
+    assert calls["numpy"] == calls["numba"] >= 20
+    assert a.path.shape == b.path.shape
+    np.testing.assert_allclose(b.path, a.path, rtol=0, atol=1e-6)
 
 
 def test_kernel_choice_errors(monkeypatch):
