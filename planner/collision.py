@@ -1288,67 +1288,88 @@ class CollisionChecker:
         """Conservative advancement for the pairs ``todo`` no bound certified (d0: their bounds at q_a, exact where d0_exact).
 
         ``lower`` (P,) holds every pair's certified bound over the segment (below the margin for
-        ``todo``); the anchors are at q_b. A handful of pairs, usually: plain Python floats.
+        ``todo``); the anchors are at q_b. An interval [t₀, t₁] with distances e₀, e₁ at its ends
+        and speeds f₀, f₁ there (:func:`planner.bounds.pair_rates` at q(t₀), q(t₁): the same Δq)
+        keeps at least min(e₀ − g₀, e₁ − g₁), g = min(hB, hf + h²M/2) over each half h = (t₁ − t₀)/2
+        (M bounds the change of speed along the whole segment), and at least
+        (e₀ + e₁ − (t₁ − t₀) min(B, f₀ + (t₁ − t₀) M))/2; it is split at its middle, where the
+        distance and the speed are computed, until one of them certifies it. A handful of
+        pairs, usually: plain Python floats.
         """
         dq = qb - qa
         queries = 0
         pairs, e0s, known = todo.tolist(), d0.tolist(), d0_exact.tolist()
-        rates = [(b, fi, m) for b, fi, m in zip(B.tolist(), f.tolist(), M.tolist())]
-
-        def rate(i: int, t1: float) -> float:  # Lipschitz bound of row i's distance on [t0, t1] ⊂ [0, t1]
-            b, fi, m = rates[i]
-            return min(b, fi + t1 * m)
+        Bs, Ms = B.tolist(), M.tolist()
 
         def fail(kind: str, i: int, distance: float, at: float) -> MotionCheck:
             p = pairs[i]
             return MotionCheck(False, float(distance), self.pair_names[p], p, float(at), queries, kind)
+
+        def kept(i: int, t0: float, t1: float, e0: float, e1: float, f0: float, f1: float) -> tuple[float, float]:
+            """(certified lower bound over [t0, t1], the largest change bound used) of row i."""
+            h = 0.5 * (t1 - t0)
+            b, m = Bs[i], Ms[i]
+            g0, g1 = min(h * b, h * f0 + 0.5 * h * h * m), min(h * b, h * f1 + 0.5 * h * h * m)
+            change = 2.0 * h * min(b, f0 + 2.0 * h * m)
+            return max(min(e0 - g0, e1 - g1), min(e0, e1, 0.5 * (e0 + e1 - change))), max(g0, g1)
+
+        def speeds(t: float, rows: list[int]) -> list[float]:
+            q = qa + t * dq
+            return self._kernels.pair_rates(
+                self._jacobian_at(q), self._frames, dq, todo[rows], self._mover_joint, self._frame_joint,
+                self._mover_centre, self._mover_radius, self._reach_weights, self._weights,
+            )[1].tolist()
 
         compute, gm, gd = pin.computeDistance, self._gm, self._gd
         self._place(qb)
         e1s = [certified(compute(gm, gd, p).min_distance) for p in pairs]
         queries += len(pairs)
         self._set_anchors(todo, qb, e1s, True)
-        need = [i for i, (e0, e1) in enumerate(zip(e0s, e1s)) if not known[i] and (e0 < margin or e0 + e1 - rate(i, 1.0) < 2 * margin)]
+        f0s = f.tolist()
+        rows = list(range(len(pairs)))
+        need = [i for i in rows if not known[i] and (e0s[i] < margin or kept(i, 0.0, 1.0, e0s[i], e1s[i], f0s[i], f0s[i])[0] < margin)]
         if need:
             self._place(qa)
             for i in need:
                 e0s[i] = certified(compute(gm, gd, pairs[i]).min_distance)
             queries += len(need)
-        i = min(range(len(pairs)), key=e0s.__getitem__)
+        i = min(rows, key=e0s.__getitem__)
         if e0s[i] < margin:  # (every d0 below the margin is exact here: cached at q_a, or just computed)
             return fail("violated", i, e0s[i], 0.0)
-        i = min(range(len(pairs)), key=e1s.__getitem__)
+        i = min(rows, key=e1s.__getitem__)
         if e1s[i] < margin:
             return fail("violated", i, e1s[i], 1.0)
+        f1s = speeds(1.0, rows)
         best = lower.copy()
         best[todo] = np.inf
         smallest = math.inf, -1  # (certified bound, row) over the rows of todo
-        # Intervals still to certify: (row, t0, t1, d0, d1).
-        intervals = [(i, 0.0, 1.0, e0s[i], e1s[i]) for i in range(len(pairs))]
+        # Intervals still to certify: (row, t0, t1, d0, d1, f0, f1).
+        intervals = [(i, 0.0, 1.0, e0s[i], e1s[i], f0s[i], f1s[i]) for i in rows]
         while intervals:
-            split: dict[float, list[tuple[int, float, float, float, float]]] = {}
-            for i, t0, t1, e0, e1 in intervals:
-                bound = rate(i, t1) * (t1 - t0)
-                kept = min(e0, e1, 0.5 * (e0 + e1 - bound))
-                if kept >= margin:
-                    smallest = min(smallest, (kept, i))
+            split: dict[float, list[tuple[int, float, float, float, float, float, float]]] = {}
+            for item in intervals:
+                i, t0, t1 = item[:3]
+                bound, change = kept(*item)
+                if bound >= margin:
+                    smallest = min(smallest, (bound, i))
                     continue
-                if bound <= resolution:
-                    return fail("unresolved", i, kept, 0.5 * (t0 + t1))
-                split.setdefault(0.5 * (t0 + t1), []).append((i, t0, t1, e0, e1))
+                if change <= resolution:
+                    return fail("unresolved", i, bound, 0.5 * (t0 + t1))
+                split.setdefault(0.5 * (t0 + t1), []).append(item)
             if queries + sum(len(v) for v in split.values()) > max_queries and split:
                 t, items = min(split.items())
-                i, t0, t1, e0, e1 = items[0]
-                return fail("budget", i, min(e0, e1, 0.5 * (e0 + e1 - rate(i, t1) * (t1 - t0))), t)
+                return fail("budget", items[0][0], kept(*items[0])[0], t)
             intervals = []
             for t in sorted(split):
+                items = split[t]
                 self._place(qa + t * dq)
-                for i, t0, t1, e0, e1 in split[t]:
+                fm = speeds(t, [item[0] for item in items])
+                for (i, t0, t1, e0, e1, f0, f1), f_mid in zip(items, fm):
                     dm = certified(compute(gm, gd, pairs[i]).min_distance)
                     queries += 1
                     if dm < margin:
                         return fail("violated", i, dm, t)
-                    intervals += [(i, t0, t, e0, dm), (i, t, t1, dm, e1)]
+                    intervals += [(i, t0, t, e0, dm, f0, f_mid), (i, t, t1, dm, e1, f_mid, f1)]
         k = int(np.argmin(best))
         if smallest[0] < best[k]:
             k = pairs[smallest[1]]
