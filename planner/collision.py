@@ -1339,23 +1339,33 @@ class CollisionChecker:
         i = min(rows, key=e1s.__getitem__)
         if e1s[i] < margin:
             return fail("violated", i, e1s[i], 1.0)
-        f1s = speeds(1.0, rows)
         best = lower.copy()
         best[todo] = np.inf
         smallest = math.inf, -1  # (certified bound, row) over the rows of todo
-        # Intervals still to certify: (row, t0, t1, d0, d1, f0, f1).
-        intervals = [(i, 0.0, 1.0, e0s[i], e1s[i], f0s[i], f1s[i]) for i in rows]
+        # Intervals still to certify: (row, t0, t1, d0, d1, f0, f1); the speed at q_b (inf: not
+        # computed yet, then only the static bound counts on that side) is computed when needed.
+        intervals = [(i, 0.0, 1.0, e0s[i], e1s[i], f0s[i], math.inf) for i in rows]
         while intervals:
             split: dict[float, list[tuple[int, float, float, float, float, float, float]]] = {}
+            slow = []
             for item in intervals:
                 i, t0, t1 = item[:3]
                 bound, change = kept(*item)
                 if bound >= margin:
                     smallest = min(smallest, (bound, i))
                     continue
+                if item[6] == math.inf:  # (the speed at q_b first)
+                    slow.append(item)
+                    continue
                 if change <= resolution:
                     return fail("unresolved", i, bound, 0.5 * (t0 + t1))
                 split.setdefault(0.5 * (t0 + t1), []).append(item)
+            if slow:
+                f1s = speeds(1.0, [item[0] for item in slow])
+                intervals = [(*item[:6], f1) for item, f1 in zip(slow, f1s)]
+                for t, items in split.items():
+                    intervals += items  # (split next round, with the others)
+                continue
             if queries + sum(len(v) for v in split.values()) > max_queries and split:
                 t, items = min(split.items())
                 return fail("budget", items[0][0], kept(*items[0])[0], t)
