@@ -103,15 +103,25 @@ class CollisionAvoidance:
         pairs, distance, point_a, point_b, normal, joint_a, joint_b = details
         self.row_steps += 1
         G, h, push = self._distance_rows(
-            J, T[:3, 3].copy(), distance, point_a, point_b, normal, joint_a, joint_b,
-            self.gain, self.safe, self.reach, PUSH_LIMIT,
+            J,
+            T[:3, 3].copy(),
+            distance,
+            point_a,
+            point_b,
+            normal,
+            joint_a,
+            joint_b,
+            self.gain,
+            self.safe,
+            self.reach,
+            PUSH_LIMIT,
         )
         self._row_pairs = pairs
         self.seconds += time.perf_counter() - started
         return G, h, push
 
     def _record(self, q: np.ndarray, computed: np.ndarray) -> None:
-        """Remember at q: the smallest exact distance of the pairs ``computed`` there, and a lower bound on every pair's.
+        """Remember at q the smallest exact distance of the pairs ``computed`` there, and a bound on every pair's.
 
         ``self._nearest[q] = (d, pair, lower)``: d the smallest computed distance [m] (inf when
         none) and its pair; lower ≤ every pair's distance at q (the checker's cache, where the
@@ -125,7 +135,7 @@ class CollisionAvoidance:
             self._nearest[q.tobytes()] = (math.inf, -1, lower)
 
     def bound_at(self, configurations: list[np.ndarray], lower: float) -> None:
-        """Remember ``lower`` [m] as a lower bound on every pair's distance at each of ``configurations`` (a certified segment's)."""
+        """Remember ``lower`` [m], a certified segment's bound, as a bound on every pair at ``configurations``."""
         for q in configurations:
             self._nearest.setdefault(q.tobytes(), (math.inf, -1, lower))
 

@@ -58,9 +58,12 @@ def pair_rates(
         frames: (n + 1, 4, 4) the joints' placements at q_a (frames[0]: the world).
         dq: (n,) the segment's Δq.
         pairs: (p,) rows of the pair arrays.
-        mover_joint, frame_joint: (P,) k_m, k_f of every pair.
-        mover_centre: (P, 3) c in joint k_m's frame. mover_radius: (P,) ρ.
-        reach_weights, weights: (P, n) R and r.
+        mover_joint: (P,) k_m of every pair.
+        frame_joint: (P,) k_f of every pair.
+        mover_centre: (P, 3) c in joint k_m's frame.
+        mover_radius: (P,) ρ.
+        reach_weights: (P, n) R.
+        weights: (P, n) r.
     """
     n = dq.size
     adq = np.abs(dq)
@@ -99,11 +102,13 @@ def proxy_bounds(
         pairs: (p,) rows of the pair arrays.
         pair_geometries: (P, 2) the two geometries of every pair.
         geometry_joint: (G,) the joint carrying every geometry (0: fixed).
-        centre: (G, 3) bounding-sphere centres in their joint's frame. radius: (G,) their radii.
+        centre: (G, 3) bounding-sphere centres in their joint's frame.
+        radius: (G,) their radii.
         pair_box: (P,) the row in the box arrays of the pair's fixed box, -1 for none.
         pair_ball: (P,) the pair's other geometry (the one taken as a sphere against the box).
-        box_rotation, box_position, box_half: (K, 3, 3), (K, 3), (K, 3) the fixed boxes' world
-            frames and half-sides.
+        box_rotation: (K, 3, 3) the fixed boxes' world rotations.
+        box_position: (K, 3) their centres.
+        box_half: (K, 3) their half-sides.
     """
     a, b = pair_geometries[pairs, 0], pair_geometries[pairs, 1]
     ka, kb = geometry_joint[a], geometry_joint[b]
@@ -191,8 +196,17 @@ def near_candidates(
     near = np.flatnonzero(lower < distance)
     if near.size:
         proxy = proxy_bounds(
-            frames, near, pair_geometries, geometry_joint, centre, radius, pair_box, pair_ball,
-            box_rotation, box_position, box_half,
+            frames,
+            near,
+            pair_geometries,
+            geometry_joint,
+            centre,
+            radius,
+            pair_box,
+            pair_ball,
+            box_rotation,
+            box_position,
+            box_half,
         )
         better = proxy > lower[near]
         lower[near[better]] = proxy[better]

@@ -42,8 +42,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
 import coal
+import numpy as np
 import pinocchio as pin
 
 from planner import bounds as bounds_numpy
@@ -88,7 +88,10 @@ TIGHT_WITHIN = 0.15
 
 
 def certified(distance: Any) -> Any:
-    """A lower bound [m] on the true distance from coal's computed one (a finite float or array): d − slack − relative slack·|d|."""
+    """A lower bound [m] on the true distance from coal's computed one ``distance`` (finite float or array).
+
+    d − DISTANCE_SLACK − RELATIVE_SLACK·|d|.
+    """
     return distance - DISTANCE_SLACK - RELATIVE_SLACK * abs(distance)
 
 
@@ -746,7 +749,9 @@ class CollisionChecker:
         self._mover_joint = pj.max(axis=1)
         self._frame_joint = pj.min(axis=1)
         joints = np.arange(1, robot.n + 1)[None, :]
-        self._between_mask = ((joints > self._frame_joint[:, None]) & (joints <= self._mover_joint[:, None])).astype(float)
+        self._between_mask = ((joints > self._frame_joint[:, None]) & (joints <= self._mover_joint[:, None])).astype(
+            float
+        )
         R = len(bounds.joint)
         self._mover_centre = np.zeros((len(self._pairs), 3))  # in the mover's joint frame
         self._mover_radius = np.zeros(len(self._pairs))
@@ -756,16 +761,26 @@ class CollisionChecker:
         # Proxies for a cheap lower bound at a configuration (_proxy_bounds): each geometry's bounding
         # sphere (centre in its joint's frame; fixed ones in the world), and fixed boxes as boxes.
         spheres = [_bounding_sphere(g.geometry) for g in gm.geometryObjects]
-        self._proxy_centre = np.array([g.placement.act(c) for g, (c, _) in zip(gm.geometryObjects, spheres)]).reshape(-1, 3)
+        self._proxy_centre = np.array([g.placement.act(c) for g, (c, _) in zip(gm.geometryObjects, spheres)]).reshape(
+            -1, 3
+        )
         self._proxy_radius = np.array([r for _, r in spheres])
         fixed_box = [g.parentJoint == 0 and isinstance(g.geometry, coal.Box) for g in gm.geometryObjects]
         box_index = np.cumsum(fixed_box) - 1
-        self._box_rotation = np.array([g.placement.rotation for g, b in zip(gm.geometryObjects, fixed_box) if b]).reshape(-1, 3, 3)
-        self._box_position = np.array([g.placement.translation for g, b in zip(gm.geometryObjects, fixed_box) if b]).reshape(-1, 3)
-        self._box_half = np.array([g.geometry.halfSide for g, b in zip(gm.geometryObjects, fixed_box) if b]).reshape(-1, 3)
+        self._box_rotation = np.array(
+            [g.placement.rotation for g, b in zip(gm.geometryObjects, fixed_box) if b]
+        ).reshape(-1, 3, 3)
+        self._box_position = np.array(
+            [g.placement.translation for g, b in zip(gm.geometryObjects, fixed_box) if b]
+        ).reshape(-1, 3)
+        self._box_half = np.array([g.geometry.halfSide for g, b in zip(gm.geometryObjects, fixed_box) if b]).reshape(
+            -1, 3
+        )
         is_box = np.array(fixed_box, dtype=bool)
         a_box, b_box = is_box[self._pairs[:, 0]], is_box[self._pairs[:, 1]]
-        self._pair_box = np.where(b_box, box_index[self._pairs[:, 1]], np.where(a_box, box_index[self._pairs[:, 0]], -1))
+        self._pair_box = np.where(
+            b_box, box_index[self._pairs[:, 1]], np.where(a_box, box_index[self._pairs[:, 0]], -1)
+        )
         self._pair_ball = np.where(b_box, self._pairs[:, 0], self._pairs[:, 1])  # the other body, as a sphere
         self._every_pair = np.arange(len(self._pairs))
         self._kernels: Any = bounds_numpy  # planner.bounds, or the compiled twins (use_kernels)
@@ -778,7 +793,9 @@ class CollisionChecker:
             chain = [robot.model.jointPlacements[j] for j in range(1, robot.n + 1)]
         self._chain_placements = np.array([M.homogeneous for M in chain]).reshape(robot.n, 4, 4)
         self._chain_axes = self._bounds.axes.copy() if len(self._bounds.joint) else np.zeros((robot.n, 3))
-        self._chain_prismatic = self._bounds.prismatic.copy() if len(self._bounds.joint) else np.zeros(robot.n, dtype=bool)
+        self._chain_prismatic = (
+            self._bounds.prismatic.copy() if len(self._bounds.joint) else np.zeros(robot.n, dtype=bool)
+        )
         P, n = len(self._pairs), robot.n
         self._anchor_q = np.zeros((P, n))
         self._anchor_d = np.full(P, -np.inf)  # a lower bound on the pair's distance at _anchor_q; -inf: unknown
@@ -807,9 +824,13 @@ class CollisionChecker:
         gd = pin.GeometryData(self._gm)
         objects = self._gm.geometryObjects
         for request, (a, b) in zip(gd.distanceRequests, self._pairs.tolist()):
-            mesh = isinstance(objects[a].geometry, coal.BVHModelBase) or isinstance(objects[b].geometry, coal.BVHModelBase)
+            mesh = isinstance(objects[a].geometry, coal.BVHModelBase) or isinstance(
+                objects[b].geometry, coal.BVHModelBase
+            )
             # (a triangle mesh's leaf triangles have no bounding box for the guess: GJK's fixed default there)
-            request.gjk_initial_guess = coal.GJKInitialGuess.DefaultGuess if mesh else coal.GJKInitialGuess.BoundingVolumeGuess
+            request.gjk_initial_guess = (
+                coal.GJKInitialGuess.DefaultGuess if mesh else coal.GJKInitialGuess.BoundingVolumeGuess
+            )
             with warnings.catch_warnings():  # (deprecated; gjk_initial_guess supersedes it, but it is still read)
                 warnings.simplefilter("ignore", DeprecationWarning)
                 request.enable_cached_gjk_guess = False
@@ -989,7 +1010,7 @@ class CollisionChecker:
         return Distances(*arrays)
 
     def _near_details(self, q: np.ndarray, near: np.ndarray, within: float) -> tuple[np.ndarray, ...] | None:
-        """``(pairs, distance, point_a, point_b, normal, joint_a, joint_b)`` of the pairs ``near`` closer than ``within`` at q, or None.
+        """``(pairs, distance, point_a, point_b, normal, joint_a, joint_b)`` of ``near`` within ``within``, or None.
 
         What :meth:`distances` returns, without its checks and its frozen value: the planner's
         rows ask for it at every step (a handful of pairs). Refreshes the cache of every pair
@@ -1026,7 +1047,7 @@ class CollisionChecker:
         return idx, dist, pa, pb, nrm, joints[:, 0].copy(), joints[:, 1].copy()
 
     def _fallback_normal(self, pair: int, distance: float, point_a: np.ndarray, point_b: np.ndarray) -> np.ndarray:
-        """A unit normal from a to b where coal gives none: along the nearest points, else between the bodies' centres."""
+        """A unit normal from a to b where coal gives none: along the nearest points, else between the centres."""
         gap = point_b - point_a
         if abs(distance) > 1e-9 and np.linalg.norm(gap) > 1e-9:
             normal = gap / distance
@@ -1075,9 +1096,19 @@ class CollisionChecker:
             if not self._anchor_d.min() < distance:
                 return self._every_pair[:0]
             return self._kernels.near_candidates(
-                self._frames_at(q), self._anchor_d, self._anchor_exact, distance, self._pairs, self._geometry_joint,
-                self._proxy_centre, self._proxy_radius, self._pair_box, self._pair_ball, self._box_rotation,
-                self._box_position, self._box_half,
+                self._frames_at(q),
+                self._anchor_d,
+                self._anchor_exact,
+                distance,
+                self._pairs,
+                self._geometry_joint,
+                self._proxy_centre,
+                self._proxy_radius,
+                self._pair_box,
+                self._pair_ball,
+                self._box_rotation,
+                self._box_position,
+                self._box_half,
             )
         lower = self._lower_at(q)
         near = np.flatnonzero(lower < distance)
@@ -1090,11 +1121,13 @@ class CollisionChecker:
         return near
 
     def _frames_at(self, q: np.ndarray) -> np.ndarray:
-        """(n + 1, 4, 4) the placements of the model's joints at q; ``self._jacobian`` (6, n) the spatial Jacobian (world frame)."""
+        """(n + 1, 4, 4) the joints' placements at q; ``self._jacobian`` is then (6, n) the spatial Jacobian (world)."""
         key = q.tobytes()
         if key != self._frames_key:
             chain = getattr(self._kernels, "chain_frames", None)
-            if chain is not None:  # the compiled forward kinematics (one call; Pinocchio's data.oMi costs ~1 µs a joint to read)
+            if (
+                chain is not None
+            ):  # the compiled forward kinematics (one call; Pinocchio's data.oMi costs ~1 µs a joint to read)
                 self._frames, self._jacobian = chain(q, self._chain_placements, self._chain_axes, self._chain_prismatic)
             else:
                 pin.computeJointJacobians(self._model, self._data, self.robot.to_pinocchio(q))
@@ -1104,7 +1137,7 @@ class CollisionChecker:
         return self._frames
 
     def _proxy_bounds(self, q: np.ndarray, pairs: np.ndarray) -> np.ndarray:
-        """(p,) lower bounds [m] on the distances of ``pairs`` at q, from bounding spheres and fixed boxes (:func:`planner.bounds.proxy_bounds`)."""
+        """(p,) lower bounds [m] on the distances of ``pairs`` at q (:func:`planner.bounds.proxy_bounds`)."""
         return self._kernels.proxy_bounds(
             self._frames_at(q),
             pairs,
@@ -1207,15 +1240,27 @@ class CollisionChecker:
             return MotionCheck(True, math.inf, ("", ""), -1, None, 0, "clear")
         return self._motion(qa, qb, margin, resolution, max_queries)
 
-    def _motion(self, qa: np.ndarray, qb: np.ndarray, margin: float, resolution: float = 1e-4, max_queries: int = 20_000) -> MotionCheck:
+    def _motion(
+        self, qa: np.ndarray, qb: np.ndarray, margin: float, resolution: float = 1e-4, max_queries: int = 20_000
+    ) -> MotionCheck:
         """:meth:`motion_clearance` for checked arguments ((n,) float arrays, margin ≥ 0) and a checker with pairs."""
         D = self._anchor_d
-        dq = qb - qa
         if self._anchor_key == qa.tobytes():  # every bound is at q_a (the planner's next step): all pairs at once
             R, r = self._segment_weights(qa, qb)
             todo, d0, d0_exact, B, f, M, k = self._kernels.carry_bounds(
-                self._jacobian_at(qa), self._frames, qb - qa, D, self._anchor_exact, margin, TIGHT_WITHIN, self._mover_joint,
-                self._frame_joint, self._mover_centre, self._mover_radius, R, r,
+                self._jacobian_at(qa),
+                self._frames,
+                qb - qa,
+                D,
+                self._anchor_exact,
+                margin,
+                TIGHT_WITHIN,
+                self._mover_joint,
+                self._frame_joint,
+                self._mover_centre,
+                self._mover_radius,
+                R,
+                r,
             )
             self._set_anchors(slice(None), qb, D, False)  # (D, exact: carried in place)
             if todo.size == 0:
@@ -1243,18 +1288,20 @@ class CollisionChecker:
         return self._advance(qa, qb, margin, resolution, max_queries, lower, todo, d0, d0_exact, B, f, M)
 
     def _segment_weights(self, qa: np.ndarray, qb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(P, n) the static radii R (from each joint's origin) and r (from its axis) of every pair, valid on q_a → q_b."""
+        """(P, n) the static radii R (from each joint's origin) and r (from its axis) of every pair, on q_a → q_b."""
         if self._bounds.has_prismatic:
             return tuple(self._pair_weights(self._bounds.matrix(qa, qb, own_axis=flag)) for flag in (False, True))
         return self._reach_weights, self._weights
 
     def _jacobian_at(self, q: np.ndarray) -> np.ndarray:
-        """(6, n) the spatial Jacobian at q (world frame, columns [v; ω]); ``self._frames`` then holds q's placements."""
+        """(6, n) the spatial Jacobian at q (world frame, columns [v; ω]); ``self._frames`` then holds q's."""
         self._frames_at(q)
         return self._jacobian
 
-    def _rates(self, qa: np.ndarray, qb: np.ndarray, pairs: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(B, f, M)`` of the pairs ``pairs`` (default all) for the segment q_a → q_b (:func:`planner.bounds.pair_rates`)."""
+    def _rates(
+        self, qa: np.ndarray, qb: np.ndarray, pairs: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(B, f, M)`` of ``pairs`` (default all) for the segment q_a → q_b (:func:`planner.bounds.pair_rates`)."""
         R, r = self._segment_weights(qa, qb)
         J = self._jacobian_at(qa)
         return self._kernels.pair_rates(
@@ -1285,7 +1332,7 @@ class CollisionChecker:
         f: np.ndarray,
         M: np.ndarray,
     ) -> MotionCheck:
-        """Conservative advancement for the pairs ``todo`` no bound certified (d0: their bounds at q_a, exact where d0_exact).
+        """Conservative advancement for the pairs ``todo`` no bound certified (d0: bounds at q_a, exact where d0_exact).
 
         ``lower`` (P,) holds every pair's certified bound over the segment (below the margin for
         ``todo``); the anchors are at q_b. An interval [t₀, t₁] with distances e₀, e₁ at its ends
@@ -1316,8 +1363,16 @@ class CollisionChecker:
         def speeds(t: float, rows: list[int]) -> list[float]:
             q = qa + t * dq
             return self._kernels.pair_rates(
-                self._jacobian_at(q), self._frames, dq, todo[rows], self._mover_joint, self._frame_joint,
-                self._mover_centre, self._mover_radius, self._reach_weights, self._weights,
+                self._jacobian_at(q),
+                self._frames,
+                dq,
+                todo[rows],
+                self._mover_joint,
+                self._frame_joint,
+                self._mover_centre,
+                self._mover_radius,
+                self._reach_weights,
+                self._weights,
             )[1].tolist()
 
         compute, gm, gd = pin.computeDistance, self._gm, self._gd
@@ -1327,7 +1382,11 @@ class CollisionChecker:
         self._set_anchors(todo, qb, e1s, True)
         f0s = f.tolist()
         rows = list(range(len(pairs)))
-        need = [i for i in rows if not known[i] and (e0s[i] < margin or kept(i, 0.0, 1.0, e0s[i], e1s[i], f0s[i], f0s[i])[0] < margin)]
+        need = [
+            i
+            for i in rows
+            if not known[i] and (e0s[i] < margin or kept(i, 0.0, 1.0, e0s[i], e1s[i], f0s[i], f0s[i])[0] < margin)
+        ]
         if need:
             self._place(qa)
             for i in need:
@@ -1363,7 +1422,7 @@ class CollisionChecker:
             if slow:
                 f1s = speeds(1.0, [item[0] for item in slow])
                 intervals = [(*item[:6], f1) for item, f1 in zip(slow, f1s)]
-                for t, items in split.items():
+                for items in split.values():
                     intervals += items  # (split next round, with the others)
                 continue
             if queries + sum(len(v) for v in split.values()) > max_queries and split:

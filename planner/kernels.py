@@ -671,7 +671,8 @@ _RO_I1 = numba.types.Array(numba.int64, 1, "A", readonly=True)
 
 
 @numba.njit(
-    "Tuple((f8[:], f8[:], f8[:]))(f8[:, ::1], f8[:, :, ::1], f8[::1], i8[::1], i8[::1], i8[::1], f8[:, ::1], f8[::1], f8[:, ::1], f8[:, ::1])",
+    "Tuple((f8[:], f8[:], f8[:]))"
+    "(f8[:, ::1], f8[:, :, ::1], f8[::1], i8[::1], i8[::1], i8[::1], f8[:, ::1], f8[::1], f8[:, ::1], f8[:, ::1])",
     cache=True,
     nogil=True,
 )
@@ -731,17 +732,57 @@ def pair_rates(
 
 @_jit
 def _proxy_bound(
-    frames, i, pair_geometries, geometry_joint, centre, radius, pair_box, pair_ball, box_rotation, box_position, box_half
+    frames,
+    i,
+    pair_geometries,
+    geometry_joint,
+    centre,
+    radius,
+    pair_box,
+    pair_ball,
+    box_rotation,
+    box_position,
+    box_half,
 ) -> float:
     """``planner.bounds.proxy_bounds`` of one pair i."""
     a, b = pair_geometries[i, 0], pair_geometries[i, 1]
     ka, kb = geometry_joint[a], geometry_joint[b]
-    a0 = frames[ka, 0, 0] * centre[a, 0] + frames[ka, 0, 1] * centre[a, 1] + frames[ka, 0, 2] * centre[a, 2] + frames[ka, 0, 3]
-    a1 = frames[ka, 1, 0] * centre[a, 0] + frames[ka, 1, 1] * centre[a, 1] + frames[ka, 1, 2] * centre[a, 2] + frames[ka, 1, 3]
-    a2 = frames[ka, 2, 0] * centre[a, 0] + frames[ka, 2, 1] * centre[a, 1] + frames[ka, 2, 2] * centre[a, 2] + frames[ka, 2, 3]
-    b0 = frames[kb, 0, 0] * centre[b, 0] + frames[kb, 0, 1] * centre[b, 1] + frames[kb, 0, 2] * centre[b, 2] + frames[kb, 0, 3]
-    b1 = frames[kb, 1, 0] * centre[b, 0] + frames[kb, 1, 1] * centre[b, 1] + frames[kb, 1, 2] * centre[b, 2] + frames[kb, 1, 3]
-    b2 = frames[kb, 2, 0] * centre[b, 0] + frames[kb, 2, 1] * centre[b, 1] + frames[kb, 2, 2] * centre[b, 2] + frames[kb, 2, 3]
+    a0 = (
+        frames[ka, 0, 0] * centre[a, 0]
+        + frames[ka, 0, 1] * centre[a, 1]
+        + frames[ka, 0, 2] * centre[a, 2]
+        + frames[ka, 0, 3]
+    )
+    a1 = (
+        frames[ka, 1, 0] * centre[a, 0]
+        + frames[ka, 1, 1] * centre[a, 1]
+        + frames[ka, 1, 2] * centre[a, 2]
+        + frames[ka, 1, 3]
+    )
+    a2 = (
+        frames[ka, 2, 0] * centre[a, 0]
+        + frames[ka, 2, 1] * centre[a, 1]
+        + frames[ka, 2, 2] * centre[a, 2]
+        + frames[ka, 2, 3]
+    )
+    b0 = (
+        frames[kb, 0, 0] * centre[b, 0]
+        + frames[kb, 0, 1] * centre[b, 1]
+        + frames[kb, 0, 2] * centre[b, 2]
+        + frames[kb, 0, 3]
+    )
+    b1 = (
+        frames[kb, 1, 0] * centre[b, 0]
+        + frames[kb, 1, 1] * centre[b, 1]
+        + frames[kb, 1, 2] * centre[b, 2]
+        + frames[kb, 1, 3]
+    )
+    b2 = (
+        frames[kb, 2, 0] * centre[b, 0]
+        + frames[kb, 2, 1] * centre[b, 1]
+        + frames[kb, 2, 2] * centre[b, 2]
+        + frames[kb, 2, 3]
+    )
     g0, g1, g2 = a0 - b0, a1 - b1, a2 - b2
     lower = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2) - radius[a] - radius[b]
     k = pair_box[i]
@@ -787,8 +828,17 @@ def proxy_bounds(
     out = np.empty(pairs.size)
     for row in range(pairs.size):
         out[row] = _proxy_bound(
-            frames, pairs[row], pair_geometries, geometry_joint, centre, radius, pair_box, pair_ball,
-            box_rotation, box_position, box_half,
+            frames,
+            pairs[row],
+            pair_geometries,
+            geometry_joint,
+            centre,
+            radius,
+            pair_box,
+            pair_ball,
+            box_rotation,
+            box_position,
+            box_half,
         )
     return out
 
@@ -869,11 +919,20 @@ def chain_frames(
     return frames, J
 
 
-
 @numba.njit(
     numba.types.Tuple((numba.float64[:, :], numba.float64[:], numba.float64[:]))(
-        _RO_F2, _RO_F1, _RO_F1, _RO_F2, _RO_F2, _RO_F2, _RO_I1, _RO_I1,
-        numba.float64, numba.float64, numba.float64, numba.float64,
+        _RO_F2,
+        _RO_F1,
+        _RO_F1,
+        _RO_F2,
+        _RO_F2,
+        _RO_F2,
+        _RO_I1,
+        _RO_I1,
+        numba.float64,
+        numba.float64,
+        numba.float64,
+        numba.float64,
     ),
     cache=True,
     nogil=True,
@@ -922,13 +981,25 @@ def distance_rows(
 
 
 @numba.njit(
-    "i8[:](f8[:, :, :], f8[:], b1[:], f8, i8[:, :], i8[:], f8[:, :], f8[:], i8[:], i8[:], f8[:, :, :], f8[:, :], f8[:, :])",
+    "i8[:]"
+    "(f8[:, :, :], f8[:], b1[:], f8, i8[:, :], i8[:], f8[:, :], f8[:], i8[:], i8[:], f8[:, :, :], f8[:, :], f8[:, :])",
     cache=True,
     nogil=True,
 )
 def near_candidates(
-    frames, lower, exact, distance, pair_geometries, geometry_joint, centre, radius, pair_box, pair_ball,
-    box_rotation, box_position, box_half,
+    frames,
+    lower,
+    exact,
+    distance,
+    pair_geometries,
+    geometry_joint,
+    centre,
+    radius,
+    pair_box,
+    pair_ball,
+    box_rotation,
+    box_position,
+    box_half,
 ) -> np.ndarray:
     """``planner.bounds.near_candidates``: the pairs that may be closer than ``distance``; ``lower`` raised in place."""
     out = np.empty(lower.size, dtype=np.int64)
@@ -936,8 +1007,17 @@ def near_candidates(
     for i in range(lower.size):
         if lower[i] < distance:
             proxy = _proxy_bound(
-                frames, i, pair_geometries, geometry_joint, centre, radius, pair_box, pair_ball,
-                box_rotation, box_position, box_half,
+                frames,
+                i,
+                pair_geometries,
+                geometry_joint,
+                centre,
+                radius,
+                pair_box,
+                pair_ball,
+                box_rotation,
+                box_position,
+                box_half,
             )
             if proxy > lower[i]:
                 lower[i] = proxy
@@ -950,13 +1030,25 @@ def near_candidates(
 
 @numba.njit(
     "Tuple((i8[:], f8[:], b1[:], f8[:], f8[:], f8[:], i8))"
-    "(f8[:, ::1], f8[:, :, ::1], f8[::1], f8[::1], b1[::1], f8, f8, i8[::1], i8[::1], f8[:, ::1], f8[::1], f8[:, ::1], f8[:, ::1])",
+    "(f8[:, ::1], f8[:, :, ::1], f8[::1], f8[::1], b1[::1], f8, f8, i8[::1], i8[::1],"
+    " f8[:, ::1], f8[::1], f8[:, ::1], f8[:, ::1])",
     cache=True,
     nogil=True,
 )
 def carry_bounds(
-    J, frames, dq, lower, exact, margin, tight_within, mover_joint, frame_joint, mover_centre, mover_radius,
-    reach_weights, weights,
+    J,
+    frames,
+    dq,
+    lower,
+    exact,
+    margin,
+    tight_within,
+    mover_joint,
+    frame_joint,
+    mover_centre,
+    mover_radius,
+    reach_weights,
+    weights,
 ):
     """``planner.bounds.carry_bounds``: every pair's bound carried over the segment, in place; what is left to check."""
     P, n = lower.size, dq.size
@@ -973,7 +1065,9 @@ def carry_bounds(
         if lower[i] - B[i] < tight_within:
             close[c] = i
             c += 1
-    _, fc, Mc = pair_rates(J, frames, dq, close[:c], mover_joint, frame_joint, mover_centre, mover_radius, reach_weights, weights)
+    _, fc, Mc = pair_rates(
+        J, frames, dq, close[:c], mover_joint, frame_joint, mover_centre, mover_radius, reach_weights, weights
+    )
     f = np.full(P, np.inf)
     M = np.full(P, np.inf)
     for k in range(c):
@@ -1249,9 +1343,9 @@ _ROW_TOLERANCE = 1e-12
 
 
 @numba.njit(
-    numba.types.Tuple(
-        (numba.float64[:], numba.boolean[:], numba.float64, numba.float64, numba.int64[:])
-    )(_RO_F2, _RO_F1, _RO_F1, _RO_F1, numba.float64, numba.float64, numba.float64, _RO_F1, _RO_F2, _RO_F1),
+    numba.types.Tuple((numba.float64[:], numba.boolean[:], numba.float64, numba.float64, numba.int64[:]))(
+        _RO_F2, _RO_F1, _RO_F1, _RO_F1, numba.float64, numba.float64, numba.float64, _RO_F1, _RO_F2, _RO_F1
+    ),
     cache=True,
     nogil=True,
 )

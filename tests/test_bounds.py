@@ -522,7 +522,7 @@ def test_grazing_steps_are_refused(baxter_left):
 
 
 def test_distance_slack_covers_coal_error(baxter_left):
-    """The checker's cached distances (coal's, less the slack: ``collision.certified``) are at most the converged distances.
+    """The checker's cached distances (coal's, less the slack: ``collision.certified``) are at most the converged ones.
 
     coal's default GJK criterion is relative (tolerance 1e-6): on Baxter with its tabletop scene
     its distances exceeded the converged ones (GJK tolerance 1e-9) by up to ~3.3e-6 m on pairs
