@@ -1095,6 +1095,8 @@ class CollisionChecker:
         if self._anchor_key == q.tobytes():  # every bound is at q (the planner's next step): one pass over all pairs
             if not self._anchor_d.min() < distance:
                 return self._every_pair[:0]
+            if self._tight_within() == -math.inf:  # (numpy: its proxies cost more than the queries they save)
+                return np.flatnonzero(self._anchor_d < distance)
             return self._kernels.near_candidates(
                 self._frames_at(q),
                 self._anchor_d,
@@ -1247,14 +1249,16 @@ class CollisionChecker:
         D = self._anchor_d
         if self._anchor_key == qa.tobytes():  # every bound is at q_a (the planner's next step): all pairs at once
             R, r = self._segment_weights(qa, qb)
+            tight = self._tight_within()
+            J = self._jacobian_at(qa) if tight > -math.inf else self._jacobian  # (unread without the tight rate)
             todo, d0, d0_exact, B, f, M, k = self._kernels.carry_bounds(
-                self._jacobian_at(qa),
+                J,
                 self._frames,
                 qb - qa,
                 D,
                 self._anchor_exact,
                 margin,
-                TIGHT_WITHIN,
+                tight,
                 self._mover_joint,
                 self._frame_joint,
                 self._mover_centre,
@@ -1286,6 +1290,10 @@ class CollisionChecker:
             return MotionCheck(True, float(lower[k]), self.pair_names[k], k, None, 0, "clear")
         d0, d0_exact, B, f, M = d0[todo], d0_exact[todo], B[todo], f[todo], M[todo]
         return self._advance(qa, qb, margin, resolution, max_queries, lower, todo, d0, d0_exact, B, f, M)
+
+    def _tight_within(self) -> float:
+        """TIGHT_WITHIN with the compiled kernels; −inf (the static bound alone) with numpy's, whose rates cost more."""
+        return TIGHT_WITHIN if getattr(self._kernels, "chain_frames", None) is not None else -math.inf
 
     def _segment_weights(self, qa: np.ndarray, qb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(P, n) the static radii R (from each joint's origin) and r (from its axis) of every pair, on q_a → q_b."""
@@ -1352,15 +1360,26 @@ class CollisionChecker:
             p = pairs[i]
             return MotionCheck(False, float(distance), self.pair_names[p], p, float(at), queries, kind)
 
-        def kept(i: int, t0: float, t1: float, e0: float, e1: float, f0: float, f1: float) -> tuple[float, float]:
-            """(certified lower bound over [t0, t1], the largest change bound used) of row i."""
+        def kept(
+            i: int, t0: float, t1: float, e0: float, e1: float, f0: float, f1: float | None
+        ) -> tuple[float, float]:
+            """(certified lower bound over [t0, t1], the largest change bound used) of row i (f1 None: not known)."""
             h = 0.5 * (t1 - t0)
             b, m = Bs[i], Ms[i]
-            g0, g1 = min(h * b, h * f0 + 0.5 * h * h * m), min(h * b, h * f1 + 0.5 * h * h * m)
+            g0 = min(h * b, h * f0 + 0.5 * h * h * m)
+            g1 = h * b if f1 is None else min(h * b, h * f1 + 0.5 * h * h * m)
             change = 2.0 * h * min(b, f0 + 2.0 * h * m)
             return max(min(e0 - g0, e1 - g1), min(e0, e1, 0.5 * (e0 + e1 - change))), max(g0, g1)
 
+        compiled = getattr(self._kernels, "chain_frames", None) is not None
+
         def speeds(t: float, rows: list[int]) -> list[float]:
+            """The rows' speed bounds at q(t): computed with the compiled kernels, f(0) + tM without.
+
+            (f(0) + tM is a bound too, and free: numpy's rates cost ~0.4 ms a call.)
+            """
+            if not compiled:
+                return [f0s[i] + t * Ms[i] for i in rows]
             q = qa + t * dq
             return self._kernels.pair_rates(
                 self._jacobian_at(q),
@@ -1385,7 +1404,7 @@ class CollisionChecker:
         need = [
             i
             for i in rows
-            if not known[i] and (e0s[i] < margin or kept(i, 0.0, 1.0, e0s[i], e1s[i], f0s[i], f0s[i])[0] < margin)
+            if not known[i] and (e0s[i] < margin or kept(i, 0.0, 1.0, e0s[i], e1s[i], f0s[i], None)[0] < margin)
         ]
         if need:
             self._place(qa)
@@ -1401,22 +1420,28 @@ class CollisionChecker:
         best = lower.copy()
         best[todo] = np.inf
         smallest = math.inf, -1  # (certified bound, row) over the rows of todo
-        # Intervals still to certify: (row, t0, t1, d0, d1, f0, f1); the speed at q_b (inf: not
+        # Intervals still to certify: (row, t0, t1, d0, d1, f0, f1); the speed at q_b (None: not
         # computed yet, then only the static bound counts on that side) is computed when needed.
-        intervals = [(i, 0.0, 1.0, e0s[i], e1s[i], f0s[i], math.inf) for i in rows]
+        intervals = [(i, 0.0, 1.0, e0s[i], e1s[i], f0s[i], None) for i in rows]
         while intervals:
             split: dict[float, list[tuple[int, float, float, float, float, float, float]]] = {}
             slow = []
             for item in intervals:
-                i, t0, t1 = item[:3]
-                bound, change = kept(*item)
+                i, t0, t1, e0, e1, f0, f1 = item
+                # kept(*item), written out: this loop runs for every interval of every pair
+                h = 0.5 * (t1 - t0)
+                b, m = Bs[i], Ms[i]
+                g0 = min(h * b, h * f0 + 0.5 * h * h * m)
+                g1 = h * b if f1 is None else min(h * b, h * f1 + 0.5 * h * h * m)
+                bound = max(min(e0 - g0, e1 - g1), min(e0, e1, 0.5 * (e0 + e1 - 2.0 * h * min(b, f0 + 2.0 * h * m))))
                 if bound >= margin:
-                    smallest = min(smallest, (bound, i))
+                    if bound < smallest[0]:
+                        smallest = bound, i
                     continue
-                if item[6] == math.inf:  # (the speed at q_b first)
+                if f1 is None:  # (the speed at q_b first)
                     slow.append(item)
                     continue
-                if change <= resolution:
+                if max(g0, g1) <= resolution:
                     return fail("unresolved", i, bound, 0.5 * (t0 + t1))
                 split.setdefault(0.5 * (t0 + t1), []).append(item)
             if slow:
