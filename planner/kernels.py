@@ -670,6 +670,17 @@ _RO_F2 = numba.types.Array(numba.float64, 2, "A", readonly=True)
 _RO_I1 = numba.types.Array(numba.int64, 1, "A", readonly=True)
 
 
+@_jit
+def _placed(frames: np.ndarray, k: int, points: np.ndarray, row: int) -> tuple[float, float, float]:
+    """frames[k] · points[row]: a point (3,) given in joint k's frame, in the world."""
+    x, y, z = points[row, 0], points[row, 1], points[row, 2]
+    return (
+        frames[k, 0, 0] * x + frames[k, 0, 1] * y + frames[k, 0, 2] * z + frames[k, 0, 3],
+        frames[k, 1, 0] * x + frames[k, 1, 1] * y + frames[k, 1, 2] * z + frames[k, 1, 3],
+        frames[k, 2, 0] * x + frames[k, 2, 1] * y + frames[k, 2, 2] * z + frames[k, 2, 3],
+    )
+
+
 @numba.njit(
     "Tuple((f8[:], f8[:], f8[:]))"
     "(f8[:, ::1], f8[:, :, ::1], f8[::1], i8[::1], i8[::1], i8[::1], f8[:, ::1], f8[::1], f8[:, ::1], f8[:, ::1])",
@@ -709,10 +720,7 @@ def pair_rates(
     for row in range(p):
         i = pairs[row]
         km, kf = mover_joint[i], frame_joint[i]
-        x, y, z = mover_centre[i, 0], mover_centre[i, 1], mover_centre[i, 2]
-        c0 = frames[km, 0, 0] * x + frames[km, 0, 1] * y + frames[km, 0, 2] * z + frames[km, 0, 3]
-        c1 = frames[km, 1, 0] * x + frames[km, 1, 1] * y + frames[km, 1, 2] * z + frames[km, 1, 3]
-        c2 = frames[km, 2, 0] * x + frames[km, 2, 1] * y + frames[km, 2, 2] * z + frames[km, 2, 3]
+        c0, c1, c2 = _placed(frames, km, mover_centre, i)
         w0 = twists[km, 3] - twists[kf, 3]
         w1 = twists[km, 4] - twists[kf, 4]
         w2 = twists[km, 5] - twists[kf, 5]
@@ -746,43 +754,8 @@ def _proxy_bound(
 ) -> float:
     """``planner.bounds.proxy_bounds`` of one pair i."""
     a, b = pair_geometries[i, 0], pair_geometries[i, 1]
-    ka, kb = geometry_joint[a], geometry_joint[b]
-    a0 = (
-        frames[ka, 0, 0] * centre[a, 0]
-        + frames[ka, 0, 1] * centre[a, 1]
-        + frames[ka, 0, 2] * centre[a, 2]
-        + frames[ka, 0, 3]
-    )
-    a1 = (
-        frames[ka, 1, 0] * centre[a, 0]
-        + frames[ka, 1, 1] * centre[a, 1]
-        + frames[ka, 1, 2] * centre[a, 2]
-        + frames[ka, 1, 3]
-    )
-    a2 = (
-        frames[ka, 2, 0] * centre[a, 0]
-        + frames[ka, 2, 1] * centre[a, 1]
-        + frames[ka, 2, 2] * centre[a, 2]
-        + frames[ka, 2, 3]
-    )
-    b0 = (
-        frames[kb, 0, 0] * centre[b, 0]
-        + frames[kb, 0, 1] * centre[b, 1]
-        + frames[kb, 0, 2] * centre[b, 2]
-        + frames[kb, 0, 3]
-    )
-    b1 = (
-        frames[kb, 1, 0] * centre[b, 0]
-        + frames[kb, 1, 1] * centre[b, 1]
-        + frames[kb, 1, 2] * centre[b, 2]
-        + frames[kb, 1, 3]
-    )
-    b2 = (
-        frames[kb, 2, 0] * centre[b, 0]
-        + frames[kb, 2, 1] * centre[b, 1]
-        + frames[kb, 2, 2] * centre[b, 2]
-        + frames[kb, 2, 3]
-    )
+    a0, a1, a2 = _placed(frames, geometry_joint[a], centre, a)
+    b0, b1, b2 = _placed(frames, geometry_joint[b], centre, b)
     g0, g1, g2 = a0 - b0, a1 - b1, a2 - b2
     lower = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2) - radius[a] - radius[b]
     k = pair_box[i]
