@@ -435,8 +435,10 @@ def _signal_outcomes(argv, signum, fractions):
             proc.send_signal(signum)
         out, err = proc.communicate(timeout=120)
         # A signal that lands while the interpreter shuts down (its work and output done, Python's
-        # default handlers back) ends it silently: the command had ended before the signal.
-        ended = proc.returncode == -signum and not err and out == complete
+        # default handlers back) ends it silently, or is not acted on at all (exit 0, the whole
+        # output: seen on a loaded machine, where this process polled late): either way the
+        # command had ended before the signal.
+        ended = proc.returncode in (-signum, 0) and not err and out == complete
         if running and not ended:
             outcomes.append((delay, proc.returncode, err.decode()))
     return outcomes
