@@ -433,12 +433,16 @@ def _signal_outcomes(argv, signum, fractions):
         running = proc.poll() is None
         if running:
             proc.send_signal(signum)
+        sent = time.monotonic()
         out, err = proc.communicate(timeout=120)
+        lag = time.monotonic() - sent
         # A signal that lands while the interpreter shuts down (its work and output done, Python's
-        # default handlers back) ends it silently, or is not acted on at all (exit 0, the whole
-        # output: seen on a loaded machine, where this process polled late): either way the
-        # command had ended before the signal.
-        ended = proc.returncode in (-signum, 0) and not err and out == complete
+        # default handlers back) ends it silently, or is not acted on at all (exit 0 and the whole
+        # output at once: seen on a loaded machine, where this process polled late): either way the
+        # command had ended before the signal. (A signal ignored mid-run would show as exit 0 long
+        # after it was sent: that is not "ended".)
+        quiet_exit = proc.returncode == 0 and lag < 0.5 * run_time
+        ended = (proc.returncode == -signum or quiet_exit) and not err and out == complete
         if running and not ended:
             outcomes.append((delay, proc.returncode, err.decode()))
     return outcomes
