@@ -6,6 +6,7 @@ Each test is a reproducer that failed before its fix, checked against an indepen
 
 from __future__ import annotations
 
+import functools
 import importlib
 import json
 import math
@@ -409,6 +410,12 @@ def _wait_until_numpy_is_loaded(pid: int, timeout: float = 60.0) -> None:
         time.sleep(0.01)
 
 
+def _default_signals():
+    """In the child before exec: SIGINT and SIGTERM at their defaults (an ignored signal would be inherited)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def _signal_outcomes(argv, signum, fractions):
     """(delay, returncode, stderr) for the command stopped by ``signum`` at each fraction of its run (if still running).
 
@@ -418,7 +425,12 @@ def _signal_outcomes(argv, signum, fractions):
     """
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     command = [sys.executable, "-m", "planner.cli", *argv]
-    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    # (a child inherits an ignored SIGINT, and Python then leaves it ignored, as it should: a test
+    # run that ignores it, e.g. after a library set SIG_IGN in this process, must not pass that on)
+    popen = functools.partial(
+        subprocess.Popen, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, preexec_fn=_default_signals
+    )
+    proc = popen(command)
     _wait_until_numpy_is_loaded(proc.pid)
     started = time.monotonic()
     complete, _ = proc.communicate(timeout=120)
@@ -427,22 +439,16 @@ def _signal_outcomes(argv, signum, fractions):
     outcomes = []
     for fraction in fractions:
         delay = fraction * run_time
-        proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+        proc = popen(command)
         _wait_until_numpy_is_loaded(proc.pid)
         time.sleep(delay)
         running = proc.poll() is None
         if running:
             proc.send_signal(signum)
-        sent = time.monotonic()
         out, err = proc.communicate(timeout=120)
-        lag = time.monotonic() - sent
         # A signal that lands while the interpreter shuts down (its work and output done, Python's
-        # default handlers back) ends it silently, or is not acted on at all (exit 0 and the whole
-        # output at once: seen on a loaded machine, where this process polled late): either way the
-        # command had ended before the signal. (A signal ignored mid-run would show as exit 0 long
-        # after it was sent: that is not "ended".)
-        quiet_exit = proc.returncode == 0 and lag < 0.5 * run_time
-        ended = (proc.returncode == -signum or quiet_exit) and not err and out == complete
+        # default handlers back) ends it silently: the command had ended before the signal.
+        ended = proc.returncode == -signum and not err and out == complete
         if running and not ended:
             outcomes.append((delay, proc.returncode, err.decode()))
     return outcomes
