@@ -240,6 +240,23 @@ def _clip(v: float, low: float, high: float) -> float:
 
 
 @_jit
+def _most_over_limit(x: np.ndarray, free: np.ndarray, room_low: np.ndarray, room_high: np.ndarray) -> tuple[int, float]:
+    """``(joint, excess)``: the free joint of step x that crosses its limit the most.
+
+    The first NaN first, as numpy's argmax does; (-1, -inf) when no joint is free.
+    """
+    worst, over_worst = -1, -math.inf
+    for i in range(x.size):
+        if free[i]:
+            over = _nan_max(x[i] - room_high[i], room_low[i] - x[i])
+            if over != over:
+                return i, over
+            if over > over_worst:
+                worst, over_worst = i, over
+    return worst, over_worst
+
+
+@_jit
 def _scale_to(dq: np.ndarray, max_joint_step: float) -> float:
     """Scale dq in place so that no entry exceeds max_joint_step in size; the factor (≤ 1; NaN kept)."""
     largest = 0.0
@@ -294,15 +311,7 @@ def _box_step(
     # numpy's argmax does); the free columns solve again for what is left of the task.
     fixed = np.zeros(n)
     for _ in range(n):
-        worst, over_worst = -1, -math.inf
-        for i in range(n):
-            if free[i]:
-                over = _nan_max(x[i] - room_high[i], room_low[i] - x[i])
-                if over != over:
-                    worst, over_worst = i, over
-                    break
-                if over > over_worst:
-                    worst, over_worst = i, over
+        worst, over_worst = _most_over_limit(x, free, room_low, room_high)
         if over_worst <= 0.0:
             break
         fixed[worst] = room_high[worst] if x[worst] > room_high[worst] else room_low[worst]
@@ -1400,15 +1409,7 @@ def constrained_step(
             held[count] = worst_row
             count += 1
         else:
-            worst, over_worst = -1, -math.inf
-            for i in range(n):
-                if free[i]:
-                    over = _nan_max(x[i] - room_high[i], room_low[i] - x[i])
-                    if over != over:
-                        worst, over_worst = i, over
-                        break
-                    if over > over_worst:
-                        worst, over_worst = i, over
+            worst, over_worst = _most_over_limit(x, free, room_low, room_high)
             if over_worst <= 0.0:
                 break
             fixed[worst] = room_high[worst] if x[worst] > room_high[worst] else room_low[worst]
