@@ -7,11 +7,13 @@ here and closed at the end) or a ``scheduler`` (an existing cluster's address, o
 (``Client.scatter(..., broadcast=True)``); cases travel in chunks, one Dask task per chunk (the
 per-task overhead of Dask is a few milliseconds, as much as a plan); at most ``window`` chunks
 are submitted or finished-but-not-yet-yielded at a time, so the memory of the driver and the
-scheduler stays flat however many cases there are, and results that finish out of order wait
-in that bounded buffer until their turn. A worker may run several threads (``dask worker
---nthreads 4``): each thread plans with its own copy of the robot, whose Pinocchio ``data`` is a
-workspace that must not be shared (and so do the options). A chunk task that fails (a lost worker, a case that cannot
-be sent) is retried case by case, so that only a case that fails on its own is an error.
+scheduler stays flat however many cases there are, and results that finish out of order wait in
+that bounded buffer until their turn (Dask's own debugging records, which would grow through a
+long batch, are kept short in the clusters and clients made here: :func:`dask_config`). A worker
+may run several threads (``dask worker --nthreads 4``): each thread plans with its own copy of
+the robot, whose Pinocchio ``data`` is a workspace that must not be shared (and so do the
+options). A chunk task that fails (a lost worker, a case that cannot be sent) is retried case by
+case, so that only a case that fails on its own is an error.
 
 Dask is imported here only, and this module only when a batch needs it.
 """
@@ -35,12 +37,32 @@ from planner.errors import BatchError, InvalidOptionError, MissingExtraError
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["plan_on_dask", "WORKER_TIMEOUT"]
+__all__ = ["plan_on_dask", "dask_config", "WORKER_TIMEOUT", "LOG_LENGTH"]
 
 #: How long to wait for a Dask worker to be connected before giving up, s.
 WORKER_TIMEOUT = 60.0
 #: How often the loop wakes up to check that workers are still connected, s.
 _POLL = 1.0
+#: Length of Dask's debugging logs in the clusters and clients made here (Dask's default: 1000).
+LOG_LENGTH = 100
+
+
+def dask_config(dashboard: bool = False) -> dict[str, Any]:
+    """The Dask settings a batch's cluster, its workers and its client are started with.
+
+    Dask keeps ``distributed.admin.low-level-log-length`` (1000) entries of its debugging logs,
+    among them the last batches of messages each connection sent, whole: here the chunks of cases
+    (issue 13 measured about 5 kB a case in the driver, which runs a LocalCluster's scheduler);
+    :data:`LOG_LENGTH` still tell a task's recent story. Without a dashboard, what only the
+    dashboard shows is kept short too: each worker's profiles of its running task (sampled every
+    10 ms and kept for 1000 s, about 100 kB a second) are off, and each server keeps its last
+    :data:`LOG_LENGTH` CPU and memory samples (two a second; an hour of them by default).
+    """
+    settings: dict[str, Any] = {"distributed.admin.low-level-log-length": LOG_LENGTH}
+    if not dashboard:
+        settings["distributed.worker.profile.enabled"] = False
+        settings["distributed.admin.system-monitor.log-length"] = LOG_LENGTH
+    return settings
 
 
 def plan_on_dask(
@@ -253,24 +275,33 @@ def _connect(
     distributed: Any, stack: contextlib.ExitStack, workers: int, scheduler: Any, dashboard_address: str | None
 ) -> Any:
     """A Dask client: of a new LocalCluster, of the scheduler at an address, or the given one."""
+    import dask
+
+    # dask_config's settings are read as the scheduler, the nannies (which pass them on to their
+    # workers) and the client start, and as the scheduler opens each worker's connection (a worker
+    # that joins later gets Dask's defaults there). A cluster started elsewhere keeps its own.
+    settings = dask_config(dashboard=dashboard_address is not None)
     if scheduler is None:
-        cluster = distributed.LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address=dashboard_address,
-            # no dashboard: the scheduler's HTTP server (health checks only) on a free loopback port, not 8787
-            scheduler_kwargs=None if dashboard_address else {"dashboard": False, "dashboard_address": "127.0.0.1:0"},
-        )
-        stack.callback(cluster.close)
-        client = distributed.Client(cluster)
-        stack.callback(client.close)
+        # no dashboard: the scheduler's HTTP server (health checks only) on a free loopback port, not 8787
+        no_dashboard = {"dashboard": False, "dashboard_address": "127.0.0.1:0"}
+        with dask.config.set(settings):
+            cluster = distributed.LocalCluster(
+                n_workers=workers,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address=dashboard_address,
+                scheduler_kwargs=None if dashboard_address else no_dashboard,
+            )
+            stack.callback(cluster.close)
+            client = distributed.Client(cluster)
+            stack.callback(client.close)
         logger.info("started a LocalCluster of %d worker processes at %s", workers, cluster.scheduler_address)
         return client
     if isinstance(scheduler, str):
         try:
-            client = distributed.Client(scheduler, timeout=WORKER_TIMEOUT)
+            with dask.config.set(settings):
+                client = distributed.Client(scheduler, timeout=WORKER_TIMEOUT)
         except (OSError, TimeoutError, ValueError) as err:
             raise BatchError(f"cannot connect to the Dask scheduler at {scheduler!r}: {err}") from err
         stack.callback(client.close)

@@ -72,18 +72,26 @@ def timed(run: Callable[[], int], expected: int) -> float:
 
 @contextlib.contextmanager
 def local_cluster(n: int) -> Iterator[Any]:
-    """A client of a running LocalCluster of ``n`` single-threaded worker processes, closed after use."""
+    """A client of a running LocalCluster of ``n`` single-threaded worker processes, closed after use.
+
+    Started with the Dask settings of the clusters ``plan_many(workers=n)`` starts (short debugging
+    logs, no worker profiles: :func:`planner.batch_dask.dask_config`), so the memory run measures those.
+    """
+    import dask
     import distributed
 
-    cluster = distributed.LocalCluster(
-        n_workers=n,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address=None,
-        scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
-    )
-    client = distributed.Client(cluster)
+    from planner.batch_dask import dask_config
+
+    with dask.config.set(dask_config()):
+        cluster = distributed.LocalCluster(
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+            scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
+        )
+        client = distributed.Client(cluster)
     try:
         client.submit(sum, [1, 2]).result()  # the workers are up
         yield client

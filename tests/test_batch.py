@@ -294,6 +294,57 @@ def test_local_cluster_of_two_workers_is_started_and_closed(baxter_left, cases, 
     assert not (_children() - before)
 
 
+def _scheduler_logs(dask_scheduler):
+    """Lengths of the scheduler's logs: messages sent (with the chunks of cases), transitions, CPU and memory."""
+    streams = [*dask_scheduler.stream_comms.values(), *dask_scheduler.client_comms.values()]
+    return (
+        sorted({b.recent_message_log.maxlen for b in streams}),
+        dask_scheduler.transition_log.maxlen,
+        dask_scheduler.monitor.maxlen,
+    )
+
+
+def _worker_logs(dask_worker):
+    """Lengths of a worker's logs (messages sent, stimuli with the chunks of cases, samples); profiling on?"""
+    import dask
+
+    return (
+        dask_worker.batched_stream.recent_message_log.maxlen,
+        dask_worker.state.stimulus_log.maxlen,
+        dask_worker.monitor.maxlen,
+        dask.config.get("distributed.worker.profile.enabled"),
+    )
+
+
+def test_dask_logs_of_a_batch_are_kept_short(baxter_left, cases, threaded_client):
+    """Issue 13: Dask's logs of sent messages (each with a chunk of cases) and the workers' profiles grew the
+    driver and the workers by 5-7 kB a case over 10,000 cases; the clusters and clients made here keep them short."""
+    import dask
+
+    from planner.batch_dask import LOG_LENGTH
+
+    names = ("distributed.admin.low-level-log-length", "distributed.worker.profile.enabled")
+    before = [dask.config.get(name) for name in names]
+    results = plan_many(baxter_left, cases, workers=2, chunk_size=1, progress=False)
+    next(results)
+    client = distributed.default_client()  # the latest client: the one plan_many made
+    try:
+        assert client is not threaded_client and sorted(client.nthreads().values()) == [1, 1]
+        assert client.scheduler_comm.recent_message_log.maxlen == LOG_LENGTH
+        assert client.run_on_scheduler(_scheduler_logs) == ([LOG_LENGTH], LOG_LENGTH, LOG_LENGTH)
+        assert set(client.run(_worker_logs).values()) == {(LOG_LENGTH, LOG_LENGTH, LOG_LENGTH, False)}
+    finally:
+        results.close()
+    results = plan_many(baxter_left, cases, scheduler=threaded_client.scheduler.address, progress=False)
+    next(results)
+    client = distributed.default_client()  # a client of a running cluster: only its own log is ours to set
+    try:
+        assert client is not threaded_client and client.scheduler_comm.recent_message_log.maxlen == LOG_LENGTH
+    finally:
+        results.close()
+    assert [dask.config.get(name) for name in names] == before  # this process's settings are left as they were
+
+
 def test_closing_early_releases_the_client_and_its_tasks(baxter_left, cases, threaded_client):
     def clients_and_tasks(dask_scheduler):
         return len(dask_scheduler.clients), len(dask_scheduler.tasks)
