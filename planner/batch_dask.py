@@ -53,11 +53,16 @@ def dask_config(dashboard: bool = False) -> dict[str, Any]:
     Dask keeps ``distributed.admin.low-level-log-length`` (1000) entries of its debugging logs,
     among them the last batches of messages each connection sent, whole: here the chunks of cases
     (issue 13 measured about 5 kB a case in the driver, which runs a LocalCluster's scheduler);
-    :data:`LOG_LENGTH` still tell a task's recent story. And each worker samples its running
-    task every 10 ms into profiles it keeps for 1000 s (about 100 kB a second), which only the
-    dashboard shows: off without one.
+    :data:`LOG_LENGTH` still tell a task's recent story. Without a dashboard, what only the
+    dashboard shows is kept short too: each worker's profiles of its running task (sampled every
+    10 ms and kept for 1000 s, about 100 kB a second) are off, and each server keeps its last
+    :data:`LOG_LENGTH` CPU and memory samples (two a second; an hour of them by default).
     """
-    return {"distributed.admin.low-level-log-length": LOG_LENGTH, "distributed.worker.profile.enabled": dashboard}
+    settings: dict[str, Any] = {"distributed.admin.low-level-log-length": LOG_LENGTH}
+    if not dashboard:
+        settings["distributed.worker.profile.enabled"] = False
+        settings["distributed.admin.system-monitor.log-length"] = LOG_LENGTH
+    return settings
 
 
 def plan_on_dask(

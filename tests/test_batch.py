@@ -295,19 +295,23 @@ def test_local_cluster_of_two_workers_is_started_and_closed(baxter_left, cases, 
 
 
 def _scheduler_logs(dask_scheduler):
-    """Lengths of the scheduler's logs of the messages it sent (with the chunks of cases) and of its transitions."""
+    """Lengths of the scheduler's logs: messages sent (with the chunks of cases), transitions, CPU and memory."""
     streams = [*dask_scheduler.stream_comms.values(), *dask_scheduler.client_comms.values()]
-    return sorted({b.recent_message_log.maxlen for b in streams}), dask_scheduler.transition_log.maxlen
+    return (
+        sorted({b.recent_message_log.maxlen for b in streams}),
+        dask_scheduler.transition_log.maxlen,
+        dask_scheduler.monitor.maxlen,
+    )
 
 
 def _worker_logs(dask_worker):
-    """Lengths of a worker's logs of sent messages, stimuli (with the chunks of cases) and profiles; profiling on?"""
+    """Lengths of a worker's logs (messages sent, stimuli with the chunks of cases, samples); profiling on?"""
     import dask
 
     return (
         dask_worker.batched_stream.recent_message_log.maxlen,
         dask_worker.state.stimulus_log.maxlen,
-        dask_worker.profile_history.maxlen,
+        dask_worker.monitor.maxlen,
         dask.config.get("distributed.worker.profile.enabled"),
     )
 
@@ -319,14 +323,15 @@ def test_dask_logs_of_a_batch_are_kept_short(baxter_left, cases, threaded_client
 
     from planner.batch_dask import LOG_LENGTH
 
-    default = dask.config.get("distributed.admin.low-level-log-length")
+    names = ("distributed.admin.low-level-log-length", "distributed.worker.profile.enabled")
+    before = [dask.config.get(name) for name in names]
     results = plan_many(baxter_left, cases, workers=2, chunk_size=1, progress=False)
     next(results)
     client = distributed.default_client()  # the latest client: the one plan_many made
     try:
         assert client is not threaded_client and sorted(client.nthreads().values()) == [1, 1]
         assert client.scheduler_comm.recent_message_log.maxlen == LOG_LENGTH
-        assert client.run_on_scheduler(_scheduler_logs) == ([LOG_LENGTH], LOG_LENGTH)
+        assert client.run_on_scheduler(_scheduler_logs) == ([LOG_LENGTH], LOG_LENGTH, LOG_LENGTH)
         assert set(client.run(_worker_logs).values()) == {(LOG_LENGTH, LOG_LENGTH, LOG_LENGTH, False)}
     finally:
         results.close()
@@ -337,8 +342,7 @@ def test_dask_logs_of_a_batch_are_kept_short(baxter_left, cases, threaded_client
         assert client is not threaded_client and client.scheduler_comm.recent_message_log.maxlen == LOG_LENGTH
     finally:
         results.close()
-    assert dask.config.get("distributed.admin.low-level-log-length") == default  # this process's settings unchanged
-    assert dask.config.get("distributed.worker.profile.enabled") is True
+    assert [dask.config.get(name) for name in names] == before  # this process's settings are left as they were
 
 
 def test_closing_early_releases_the_client_and_its_tasks(baxter_left, cases, threaded_client):
