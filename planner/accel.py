@@ -84,6 +84,8 @@ class Ops:
         distance_rows: :func:`planner.avoidance.distance_rows`, the collision rows of a step.
         near_candidates: :func:`planner.bounds.near_candidates`, the pairs a configuration's rows must measure.
         carry_bounds: :func:`planner.bounds.carry_bounds`, every pair's bound carried over a step.
+        candidates_at: :func:`planner.bounds.candidates_at`, the pairs that may be near a
+            configuration, from bounds cached at others.
         chain_frames: the joints' placements and the spatial Jacobian of a serial chain
             (:func:`planner.kernels.chain_frames`); None: Pinocchio's ``computeJointJacobians``.
     """
@@ -102,6 +104,7 @@ class Ops:
     distance_rows: Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]]
     near_candidates: Callable[..., np.ndarray]
     carry_bounds: Callable[..., tuple]
+    candidates_at: Callable[..., np.ndarray]
     chain_frames: Callable[..., tuple[np.ndarray, np.ndarray]] | None = None
 
 
@@ -120,6 +123,7 @@ NUMPY = Ops(
     distance_rows=avoidance.distance_rows,
     near_candidates=bounds.near_candidates,
     carry_bounds=bounds.carry_bounds,
+    candidates_at=bounds.candidates_at,
 )
 
 _lock = threading.Lock()
@@ -320,5 +324,6 @@ def _kernel_ops(kernels) -> Ops:
         distance_rows=kernels.distance_rows,
         near_candidates=kernels.near_candidates,
         carry_bounds=kernels.carry_bounds,
+        candidates_at=kernels.candidates_at,
         chain_frames=kernels.chain_frames,
     )

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["carry_bounds", "near_candidates", "pair_rates", "proxy_bounds"]
+__all__ = ["candidates_at", "carry_bounds", "near_candidates", "pair_rates", "proxy_bounds"]
 
 
 def pair_rates(
@@ -211,5 +211,49 @@ def near_candidates(
         better = proxy > lower[near]
         lower[near[better]] = proxy[better]
         exact[near[better]] = False
+        near = near[proxy < distance]
+    return near
+
+
+def candidates_at(
+    frames: np.ndarray,
+    q: np.ndarray,
+    anchors: np.ndarray,
+    anchor_lower: np.ndarray,
+    weights: np.ndarray,
+    distance: float,
+    pair_geometries: np.ndarray,
+    geometry_joint: np.ndarray,
+    centre: np.ndarray,
+    radius: np.ndarray,
+    pair_box: np.ndarray,
+    pair_ball: np.ndarray,
+    box_rotation: np.ndarray,
+    box_position: np.ndarray,
+    box_half: np.ndarray,
+) -> np.ndarray:
+    """The pairs that may be closer than ``distance`` [m] at q (n,), from bounds cached elsewhere; nothing written.
+
+    A pair's bound at q is ``anchor_lower − Σ_j weights_j |q_j − anchors_j|`` (its lower bound
+    at its anchor configuration (P, n), carried by the static bound, which holds between any two
+    configurations of a revolute chain), raised to its :func:`proxy_bounds` at q (``frames``)
+    where that bound is below ``distance``. Returns the (p,) int64 pairs still below, in order.
+    """
+    lower = anchor_lower - np.einsum("pn,pn->p", weights, np.abs(q - anchors))
+    near = np.flatnonzero(lower < distance)
+    if near.size:
+        proxy = proxy_bounds(
+            frames,
+            near,
+            pair_geometries,
+            geometry_joint,
+            centre,
+            radius,
+            pair_box,
+            pair_ball,
+            box_rotation,
+            box_position,
+            box_half,
+        )
         near = near[proxy < distance]
     return near

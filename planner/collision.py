@@ -1068,7 +1068,28 @@ class CollisionChecker:
         cache with them.
         """
         q = self.robot._q(q)
-        near = self.near_pairs(q, distance)
+        if not self.n_pairs:
+            return math.inf, -1, 0
+        if self._anchor_key != q.tobytes() and self._compiled_candidates():
+            near = self._kernels.candidates_at(  # (the cache's bounds carried to q and raised by proxies, in one call)
+                self._frames_at(q),
+                q,
+                self._anchors(),
+                self._anchor_d,
+                self._weights,
+                distance,
+                self._pairs,
+                self._geometry_joint,
+                self._proxy_centre,
+                self._proxy_radius,
+                self._pair_box,
+                self._pair_ball,
+                self._box_rotation,
+                self._box_position,
+                self._box_half,
+            )
+        else:
+            near = self._near(q, distance)
         if not near.size:
             return math.inf, -1, 0
         self._place(q)
@@ -1290,6 +1311,13 @@ class CollisionChecker:
             return MotionCheck(True, float(lower[k]), self.pair_names[k], k, None, 0, "clear")
         d0, d0_exact, B, f, M = d0[todo], d0_exact[todo], B[todo], f[todo], M[todo]
         return self._advance(qa, qb, margin, resolution, max_queries, lower, todo, d0, d0_exact, B, f, M)
+
+    def _compiled_candidates(self) -> bool:
+        """Whether :meth:`nearest` away from the anchors takes the compiled ``candidates_at`` (revolute chains).
+
+        (A prismatic joint's weights depend on the two configurations: the general path then.)
+        """
+        return self._tight_within() > -math.inf and not self._bounds.has_prismatic
 
     def _tight_within(self) -> float:
         """TIGHT_WITHIN with the compiled kernels; −inf (the static bound alone) with numpy's, whose rates cost more."""

@@ -1011,6 +1011,72 @@ def near_candidates(
 
 
 @numba.njit(
+    numba.int64[:](
+        numba.float64[:, :, :],
+        _RO_F1,  # (q: a plan's row too)
+        numba.float64[:, :],
+        numba.float64[:],
+        numba.float64[:, :],
+        numba.float64,
+        numba.int64[:, :],
+        numba.int64[:],
+        numba.float64[:, :],
+        numba.float64[:],
+        numba.int64[:],
+        numba.int64[:],
+        numba.float64[:, :, :],
+        numba.float64[:, :],
+        numba.float64[:, :],
+    ),
+    cache=True,
+    nogil=True,
+)
+def candidates_at(
+    frames,
+    q,
+    anchors,
+    anchor_lower,
+    weights,
+    distance,
+    pair_geometries,
+    geometry_joint,
+    centre,
+    radius,
+    pair_box,
+    pair_ball,
+    box_rotation,
+    box_position,
+    box_half,
+) -> np.ndarray:
+    """``planner.bounds.candidates_at``: the pairs that may be closer than ``distance`` at q; nothing written."""
+    P, n = anchor_lower.size, q.size
+    out = np.empty(P, dtype=np.int64)
+    k = 0
+    for i in range(P):
+        lower = anchor_lower[i]
+        for j in range(n):
+            lower -= weights[i, j] * abs(q[j] - anchors[i, j])
+        if lower < distance:
+            proxy = _proxy_bound(
+                frames,
+                i,
+                pair_geometries,
+                geometry_joint,
+                centre,
+                radius,
+                pair_box,
+                pair_ball,
+                box_rotation,
+                box_position,
+                box_half,
+            )
+            if proxy < distance:
+                out[k] = i
+                k += 1
+    return out[:k]
+
+
+@numba.njit(
     "Tuple((i8[:], f8[:], b1[:], f8[:], f8[:], f8[:], i8))"
     "(f8[:, ::1], f8[:, :, ::1], f8[::1], f8[::1], b1[::1], f8, f8, i8[::1], i8[::1],"
     " f8[:, ::1], f8[::1], f8[:, ::1], f8[:, ::1])",

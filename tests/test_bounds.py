@@ -615,6 +615,69 @@ def test_compiled_bounds_equal_numpy(name, request, compiled):
                 )
 
 
+@pytest.mark.parametrize("which", ["numpy", "numba"])
+@pytest.mark.parametrize("name", ["baxter", "panda", "prismatic"])
+def test_nearest_away_from_the_cache_is_exact(name, which, request):
+    """``nearest(q, d)`` at configurations the cache is not at: coal's smallest distance wherever it is below d.
+
+    The cache is left with pairs anchored at many configurations (a walk of steps, each
+    measuring its near pairs), as the end of a plan leaves it for ``path_clearance``; then
+    configurations near the walk are asked, each with a threshold d around its true clearance.
+    Reference: every pair's distance by coal at q (``CoalReference``). With the compiled kernels
+    on a revolute chain the candidates come from ``candidates_at`` in one call; its numpy twin
+    must give the same pairs.
+    """
+    robot, scene = _arm(name, request)
+    ops = _ops(which, request)
+    checker = robot.collision_model.checker(scene)
+    checker.use_kernels(ops)
+    reference = CoalReference(robot, checker)
+    rng = np.random.default_rng(77)
+    q = _clear_start_and_goal(robot, scene, rng, 0.02)[0]
+    walk = [q]
+    for _ in range(30):
+        q = np.clip(q + rng.uniform(-0.04, 0.04, robot.n), *robot.sampling_bounds())
+        checker.distances(q, checker.near_pairs(q, 0.08), within=0.08)
+        walk.append(q)
+    compiled = checker._compiled_candidates()
+    assert compiled == (which == "numba" and name != "prismatic")
+    asked = below = 0
+    for k in range(40):
+        q = np.clip(walk[k % len(walk)] + rng.uniform(-0.02, 0.02, robot.n), *robot.sampling_bounds())
+        exact = reference(q)
+        truth = float(exact.min())
+        for threshold in (truth - 0.01, truth + 1e-4, truth + 0.05, 0.3):
+            if compiled:
+                args = (
+                    checker._frames_at(q),
+                    q,
+                    checker._anchors(),
+                    checker._anchor_d,
+                    checker._weights,
+                    threshold,
+                    checker._pairs,
+                    checker._geometry_joint,
+                    checker._proxy_centre,
+                    checker._proxy_radius,
+                    checker._pair_box,
+                    checker._pair_ball,
+                    checker._box_rotation,
+                    checker._box_position,
+                    checker._box_half,
+                )
+                np.testing.assert_array_equal(ops.candidates_at(*args), bounds.candidates_at(*args))
+            d, pair, queries = checker.nearest(q, threshold)
+            asked += 1
+            if truth < threshold - COAL_ERROR:
+                below += 1
+                assert d == pytest.approx(truth, abs=COAL_ERROR), (threshold, d, truth)
+                assert exact[pair] == pytest.approx(truth, abs=COAL_ERROR)
+                assert queries < checker.n_pairs or threshold == 0.3
+            elif truth > threshold + COAL_ERROR:
+                assert d >= threshold - COAL_ERROR, (threshold, d, truth)
+    assert asked == 160 and below >= 80
+
+
 @pytest.mark.parametrize("name", ["baxter_left", "panda", "ur5", "kinova", "prismatic"])
 def test_chain_frames_equal_pinocchio(name, request, compiled):
     """chain_frames(q, ...) with the checker's chain arrays == Pinocchio's data.oMi and data.J to 1e-12.
