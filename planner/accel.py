@@ -88,6 +88,10 @@ class Ops:
             configuration, from bounds cached at others.
         chain_frames: the joints' placements and the spatial Jacobian of a serial chain
             (:func:`planner.kernels.chain_frames`); None: Pinocchio's ``computeJointJacobians``.
+        track_step: one tracking iteration without collision rows, ``advance_target`` then
+            ``joint_step`` in one call (:func:`planner.kernels.track_step`); None: the two calls.
+        reconfigure_step: one reconfiguration iteration without collision rows, ``position_task``
+            then ``joint_step`` (:func:`planner.kernels.reconfigure_step`); None: the two calls.
     """
 
     name: str
@@ -106,6 +110,8 @@ class Ops:
     carry_bounds: Callable[..., tuple]
     candidates_at: Callable[..., np.ndarray]
     chain_frames: Callable[..., tuple[np.ndarray, np.ndarray]] | None = None
+    track_step: Callable[..., tuple] | None = None
+    reconfigure_step: Callable[..., tuple] | None = None
 
 
 NUMPY = Ops(
@@ -326,4 +332,6 @@ def _kernel_ops(kernels) -> Ops:
         carry_bounds=kernels.carry_bounds,
         candidates_at=kernels.candidates_at,
         chain_frames=kernels.chain_frames,
+        track_step=kernels.track_step,
+        reconfigure_step=kernels.reconfigure_step,
     )

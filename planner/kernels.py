@@ -654,6 +654,55 @@ def joint_step(
     return q_next, dq, saturated, sigma_min, scale
 
 
+@numba.njit(
+    "Tuple((i8, f8[:], f8, b1, f8[:], f8[:], b1[:], f8, f8))"
+    "(f8[:, :], f8[:, :], f8[:, :, :], i8, i8, i8, f8[:], f8[:], f8[:], f8[:], f8, f8[:], f8[:], b1, f8, f8)",
+    cache=True,
+    nogil=True,
+)
+def track_step(
+    T: np.ndarray,
+    J: np.ndarray,
+    window: np.ndarray,
+    k0: int,
+    k: int,
+    segments: int,
+    step_limit: np.ndarray,
+    q: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    max_joint_step: float,
+    pull: np.ndarray,
+    middle: np.ndarray,
+    pulled: bool,
+    singular_threshold: float,
+    max_damping: float,
+):
+    """One tracking iteration without collision rows: :func:`advance_target`, then :func:`joint_step` toward it.
+
+    ``(k, error (6,), ratio, more, q_next, dq, saturated, σ_min, scale)``: the target's advance
+    from the pose T (4, 4) as ``advance_target`` gives it; when ``more`` (the window's last
+    target reached) nothing else is computed (the step's arrays are empty). Else the step of
+    ``joint_step`` for the tip-point Jacobian J (6, n) and the task error / max(1, ratio), with
+    the null-space velocity pull ⊙ (q − middle) when ``pulled`` (:meth:`PositionLimits.pull`),
+    zeros otherwise. The planner's ``_track`` loop without collision rows: one call per
+    iteration instead of two, and no step object built in Python.
+    """
+    k, err, ratio, more = advance_target(T, window, k0, k, segments, step_limit)
+    n = q.size
+    if more:
+        empty = np.empty(0)
+        return k, err, ratio, more, empty, empty, np.empty(0, dtype=np.bool_), 0.0, 0.0
+    task = err / ratio if ratio > 1.0 else err.copy()
+    null = np.empty(n)
+    for i in range(n):
+        null[i] = pull[i] * (q[i] - middle[i]) if pulled else 0.0
+    q_next, dq, saturated, sigma_min, scale = joint_step(
+        J, task, q, lower, upper, max_joint_step, null, singular_threshold, max_damping
+    )
+    return k, err, ratio, more, q_next, dq, saturated, sigma_min, scale
+
+
 @numba.njit("f8[:](f8[:, :], f8[:, :], f8, f8)", cache=True, nogil=True)
 def position_task(T: np.ndarray, curve: np.ndarray, s: float, max_position_step: float) -> np.ndarray:
     """``planner.path.position_task``: the position error (3,) from T's tip to the curve's point at s, bounded."""
@@ -669,6 +718,42 @@ def position_task(T: np.ndarray, curve: np.ndarray, s: float, max_position_step:
         for d in range(3):
             error[d] *= f
     return error
+
+
+@numba.njit(
+    "Tuple((f8[:], f8[:], b1[:], f8, f8))"
+    "(f8[:, :], f8[:, :], f8[:, :], f8, f8, f8[:], f8[:], f8, f8[:], f8[:], f8, f8, f8)",
+    cache=True,
+    nogil=True,
+)
+def reconfigure_step(
+    T: np.ndarray,
+    J: np.ndarray,
+    curve: np.ndarray,
+    s: float,
+    max_position_step: float,
+    q: np.ndarray,
+    gap: np.ndarray,
+    distance: float,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    max_joint_step: float,
+    singular_threshold: float,
+    max_damping: float,
+):
+    """One reconfiguration iteration without collision rows: :func:`position_task`, then :func:`joint_step`.
+
+    ``(q_next, dq, saturated, σ_min, scale)``: the step of ``joint_step`` for the position rows
+    J[:3] of the tip-point Jacobian (6, n), the position error to the curve's point at s, and
+    the null-space pull gap · max_joint_step / distance toward the reconfiguration's goal
+    (gap = q_to − q, distance its largest entry's size). One call per iteration instead of two.
+    """
+    error = position_task(T, curve, s, max_position_step)
+    n = q.size
+    pull = np.empty(n)
+    for i in range(n):
+        pull[i] = gap[i] * (max_joint_step / distance)
+    return joint_step(J[:3], error, q, lower, upper, max_joint_step, pull, singular_threshold, max_damping)
 
 
 # ------------------------------------------------------------------------------------ distance bounds

@@ -755,6 +755,13 @@ class _DefaultLoop(_Loop):
         kinematics = self.kinematics
         checked = 0  # poses before this index were found within off_path of the curve
         steps = 0
+        # Without collision rows, the compiled kernels advance the target and take the step in one call.
+        fused = self.ops.track_step if self.avoidance is None else None
+        if fused is not None:
+            limits = self.limits
+            pulled = limits.pull_coefficient is not None
+            pull = limits.pull_coefficient if pulled else limits.middle
+            fixed = (self.lower, self.upper, opts.max_joint_step, pull, limits.middle, pulled, 0.04, 0.04)
         for iteration in range(opts.max_iterations - self.iterations_used + 1):
             T, J = kinematics(q)
             track.poses.append(T)
@@ -762,10 +769,20 @@ class _DefaultLoop(_Loop):
                 if self._first_off_path(track, checked, off_path, curve):
                     break
                 checked = len(track.poses)
-            k, err, ratio, more = advance(T, window, k0, k, segments, step_limit)
-            while more:  # the advance reached the last target of the window
-                window, k0 = targets.window(k), k
+            if fused is not None:
+                k, err, ratio, more, q_next, dq, saturated, sigma_min, scale = fused(
+                    T, J, window, k0, k, segments, step_limit, q, *fixed
+                )
+                while more:  # the advance reached the last target of the window
+                    window, k0 = targets.window(k), k
+                    k, err, ratio, more, q_next, dq, saturated, sigma_min, scale = fused(
+                        T, J, window, k0, k, segments, step_limit, q, *fixed
+                    )
+            else:
                 k, err, ratio, more = advance(T, window, k0, k, segments, step_limit)
+                while more:  # the advance reached the last target of the window
+                    window, k0 = targets.window(k), k
+                    k, err, ratio, more = advance(T, window, k0, k, segments, step_limit)
             track.s[-1] = k / segments
             if k == segments and self._within(err):  # (err is to the pass's end pose)
                 track.reached, track.reason = True, "reached"
@@ -785,9 +802,13 @@ class _DefaultLoop(_Loop):
             if self.out_of_time(started):
                 track.reason = "time"
                 break
-            if ratio > 1.0:
-                err = err / ratio
-            q_next, step, stop = self._step(q, T, J, J, err, self.limits.pull(q), track)
+            if fused is not None:  # (the step toward err / max(1, ratio) is computed: joint_step's, as _step takes it)
+                step = StepResult(dq, saturated, sigma_min, scale)
+                stop = "" if math.isfinite(sum(dq.tolist())) else "nan"
+            else:
+                if ratio > 1.0:
+                    err = err / ratio
+                q_next, step, stop = self._step(q, T, J, J, err, self.limits.pull(q), track)
             if stop:
                 track.reason = stop
                 break
@@ -886,6 +907,8 @@ class _DefaultLoop(_Loop):
         best, best_at, taken, frac = math.inf, 0, 0, 0.0
         stalled = False
         position_task = self.ops.position_task
+        fused = self.ops.reconfigure_step if self.avoidance is None else None
+        fixed = (self.lower, self.upper, opts.max_joint_step, 0.04, 0.04)
         for iteration in range(max(0, opts.max_iterations - self.iterations_used)):
             gap = q_to - q
             distance = max(map(abs, gap.tolist()))
@@ -900,9 +923,16 @@ class _DefaultLoop(_Loop):
             T, J = self.kinematics(q)
             if taken:
                 self.poses.append(T)  # the pose of the configuration appended last round
-            error = position_task(T, curve, s_from + (s_to - s_from) * frac, opts.max_position_step)
-            pull = gap * (opts.max_joint_step / distance)
-            q_next, step, stop = self._step(q, T, J, J[:3], error, pull)
+            s = s_from + (s_to - s_from) * frac
+            if fused is not None:  # (position_task and _step's joint_step in one compiled call)
+                q_next, dq, saturated, sigma_min, scale = fused(
+                    T, J, curve, s, opts.max_position_step, q, gap, distance, *fixed
+                )
+                stop = "" if math.isfinite(sum(dq.tolist())) else "nan"
+            else:
+                error = position_task(T, curve, s, opts.max_position_step)
+                pull = gap * (opts.max_joint_step / distance)
+                q_next, step, stop = self._step(q, T, J, J[:3], error, pull)
             moved = max(map(abs, (q_next - q).tolist()))
             if stop or moved < 1e-9:  # a non-finite, refused or vanishing step: stop
                 break

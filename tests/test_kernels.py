@@ -175,6 +175,60 @@ def test_advance_target_and_position_task_match_numpy(kernels, baxter_left):
         )
 
 
+def test_fused_tracking_and_reconfiguration_steps_match_numpy(kernels, baxter_left):
+    """track_step == advance_target then joint_step (numpy), reconfigure_step == position_task then joint_step.
+
+    As the planner's loops call them: the tracking task scaled by 1 / max(1, ratio), the pull toward
+    the middle of the ranges or none; the reconfiguration's pull gap · max_joint_step / distance on
+    the position rows J[:3]. Both reach the windows' end (``more``) on some cases.
+    """
+    rng = np.random.default_rng(21)
+    segments = 3 * ScrewTargets.BLOCK  # (windows shorter than the path)
+    robot = baxter_left
+    lower, upper = np.array(robot.lower), np.array(robot.upper)
+    middle = 0.5 * (lower + upper)
+    limit = np.array([0.02] * 3 + [0.08] * 3)
+    ended = 0
+    for case in range(24):
+        q0, q1 = robot.random_configuration(rng, 0.05), robot.random_configuration(rng, 0.05)
+        if case % 4 == 3:  # a short path: every target of the window is within a step of the tip
+            q1 = q0 + 1e-3 * rng.normal(size=7)
+        start, goal = robot.fk(q0), robot.fk(q1)
+        targets = ScrewTargets(start, goal, segments)
+        q = q0 + (0.0 if case % 4 == 3 else 0.01) * rng.normal(size=7)
+        T, J = robot.fk_tip_jacobian(q)
+        k = 0 if case % 4 == 3 else int(rng.integers(0, 8))
+        window = targets.window(k)
+        pulled = case % 2 == 0
+        pull = rng.uniform(0.0, 0.1, 7) if pulled else middle
+        k_a, err, ratio, more = advance_target(T, window, k, k, segments, limit)
+        got = kernels.track_step(
+            T, J, window, k, k, segments, limit, q, lower, upper, 0.05, pull, middle, pulled, 0.04, 0.04
+        )
+        assert (got[0], got[3]) == (k_a, more)
+        np.testing.assert_allclose(got[1], err, rtol=0, atol=1e-12)
+        assert got[2] == pytest.approx(ratio, rel=1e-12)
+        if more:
+            ended += 1
+            assert got[4].size == got[5].size == got[6].size == 0
+        else:
+            task = err / ratio if ratio > 1.0 else err
+            q_next, expected = step.joint_step(J, task, q, lower, upper, 0.05, pull * (q - middle) if pulled else None)
+            _same_step(expected, step.StepResult(got[5], got[6], got[7], got[8]))
+            np.testing.assert_allclose(got[4], q_next, rtol=0, atol=1e-12)
+        curve = screw_positions(start, goal, 257)
+        s = float(rng.uniform())
+        gap = q1 - q
+        distance = float(np.max(np.abs(gap)))
+        q_next, expected = step.joint_step(
+            J[:3], position_task(T, curve, s, 0.02), q, lower, upper, 0.05, gap * (0.05 / distance)
+        )
+        got = kernels.reconfigure_step(T, J, curve, s, 0.02, q, gap, distance, lower, upper, 0.05, 0.04, 0.04)
+        _same_step(expected, step.StepResult(*got[1:]))
+        np.testing.assert_allclose(got[0], q_next, rtol=0, atol=1e-12)
+    assert ended >= 1
+
+
 def test_curve_distances_match_numpy(kernels, baxter_left):
     rng = np.random.default_rng(3)
     for _ in range(10):
