@@ -145,20 +145,28 @@ def carry_bounds(
     mover_radius: np.ndarray,
     reach_weights: np.ndarray,
     weights: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    todo: np.ndarray,
+    d0: np.ndarray,
+    d0_exact: np.ndarray,
+    B_todo: np.ndarray,
+    f_todo: np.ndarray,
+    M_todo: np.ndarray,
+) -> tuple[int, int]:
     """Carry every pair's lower bound at q_a over the segment q_a → q_a + Δq, in place; what is left to check.
 
     ``lower`` (P,) holds lower bounds [m] at q_a (``exact`` (P,) where they are computed
     distances); on return it holds bounds over the whole segment (so at its end, too):
     lower − min(B, f + M / 2) (:func:`pair_rates`) where lower − B < ``tight_within`` [m],
     lower − B elsewhere (pairs that far need no tight bound: f = M = inf there), and ``exact``
-    is all False. Returns
-    ``(todo, d0, d0_exact, B, f, M, k)``: the pairs whose carried bound is below ``margin``,
-    their bounds at q_a before, whether those were exact, their rates; k the pair with the
-    smallest carried bound.
+    is all False. Returns ``(m, k)``: the m pairs whose carried bound is below ``margin`` are
+    written to the first m entries of the (P,) buffers ``todo`` (their indices, in order),
+    ``d0`` and ``d0_exact`` (their bounds at q_a before, and whether those were exact),
+    ``B_todo``, ``f_todo``, ``M_todo`` (their rates); k is the pair with the smallest carried
+    bound. (Buffers, not new arrays: the compiled twin's returned arrays cost ~0.5 µs each to
+    hand back to Python, and most steps leave nothing to check.)
     """
     B = weights @ np.abs(dq)
-    d0, d0_exact = lower.copy(), exact.copy()
+    before, was_exact = lower.copy(), exact.copy()
     lower -= B
     exact[:] = False
     close = np.flatnonzero(lower < tight_within)
@@ -167,9 +175,12 @@ def carry_bounds(
         _, f[close], M[close] = pair_rates(
             J, frames, dq, close, mover_joint, frame_joint, mover_centre, mover_radius, reach_weights, weights
         )
-        lower[close] = d0[close] - np.minimum(B[close], f[close] + 0.5 * M[close])
-    todo = np.flatnonzero(lower < margin)
-    return todo, d0[todo], d0_exact[todo], B[todo], f[todo], M[todo], int(np.argmin(lower))
+        lower[close] = before[close] - np.minimum(B[close], f[close] + 0.5 * M[close])
+    rows = np.flatnonzero(lower < margin)
+    m = rows.size
+    todo[:m], d0[:m], d0_exact[:m] = rows, before[rows], was_exact[rows]
+    B_todo[:m], f_todo[:m], M_todo[:m] = B[rows], f[rows], M[rows]
+    return m, int(np.argmin(lower))
 
 
 def near_candidates(

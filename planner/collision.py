@@ -803,6 +803,8 @@ class CollisionChecker:
         self._anchor_key: bytes | None = None  # q.tobytes() when every pair's anchor is that q
         self._anchor_all = np.zeros(n)  # that q
         self._anchor_pending = False  # whether _anchor_q still has to be set to it (_anchors)
+        # carry_bounds' outputs (the pairs left to check, their bounds and rates), reused step to step
+        self._carried = (np.empty(P, np.int64), np.empty(P), np.empty(P, bool), np.empty(P), np.empty(P), np.empty(P))
         self._security_margin = 0.0
         self._placed: bytes | None = None
         baseMo = oMbase.inverse()
@@ -1272,7 +1274,7 @@ class CollisionChecker:
             R, r = self._segment_weights(qa, qb)
             tight = self._tight_within()
             J = self._jacobian_at(qa) if tight > -math.inf else self._jacobian  # (unread without the tight rate)
-            todo, d0, d0_exact, B, f, M, k = self._kernels.carry_bounds(
+            count, k = self._kernels.carry_bounds(
                 J,
                 self._frames,
                 qb - qa,
@@ -1286,10 +1288,12 @@ class CollisionChecker:
                 self._mover_radius,
                 R,
                 r,
+                *self._carried,
             )
             self._set_anchors(slice(None), qb, D, False)  # (D, exact: carried in place)
-            if todo.size == 0:
+            if count == 0:
                 return MotionCheck(True, float(D[k]), self.pair_names[k], k, None, 0, "clear")
+            todo, d0, d0_exact, B, f, M = (a[:count] for a in self._carried)  # (views, read before the next carry)
             return self._advance(qa, qb, margin, resolution, max_queries, D.copy(), todo, d0, d0_exact, B, f, M)
         # Bounds cached at other configurations (after a jump: another pass, an IK solution, a detour).
         A = self._anchors()

@@ -1162,9 +1162,9 @@ def candidates_at(
 
 
 @numba.njit(
-    "Tuple((i8[:], f8[:], b1[:], f8[:], f8[:], f8[:], i8))"
+    "Tuple((i8, i8))"
     "(f8[:, ::1], f8[:, :, ::1], f8[::1], f8[::1], b1[::1], f8, f8, i8[::1], i8[::1],"
-    " f8[:, ::1], f8[::1], f8[:, ::1], f8[:, ::1])",
+    " f8[:, ::1], f8[::1], f8[:, ::1], f8[:, ::1], i8[::1], f8[::1], b1[::1], f8[::1], f8[::1], f8[::1])",
     cache=True,
     nogil=True,
 )
@@ -1182,6 +1182,12 @@ def carry_bounds(
     mover_radius,
     reach_weights,
     weights,
+    todo,
+    d0,
+    d0_exact,
+    B_todo,
+    f_todo,
+    M_todo,
 ):
     """``planner.bounds.carry_bounds``: every pair's bound carried over the segment, in place; what is left to check."""
     P, n = lower.size, dq.size
@@ -1206,9 +1212,6 @@ def carry_bounds(
     for k in range(c):
         f[close[k]] = fc[k]
         M[close[k]] = Mc[k]
-    todo = np.empty(P, dtype=np.int64)
-    d0 = np.empty(P)
-    d0_exact = np.empty(P, dtype=np.bool_)
     k = 0
     smallest = 0
     for i in range(P):
@@ -1216,12 +1219,12 @@ def carry_bounds(
         lower[i] = before - min(B[i], f[i] + 0.5 * M[i])
         if lower[i] < margin:
             todo[k], d0[k], d0_exact[k] = i, before, exact[i]
+            B_todo[k], f_todo[k], M_todo[k] = B[i], f[i], M[i]
             k += 1
         exact[i] = False
         if lower[i] < lower[smallest]:
             smallest = i
-    rows = todo[:k]
-    return rows, d0[:k], d0_exact[:k], B[rows], f[rows], M[rows], smallest
+    return k, smallest
 
 
 # ------------------------------------------------------------------------------------ constrained step (collision rows)

@@ -615,6 +615,58 @@ def test_compiled_bounds_equal_numpy(name, request, compiled):
                 )
 
 
+@pytest.mark.parametrize("name", ["baxter", "panda", "prismatic"])
+def test_compiled_carry_equals_numpy(name, request, compiled):
+    """carry_bounds: compiled == numpy to 1e-12 (the carried bounds, the pairs left, their rates), and sound.
+
+    From every pair's exact distance at q_a (coal, ``CoalReference``), for segments of every
+    size with the tight rate within 0.15 m and for none (−inf): both implementations carry the
+    same bounds and leave the same pairs in their buffers; every carried bound is at most the
+    pair's distance at q_b (the bound holds over the whole segment, so at its end).
+    """
+    robot, scene = _arm(name, request)
+    checker = robot.collision_model.checker(scene)
+    reference = CoalReference(robot, checker)
+    rng = np.random.default_rng(515)
+    P = checker.n_pairs
+    left = 0
+    for size in STEP_SIZES:
+        for tight in (0.15, -np.inf):
+            qa, dq = _segment(robot, rng, size)
+            exact_a, exact_b = reference(qa), reference(qa + dq)
+            checker.use_kernels(compiled)
+            checker._frames_key = None
+            J = checker._jacobian_at(qa)
+            R, r = checker._segment_weights(qa, qa + dq)
+            results = []
+            for carry in (bounds.carry_bounds, compiled.carry_bounds):
+                lower, exact = exact_a.copy(), np.ones(P, dtype=bool)
+                out = (np.empty(P, np.int64), np.empty(P), np.empty(P, bool), np.empty(P), np.empty(P), np.empty(P))
+                m, k = carry(
+                    J,
+                    checker._frames,
+                    dq,
+                    lower,
+                    exact,
+                    0.05,
+                    tight,
+                    checker._mover_joint,
+                    checker._frame_joint,
+                    checker._mover_centre,
+                    checker._mover_radius,
+                    R,
+                    r,
+                    *out,
+                )
+                assert not exact.any() and lower[k] == lower.min()
+                assert np.all(lower <= exact_b + TOLERANCE)
+                results.append((lower, *(a[:m] for a in out)))
+            left += results[0][1].size
+            for a, b in zip(*results):
+                np.testing.assert_allclose(b, a, rtol=0, atol=1e-12)
+    assert left > 0
+
+
 @pytest.mark.parametrize("which", ["numpy", "numba"])
 @pytest.mark.parametrize("name", ["baxter", "panda", "prismatic"])
 def test_nearest_away_from_the_cache_is_exact(name, which, request):
