@@ -782,6 +782,18 @@ class CollisionChecker:
             b_box, box_index[self._pairs[:, 1]], np.where(a_box, box_index[self._pairs[:, 0]], -1)
         )
         self._pair_ball = np.where(b_box, self._pairs[:, 0], self._pairs[:, 1])  # the other body, as a sphere
+        # the proxies' arrays, in the order planner.bounds' functions take them after the pairs
+        self._proxies = (
+            self._pairs,
+            self._geometry_joint,
+            self._proxy_centre,
+            self._proxy_radius,
+            self._pair_box,
+            self._pair_ball,
+            self._box_rotation,
+            self._box_position,
+            self._box_half,
+        )
         self._every_pair = np.arange(len(self._pairs))
         self._kernels: Any = bounds_numpy  # planner.bounds, or the compiled twins (use_kernels)
         self._frames_key: bytes | None = None
@@ -1080,15 +1092,7 @@ class CollisionChecker:
                 self._anchor_d,
                 self._weights,
                 distance,
-                self._pairs,
-                self._geometry_joint,
-                self._proxy_centre,
-                self._proxy_radius,
-                self._pair_box,
-                self._pair_ball,
-                self._box_rotation,
-                self._box_position,
-                self._box_half,
+                *self._proxies,
             )
         else:
             near = self._near(q, distance)
@@ -1125,15 +1129,7 @@ class CollisionChecker:
                 self._anchor_d,
                 self._anchor_exact,
                 distance,
-                self._pairs,
-                self._geometry_joint,
-                self._proxy_centre,
-                self._proxy_radius,
-                self._pair_box,
-                self._pair_ball,
-                self._box_rotation,
-                self._box_position,
-                self._box_half,
+                *self._proxies,
             )
         lower = self._lower_at(q)
         near = np.flatnonzero(lower < distance)
@@ -1166,15 +1162,7 @@ class CollisionChecker:
         return self._kernels.proxy_bounds(
             self._frames_at(q),
             pairs,
-            self._pairs,
-            self._geometry_joint,
-            self._proxy_centre,
-            self._proxy_radius,
-            self._pair_box,
-            self._pair_ball,
-            self._box_rotation,
-            self._box_position,
-            self._box_half,
+            *self._proxies,
         )
 
     def _lower_at(self, q: np.ndarray) -> np.ndarray:
