@@ -92,6 +92,8 @@ class Ops:
             ``joint_step`` in one call (:func:`planner.kernels.track_step`); None: the two calls.
         reconfigure_step: one reconfiguration iteration without collision rows, ``position_task``
             then ``joint_step`` (:func:`planner.kernels.reconfigure_step`); None: the two calls.
+        row_step: the step with collision rows from a configuration, and the next one
+            (:func:`planner.kernels.row_step`); None: :func:`planner.step.limited_step` and a clip.
     """
 
     name: str
@@ -112,6 +114,7 @@ class Ops:
     chain_frames: Callable[..., tuple[np.ndarray, np.ndarray]] | None = None
     track_step: Callable[..., tuple] | None = None
     reconfigure_step: Callable[..., tuple] | None = None
+    row_step: Callable[..., tuple] | None = None
 
 
 NUMPY = Ops(
@@ -334,4 +337,5 @@ def _kernel_ops(kernels) -> Ops:
         chain_frames=kernels.chain_frames,
         track_step=kernels.track_step,
         reconfigure_step=kernels.reconfigure_step,
+        row_step=kernels.row_step,
     )

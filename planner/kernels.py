@@ -1573,3 +1573,55 @@ def constrained_step(
         x[i] = _clip(x[i], room_low[i], room_high[i])
     scale = _scale_to(x, max_joint_step)
     return x, ~free, math.sqrt(sigma2), scale, np.sort(held[:count])
+
+
+@numba.njit(
+    numba.types.Tuple(
+        (numba.float64[:], numba.float64[:], numba.boolean[:], numba.float64, numba.float64, numba.int64[:])
+    )(_RO_F2, _RO_F1, _RO_F1, _RO_F1, _RO_F1, numba.float64, _RO_F1, _RO_F2, _RO_F1, numba.float64, numba.float64),
+    cache=True,
+    nogil=True,
+)
+def row_step(
+    J: np.ndarray,
+    twist: np.ndarray,
+    q: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    max_joint_step: float,
+    null_velocity: np.ndarray,
+    G: np.ndarray,
+    h: np.ndarray,
+    singular_threshold: float,
+    max_damping: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float, np.ndarray]:
+    """``planner.step.limited_step`` with rows ``G Δq ≤ h`` from configuration q, and the next configuration.
+
+    ``(q_next (n,), dq (n,), saturated (n,), σ_min, scale, held rows)``: the box step, kept when
+    it meets every row (to the relative slack of ``limited_step``), else :func:`constrained_step`;
+    q_next = clip(q + dq) into [lower, upper]. The planner's step with collision rows in one call
+    (the numpy glue between the two kernels cost more than either).
+    """
+    n = q.size
+    room_low = np.empty(n)
+    room_high = np.empty(n)
+    for i in range(n):
+        room_low[i] = lower[i] - q[i]
+        room_high[i] = upper[i] - q[i]
+    dq, saturated, sigma_min, scale = _box_step(
+        J, twist, room_low, room_high, max_joint_step, singular_threshold, max_damping, null_velocity
+    )
+    held = np.empty(0, dtype=np.int64)
+    for r in range(G.shape[0]):
+        s = 0.0
+        for j in range(n):
+            s += G[r, j] * dq[j]
+        if not s <= h[r] + _ROW_TOLERANCE * (1.0 + abs(h[r])):
+            dq, saturated, sigma_min, scale, held = constrained_step(
+                J, twist, room_low, room_high, max_joint_step, singular_threshold, max_damping, null_velocity, G, h
+            )
+            break
+    q_next = np.empty(n)
+    for i in range(n):
+        q_next[i] = _clip(q[i] + dq[i], lower[i], upper[i])
+    return q_next, dq, saturated, sigma_min, scale, held

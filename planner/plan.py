@@ -846,6 +846,24 @@ class _DefaultLoop(_Loop):
             q_next, step = self.ops.joint_step(
                 task_jacobian, task, q, self.lower, self.upper, self.opts.max_joint_step, null
             )
+        elif (
+            self.ops.row_step is not None
+        ):  # (the compiled step with the rows, and the next configuration, in one call)
+            G, h, push = rows
+            q_next, dq, saturated, sigma_min, scale, held = self.ops.row_step(
+                task_jacobian,
+                task,
+                q,
+                self.lower,
+                self.upper,
+                self.opts.max_joint_step,
+                push if null is None else null + push,
+                G,
+                h,
+                0.04,
+                0.04,
+            )
+            step = StepResult(dq, saturated, sigma_min, scale, tuple(held.tolist()))
         else:
             G, h, push = rows
             step = limited_step(

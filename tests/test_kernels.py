@@ -141,6 +141,34 @@ def test_constrained_step_matches_numpy(kernels, n):
     assert holding >= 10
 
 
+@pytest.mark.parametrize("n", [7, 6])
+def test_row_step_matches_limited_step(kernels, n):
+    """row_step(q, lower, upper, ...) == limited_step(room = limits − q) then the clip, as the planner's _step does.
+
+    The rows of ``_row_cases`` are violated by the box step on most cases and met on some: both
+    branches (the box step kept; the active set) are compared, with the held rows.
+    """
+    rng = np.random.default_rng(70 + n)
+    kept = held = 0
+    for J, twist, room_low, room_high, mjs, eps, lam, z, G, h in _row_cases(rng, 300, n):
+        q = rng.uniform(-1.0, 1.0, n)
+        lower, upper = q + room_low, q + room_high
+        null = np.zeros(n) if z is None else z
+        a = step.limited_step(J, twist, lower - q, upper - q, mjs, eps, lam, null, G, h)
+        q_next, dq, saturated, sigma_min, scale, rows = kernels.row_step(
+            J, twist, q, lower, upper, mjs, null, G, h, eps, lam
+        )
+        assert tuple(rows.tolist()) == a.constrained
+        np.testing.assert_array_equal(saturated, a.saturated)
+        np.testing.assert_allclose(dq, a.dq, rtol=0, atol=1e-9 * max(float(np.abs(a.dq).max()), 1e-12))
+        np.testing.assert_allclose(q_next, np.minimum(np.maximum(q + a.dq, lower), upper), rtol=0, atol=1e-12)
+        assert scale == pytest.approx(a.scale, rel=1e-9)
+        assert sigma_min**2 == pytest.approx(a.sigma_min**2, rel=1e-8, abs=1e-13)
+        kept += not a.constrained
+        held += bool(a.constrained)
+    assert kept >= 10 and held >= 100
+
+
 def test_joint_step_matches_numpy(kernels):
     rng = np.random.default_rng(1)
     lower, upper = -np.ones(7), np.ones(7)
@@ -324,7 +352,8 @@ def test_collision_plans_with_constrained_steps_equal(baxter_left, monkeypatch):
     """A Baxter plan in the tabletop scene whose steps hold collision rows: the same path with both implementations.
 
     Benchmark case 0 of ``scripts/benchmark_collision.py`` (seed 0): 78 of its steps go through the
-    constrained step (up to 10 rows, two held at once), each implementation's own.
+    constrained step (up to 10 rows, two held at once), each implementation's own (counted: the steps
+    that hold rows).
     """
     sys.path.insert(0, str(ROOT / "scripts"))
     from benchmark import make_cases
@@ -334,16 +363,20 @@ def test_collision_plans_with_constrained_steps_equal(baxter_left, monkeypatch):
     case = make_cases(baxter_left, "baxter", 1, 0, accept=clear)[0]
     calls = {"numpy": 0, "numba": 0}
 
-    def counted(name, function):
+    def counted(name, function, held):
         def run(*args):
-            calls[name] += 1
-            return function(*args)
+            out = function(*args)
+            calls[name] += bool(held(out))  # (a step that holds rows)
+            return out
 
         return run
 
     compiled = accel._load()
-    numpy_ops = dataclasses.replace(accel.NUMPY, constrained_step=counted("numpy", step._constrained_step))
-    numba_ops = dataclasses.replace(compiled, constrained_step=counted("numba", compiled.constrained_step))
+    numpy_ops = dataclasses.replace(
+        accel.NUMPY, constrained_step=counted("numpy", step._constrained_step, lambda s: s.constrained)
+    )
+    # (the compiled step with rows calls the compiled active set itself: row_step)
+    numba_ops = dataclasses.replace(compiled, row_step=counted("numba", compiled.row_step, lambda out: out[5].size))
     monkeypatch.setattr(accel, "NUMPY", numpy_ops)
     monkeypatch.setattr(accel, "_compiled", numba_ops)
     a, b = _both(baxter_left, case.q_start, case.goal, scene=scene, collision_margin=0.01)
