@@ -251,20 +251,19 @@ def candidates_at(
     where that bound is below ``distance``. Returns the (p,) int64 pairs still below, in order.
     """
     lower = anchor_lower - np.einsum("pn,pn->p", weights, np.abs(q - anchors))
-    near = np.flatnonzero(lower < distance)
-    if near.size:
-        proxy = proxy_bounds(
-            frames,
-            near,
-            pair_geometries,
-            geometry_joint,
-            centre,
-            radius,
-            pair_box,
-            pair_ball,
-            box_rotation,
-            box_position,
-            box_half,
-        )
-        near = near[proxy < distance]
-    return near
+    exact = np.zeros(lower.size, dtype=bool)  # (near_candidates' flags, here unused: the cache is not written)
+    return near_candidates(
+        frames,
+        lower,
+        exact,
+        distance,
+        pair_geometries,
+        geometry_joint,
+        centre,
+        radius,
+        pair_box,
+        pair_ball,
+        box_rotation,
+        box_position,
+        box_half,
+    )

@@ -1135,30 +1135,27 @@ def candidates_at(
 ) -> np.ndarray:
     """``planner.bounds.candidates_at``: the pairs that may be closer than ``distance`` at q; nothing written."""
     P, n = anchor_lower.size, q.size
-    out = np.empty(P, dtype=np.int64)
-    k = 0
+    lower = np.empty(P)
     for i in range(P):
-        lower = anchor_lower[i]
+        b = anchor_lower[i]
         for j in range(n):
-            lower -= weights[i, j] * abs(q[j] - anchors[i, j])
-        if lower < distance:
-            proxy = _proxy_bound(
-                frames,
-                i,
-                pair_geometries,
-                geometry_joint,
-                centre,
-                radius,
-                pair_box,
-                pair_ball,
-                box_rotation,
-                box_position,
-                box_half,
-            )
-            if proxy < distance:
-                out[k] = i
-                k += 1
-    return out[:k]
+            b -= weights[i, j] * abs(q[j] - anchors[i, j])
+        lower[i] = b
+    return near_candidates(
+        frames,
+        lower,
+        np.zeros(P, dtype=np.bool_),
+        distance,
+        pair_geometries,
+        geometry_joint,
+        centre,
+        radius,
+        pair_box,
+        pair_ball,
+        box_rotation,
+        box_position,
+        box_half,
+    )
 
 
 @numba.njit(

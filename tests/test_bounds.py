@@ -597,19 +597,7 @@ def test_compiled_bounds_equal_numpy(name, request, compiled):
                 )
                 for a, b in zip(bounds.pair_rates(*rate_args), compiled.pair_rates(*rate_args)):
                     np.testing.assert_allclose(b, a, rtol=0, atol=1e-12)
-                proxy_args = (
-                    frames,
-                    pairs,
-                    checker._pairs,
-                    checker._geometry_joint,
-                    checker._proxy_centre,
-                    checker._proxy_radius,
-                    checker._pair_box,
-                    checker._pair_ball,
-                    checker._box_rotation,
-                    checker._box_position,
-                    checker._box_half,
-                )
+                proxy_args = (frames, pairs, *checker._proxies)
                 np.testing.assert_allclose(
                     compiled.proxy_bounds(*proxy_args), bounds.proxy_bounds(*proxy_args), rtol=0, atol=1e-12
                 )
@@ -707,15 +695,7 @@ def test_nearest_away_from_the_cache_is_exact(name, which, request):
                     checker._anchor_d,
                     checker._weights,
                     threshold,
-                    checker._pairs,
-                    checker._geometry_joint,
-                    checker._proxy_centre,
-                    checker._proxy_radius,
-                    checker._pair_box,
-                    checker._pair_ball,
-                    checker._box_rotation,
-                    checker._box_position,
-                    checker._box_half,
+                    *checker._proxies,
                 )
                 np.testing.assert_array_equal(ops.candidates_at(*args), bounds.candidates_at(*args))
             d, pair, queries = checker.nearest(q, threshold)
