@@ -23,6 +23,7 @@ makes the bound infinite: no decision.
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass
 from typing import Any
 
@@ -70,6 +71,24 @@ def reach_bound(robot: Any, q: np.ndarray, limits: bool = True) -> Reach | None:
     model = getattr(robot, "model", None)
     if not isinstance(model, pin.Model) or not hasattr(robot, "tip_frame_id") or not hasattr(robot, "to_pinocchio"):
         return None
+    # The bound is the robot's, not q's: kept per robot (it cost ~0.3 ms a plan, a tenth of a plan),
+    # under what it depends on (the tip, the limits, the model's prismatic travel).
+    key = (limits, robot.tip_frame_id, model.lowerPositionLimit.tobytes(), model.upperPositionLimit.tobytes())
+    try:
+        kept = _KEPT.setdefault(robot, {})
+    except TypeError:  # (kinematics that cannot be weakly referenced or hashed: computed every time)
+        kept = {}
+    if key not in kept:
+        kept[key] = _reach_bound(robot, model, q, limits)
+    return kept[key]
+
+
+#: robot ↦ {(limits, tip, lower, upper): Reach}, forgotten with the robot.
+_KEPT: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _reach_bound(robot: Any, model: pin.Model, q: np.ndarray, limits: bool) -> Reach:
+    """:func:`reach_bound` computed."""
     frame = model.frames[robot.tip_frame_id]
     radius = float(np.linalg.norm(frame.placement.translation))
     joint = frame.parentJoint
@@ -91,6 +110,7 @@ def reach_bound(robot: Any, q: np.ndarray, limits: bool = True) -> Reach | None:
     oMtip = data.oMf[robot.tip_frame_id].homogeneous
     baseMo = baseMtip @ np.linalg.inv(oMtip)
     center = baseMo[:3, :3] @ center_world + baseMo[:3, 3]
+    center.setflags(write=False)  # (kept and shared by the robot's plans)
     return Reach(center=center, radius=radius)
 
 

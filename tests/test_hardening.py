@@ -311,6 +311,31 @@ def test_reach_bound_holds_and_reachable_goals_are_never_unreachable(name, urdf_
         assert plan(robot, q0, robot.fk(q), max_iterations=1, self_collision=False).status != "unreachable"
 
 
+def test_reach_bound_is_kept_per_robot_and_follows_its_limits():
+    """The bound is computed once per robot and limits; a changed prismatic travel gives a new one.
+
+    The bound sums the slider's largest travel max(|lower|, |upper|) (the module docstring): moving
+    its upper limit 0.25 m beyond that travel must add 0.25 m to the radius.
+    """
+    robot = Robot.from_urdf(ROOT / "urdf" / "prismatic_arm.urdf", tip="tool")
+    q = robot.neutral()
+    first = reach_bound(robot, q)
+    assert reach_bound(robot, robot.random_configuration(np.random.default_rng(3))) is first
+    assert not first.center.flags.writeable
+    assert reach_bound(robot, q, limits=False).radius == math.inf
+    i = next(
+        j
+        for j, name in enumerate(robot.joint_names)
+        if robot.model.joints[robot.model.getJointId(name)].shortname().startswith("JointModelP")
+    )
+    k = robot.model.joints[robot.model.getJointId(robot.joint_names[i])].idx_q
+    travel = max(abs(robot.model.lowerPositionLimit[k]), abs(robot.model.upperPositionLimit[k]))
+    upper = robot.model.upperPositionLimit.copy()
+    upper[k] = travel + 0.25
+    robot.model.upperPositionLimit = upper
+    assert reach_bound(robot, q).radius == pytest.approx(first.radius + 0.25, abs=1e-12)
+
+
 # ---------------------------------------------------------------------------------- items 10, 11, 13
 @pytest.mark.parametrize(
     "argv, fragment",
