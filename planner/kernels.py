@@ -721,8 +721,7 @@ def position_task(T: np.ndarray, curve: np.ndarray, s: float, max_position_step:
 
 
 @numba.njit(
-    "Tuple((f8[:], f8[:], b1[:], f8, f8))"
-    "(f8[:, :], f8[:, :], f8[:, :], f8, f8, f8[:], f8[:], f8, f8[:], f8[:], f8, f8, f8)",
+    "Tuple((f8[:], b1, f8, f8))(f8[:, :], f8[:, :], f8[:, :], f8, f8, f8[:], f8[:], f8, f8[:], f8[:], f8, f8, f8)",
     cache=True,
     nogil=True,
 )
@@ -733,7 +732,7 @@ def reconfigure_step(
     s: float,
     max_position_step: float,
     q: np.ndarray,
-    gap: np.ndarray,
+    q_to: np.ndarray,
     distance: float,
     lower: np.ndarray,
     upper: np.ndarray,
@@ -743,17 +742,30 @@ def reconfigure_step(
 ):
     """One reconfiguration iteration without collision rows: :func:`position_task`, then :func:`joint_step`.
 
-    ``(q_next, dq, saturated, σ_min, scale)``: the step of ``joint_step`` for the position rows
-    J[:3] of the tip-point Jacobian (6, n), the position error to the curve's point at s, and
-    the null-space pull gap · max_joint_step / distance toward the reconfiguration's goal
-    (gap = q_to − q, distance its largest entry's size). One call per iteration instead of two.
+    ``(q_next, finite, moved, distance_next)``: the next configuration by the step of
+    ``joint_step`` for the position rows J[:3] of the tip-point Jacobian (6, n), the position
+    error to the curve's point at s, and the null-space pull (q_to − q) · max_joint_step /
+    distance toward the reconfiguration's goal (distance = max |q_to − q|); whether the step is
+    finite, max |q_next − q| and max |q_to − q_next|. The planner's reconfiguration loop
+    without collision rows: one call per iteration, and none of numpy's small operations.
     """
     error = position_task(T, curve, s, max_position_step)
     n = q.size
     pull = np.empty(n)
     for i in range(n):
-        pull[i] = gap[i] * (max_joint_step / distance)
-    return joint_step(J[:3], error, q, lower, upper, max_joint_step, pull, singular_threshold, max_damping)
+        pull[i] = (q_to[i] - q[i]) * (max_joint_step / distance)
+    q_next, dq, _, _, _ = joint_step(
+        J[:3], error, q, lower, upper, max_joint_step, pull, singular_threshold, max_damping
+    )
+    finite = True
+    moved = 0.0
+    left = 0.0
+    for i in range(n):
+        if not math.isfinite(dq[i]):
+            finite = False
+        moved = max(moved, abs(q_next[i] - q[i]))
+        left = max(left, abs(q_to[i] - q_next[i]))
+    return q_next, finite, moved, left
 
 
 # ------------------------------------------------------------------------------------ distance bounds

@@ -762,7 +762,9 @@ class _DefaultLoop(_Loop):
             pulled = limits.pull_coefficient is not None
             pull = limits.pull_coefficient if pulled else limits.middle
             fixed = (self.lower, self.upper, opts.max_joint_step, pull, limits.middle, pulled, 0.04, 0.04)
-        for iteration in range(opts.max_iterations - self.iterations_used + 1):
+        last = opts.max_iterations - self.iterations_used  # (the loop's constants, looked up once)
+        keep, patience, max_time, clock = 1.0 - opts.min_progress, opts.patience, opts.max_time, time.perf_counter
+        for iteration in range(last + 1):
             T, J = kinematics(q)
             track.poses.append(T)
             if off_path < math.inf and len(track.poses) - checked >= OFF_PATH_CHECK:
@@ -791,15 +793,15 @@ class _DefaultLoop(_Loop):
                 track.reason = "stop_s"
                 break
             remaining = (segments - k) + ratio  # in pose steps
-            if remaining < best * (1.0 - opts.min_progress):
+            if remaining < best * keep:
                 best, best_at = remaining, iteration
-            elif iteration - best_at >= opts.patience:
+            elif iteration - best_at >= patience:
                 track.reason = "blocked"
                 break
-            if iteration == opts.max_iterations - self.iterations_used:
+            if iteration == last:
                 track.reason = "budget"
                 break
-            if self.out_of_time(started):
+            if clock() - started > max_time:  # (out_of_time, inline)
                 track.reason = "time"
                 break
             if fused is not None:  # (the step toward err / max(1, ratio) is computed: joint_step's, as _step takes it)
@@ -927,9 +929,8 @@ class _DefaultLoop(_Loop):
         position_task = self.ops.position_task
         fused = self.ops.reconfigure_step if self.avoidance is None else None
         fixed = (self.lower, self.upper, opts.max_joint_step, 0.04, 0.04)
+        distance = max(map(abs, (q_to - q).tolist()))
         for iteration in range(max(0, opts.max_iterations - self.iterations_used)):
-            gap = q_to - q
-            distance = max(map(abs, gap.tolist()))
             if distance <= opts.max_joint_step or self.out_of_time(started):
                 break
             if distance < best * (1.0 - opts.min_progress):
@@ -942,18 +943,18 @@ class _DefaultLoop(_Loop):
             if taken:
                 self.poses.append(T)  # the pose of the configuration appended last round
             s = s_from + (s_to - s_from) * frac
-            if fused is not None:  # (position_task and _step's joint_step in one compiled call)
-                q_next, dq, saturated, sigma_min, scale = fused(
-                    T, J, curve, s, opts.max_position_step, q, gap, distance, *fixed
-                )
-                stop = "" if math.isfinite(sum(dq.tolist())) else "nan"
+            if fused is not None:  # (position_task, _step's joint_step and the distances in one compiled call)
+                q_next, finite, moved, left = fused(T, J, curve, s, opts.max_position_step, q, q_to, distance, *fixed)
+                stop = "" if finite else "nan"
             else:
                 error = position_task(T, curve, s, opts.max_position_step)
-                pull = gap * (opts.max_joint_step / distance)
+                pull = (q_to - q) * (opts.max_joint_step / distance)
                 q_next, step, stop = self._step(q, T, J, J[:3], error, pull)
-            moved = max(map(abs, (q_next - q).tolist()))
+                moved = max(map(abs, (q_next - q).tolist()))
+                left = max(map(abs, (q_to - q_next).tolist()))
             if stop or moved < 1e-9:  # a non-finite, refused or vanishing step: stop
                 break
+            distance = left
             q = q_next
             self.path.append(q)
             taken += 1

@@ -207,8 +207,9 @@ def test_fused_tracking_and_reconfiguration_steps_match_numpy(kernels, baxter_le
     """track_step == advance_target then joint_step (numpy), reconfigure_step == position_task then joint_step.
 
     As the planner's loops call them: the tracking task scaled by 1 / max(1, ratio), the pull toward
-    the middle of the ranges or none; the reconfiguration's pull gap · max_joint_step / distance on
-    the position rows J[:3]. Both reach the windows' end (``more``) on some cases.
+    the middle of the ranges or none; the reconfiguration's pull (q_to − q) · max_joint_step /
+    distance on the position rows J[:3], and the distances it returns. Some cases reach the
+    window's end (``more``).
     """
     rng = np.random.default_rng(21)
     segments = 3 * ScrewTargets.BLOCK  # (windows shorter than the path)
@@ -246,14 +247,15 @@ def test_fused_tracking_and_reconfiguration_steps_match_numpy(kernels, baxter_le
             np.testing.assert_allclose(got[4], q_next, rtol=0, atol=1e-12)
         curve = screw_positions(start, goal, 257)
         s = float(rng.uniform())
-        gap = q1 - q
-        distance = float(np.max(np.abs(gap)))
+        distance = float(np.max(np.abs(q1 - q)))
         q_next, expected = step.joint_step(
-            J[:3], position_task(T, curve, s, 0.02), q, lower, upper, 0.05, gap * (0.05 / distance)
+            J[:3], position_task(T, curve, s, 0.02), q, lower, upper, 0.05, (q1 - q) * (0.05 / distance)
         )
-        got = kernels.reconfigure_step(T, J, curve, s, 0.02, q, gap, distance, lower, upper, 0.05, 0.04, 0.04)
-        _same_step(expected, step.StepResult(*got[1:]))
+        got = kernels.reconfigure_step(T, J, curve, s, 0.02, q, q1, distance, lower, upper, 0.05, 0.04, 0.04)
         np.testing.assert_allclose(got[0], q_next, rtol=0, atol=1e-12)
+        assert got[1] is True
+        assert got[2] == pytest.approx(float(np.max(np.abs(q_next - q))), abs=1e-12)
+        assert got[3] == pytest.approx(float(np.max(np.abs(q1 - q_next))), abs=1e-12)
     assert ended >= 1
 
 
