@@ -248,7 +248,7 @@ def test_fused_tracking_and_reconfiguration_steps_match_numpy(kernels, baxter_le
         curve = screw_positions(start, goal, 257)
         s = float(rng.uniform())
         distance = float(np.max(np.abs(q1 - q)))
-        q_next, expected = step.joint_step(
+        q_next, _ = step.joint_step(
             J[:3], position_task(T, curve, s, 0.02), q, lower, upper, 0.05, (q1 - q) * (0.05 / distance)
         )
         got = kernels.reconfigure_step(T, J, curve, s, 0.02, q, q1, distance, lower, upper, 0.05, 0.04, 0.04)
