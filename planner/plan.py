@@ -63,6 +63,8 @@ MODES = ("default", "report")
 OFF_PATH_CHECK = 16
 #: σ_min below which :func:`planner.step.limited_step` damps (its default ``singular_threshold``).
 DAMPING_THRESHOLD = 0.04
+#: λ_max, the damping at σ_min = 0 (limited_step's default ``max_damping``), for the compiled steps.
+MAX_DAMPING = 0.04
 #: How many times a step the collision guard refuses is halved before the pass stops.
 GUARD_HALVINGS = 3
 
@@ -761,7 +763,16 @@ class _DefaultLoop(_Loop):
             limits = self.limits
             pulled = limits.pull_coefficient is not None
             pull = limits.pull_coefficient if pulled else limits.middle
-            fixed = (self.lower, self.upper, opts.max_joint_step, pull, limits.middle, pulled, 0.04, 0.04)
+            fixed = (
+                self.lower,
+                self.upper,
+                opts.max_joint_step,
+                pull,
+                limits.middle,
+                pulled,
+                DAMPING_THRESHOLD,
+                MAX_DAMPING,
+            )
         last = opts.max_iterations - self.iterations_used  # (the loop's constants, looked up once)
         keep, patience, max_time, clock = 1.0 - opts.min_progress, opts.patience, opts.max_time, time.perf_counter
         for iteration in range(last + 1):
@@ -848,10 +859,8 @@ class _DefaultLoop(_Loop):
             q_next, step = self.ops.joint_step(
                 task_jacobian, task, q, self.lower, self.upper, self.opts.max_joint_step, null
             )
-        elif (
-            self.ops.row_step is not None
-        ):  # (the compiled step with the rows, and the next configuration, in one call)
-            G, h, push = rows
+        elif self.ops.row_step is not None:
+            G, h, push = rows  # (the compiled step with the rows, and the next configuration, in one call)
             q_next, dq, saturated, sigma_min, scale, held = self.ops.row_step(
                 task_jacobian,
                 task,
@@ -862,8 +871,8 @@ class _DefaultLoop(_Loop):
                 push if null is None else null + push,
                 G,
                 h,
-                0.04,
-                0.04,
+                DAMPING_THRESHOLD,
+                MAX_DAMPING,
             )
             step = StepResult(dq, saturated, sigma_min, scale, tuple(held.tolist()))
         else:
@@ -928,7 +937,7 @@ class _DefaultLoop(_Loop):
         stalled = False
         position_task = self.ops.position_task
         fused = self.ops.reconfigure_step if self.avoidance is None else None
-        fixed = (self.lower, self.upper, opts.max_joint_step, 0.04, 0.04)
+        fixed = (self.lower, self.upper, opts.max_joint_step, DAMPING_THRESHOLD, MAX_DAMPING)
         distance = max(map(abs, (q_to - q).tolist()))
         for iteration in range(max(0, opts.max_iterations - self.iterations_used)):
             if distance <= opts.max_joint_step or self.out_of_time(started):
