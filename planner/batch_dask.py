@@ -5,7 +5,8 @@
 here and closed at the end) or a ``scheduler`` (an existing cluster's address, or a
 ``distributed.Client``). The robot and the options travel once to each worker
 (``Client.scatter(..., broadcast=True)``); cases travel in chunks, one Dask task per chunk (the
-per-task overhead of Dask is a few milliseconds, as much as a plan); at most ``window`` chunks
+per-task overhead of Dask is a few milliseconds, as much as a plan), as copies, so that pickling
+leaves the caller's cases as they were (:func:`_detached`); at most ``window`` chunks
 are submitted or finished-but-not-yet-yielded at a time, so the memory of the driver and the
 scheduler stays flat however many cases there are, and results that finish out of order wait in
 that bounded buffer until their turn (Dask's own debugging records, which would grow through a
@@ -29,8 +30,10 @@ import time
 import uuid
 import weakref
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
+
+import numpy as np
 
 from planner.batch import Case, CaseResult, plan_case
 from planner.errors import BatchError, InvalidOptionError, MissingExtraError
@@ -155,10 +158,25 @@ def _picklable(options: Mapping[str, Any]) -> dict[str, Any]:
     return dict(options)
 
 
+def _detached(case: Case) -> Case:
+    """A copy of ``case`` with new NumPy arrays, to be sent to the workers instead of the caller's.
+
+    Sending a value pickles it, and pickling changes the objects that stay here: each NumPy
+    array keeps its buffer description (about 70 B) from its first export until it is freed,
+    and a dataclass gets its ``__dict__`` (about 100 B). For cases the caller holds (a list of
+    10,000) that was 0.3 kB a case of growth in the driver (issue 13); a copy dies with its chunk.
+    """
+    arrays = {
+        name: value.copy() for name in ("q0", "goal", "q_goal") if isinstance(value := getattr(case, name), np.ndarray)
+    }
+    return replace(case, **arrays)
+
+
 def _chunks(cases: Iterator[Case], size: int) -> Iterator[list[Case]]:
+    """Lists of ``size`` cases (the last one shorter), of copies of the cases (:func:`_detached`)."""
     chunk: list[Case] = []
     for case in cases:
-        chunk.append(case)
+        chunk.append(_detached(case))
         if len(chunk) == size:
             yield chunk
             chunk = []
