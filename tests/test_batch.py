@@ -7,6 +7,7 @@ goal quaternions converted by Pinocchio.
 
 from __future__ import annotations
 
+import gc
 import io
 import pickle
 import statistics
@@ -343,6 +344,35 @@ def test_dask_logs_of_a_batch_are_kept_short(baxter_left, cases, threaded_client
     finally:
         results.close()
     assert [dask.config.get(name) for name in names] == before  # this process's settings are left as they were
+
+
+def _blocks_freed_by_emptying(held: list) -> int:
+    """Python memory blocks (pymalloc's count, sys.getallocatedblocks) freed by emptying ``held``."""
+    gc.collect()
+    before = sys.getallocatedblocks()
+    held.clear()  # cases hold no cycles: they are freed here, without a collection
+    return before - sys.getallocatedblocks()
+
+
+def test_sending_cases_to_dask_leaves_the_callers_cases_as_they_were(baxter_left, cases):
+    """Issue 13: pickling a case for Dask grew the caller's case by 7 memory blocks (0.3 kB: its arrays'
+    NumPy buffer descriptions and the dataclass's __dict__); over 10,000 held cases the driver grew by 3 MB.
+    The process's own count of allocated blocks says the cases sent weigh what identical unsent ones do."""
+
+    def fresh(k, c):
+        return Case(k, c.q0.copy(), c.goal.copy(), q_goal=c.q_goal.copy())
+
+    count = 100
+    sent = [fresh(k, cases[k % len(cases)]) for k in range(count)]
+    kept = [fresh(k, cases[k % len(cases)]) for k in range(count)]  # the same values, never sent
+    # a cluster of its own, closed at the end: Dask's logs of sent messages (which hold what was pickled) go with it
+    results = list(plan_many(baxter_left, sent, workers=2, chunk_size=5, progress=False))
+    assert [r.id for r in results] == list(range(count)) and all(r.error is None for r in results)
+    del results
+    unsent = _blocks_freed_by_emptying(kept)
+    assert unsent >= 4 * count  # the count sees the cases (5 blocks each: the Case, its values, its 3 arrays)
+    extra = _blocks_freed_by_emptying(sent) - unsent
+    assert abs(extra) < count // 2, f"{extra / count:+.1f} memory blocks a case sent (7 before the fix)"
 
 
 def test_closing_early_releases_the_client_and_its_tasks(baxter_left, cases, threaded_client):
