@@ -16,7 +16,8 @@ default options, and keeps the whole plans (paths included):
 
 Rates are medians over ``--repeats`` rounds; in each round the methods run one after the other
 on the same cases, so slow drifts of a shared machine hit them alike, and no cluster is alive
-while the in-process methods run. Then ``--memory-cases``
+while the in-process methods run. Every process loads the compiled kernels before it is timed
+(:func:`warm_kernels`: the steady state of a long batch), except in the last method. Then ``--memory-cases``
 cases (default 10,000) go through ``plan_many`` on the 2-worker cluster into a results folder
 with paths (:func:`planner.batch_files.run_batch`'s writer), and the resident memory (RSS) of
 the driver and of each worker is printed every tenth of the way: flat means the window of
@@ -51,9 +52,28 @@ from planner.robot import Robot
 _POOL_ROBOT: Any = None
 
 
+def warm_kernels() -> str:
+    """Load the planner's compiled kernels in this process now, if numba is installed; which ones plan.
+
+    A long batch's processes switch to them after their first second of planning
+    (``planner.accel``'s ``auto``); the rates below are those of that steady state, in every
+    process alike, and only the last method (the whole ``plan_many(workers=2)`` call) includes
+    the processes' start and that warm-up.
+    """
+    from planner import accel
+    from planner.errors import MissingExtraError
+
+    try:
+        accel.warmup()
+    except MissingExtraError:
+        return "numpy"
+    return accel.for_plan().name
+
+
 def _pool_init(robot: Robot) -> None:
     global _POOL_ROBOT
     _POOL_ROBOT = robot
+    warm_kernels()
 
 
 def _pool_plan(case: tuple[np.ndarray, np.ndarray]) -> Any:
@@ -94,6 +114,7 @@ def local_cluster(n: int) -> Iterator[Any]:
         client = distributed.Client(cluster)
     try:
         client.submit(sum, [1, 2]).result()  # the workers are up
+        client.run(warm_kernels)
         yield client
     finally:
         client.close()
@@ -130,6 +151,7 @@ def rate_table(robot: Robot, cases: list[Case], repeats: int) -> list[tuple[str,
     """
     pairs = [(c.q0, c.goal) for c in cases]
     n = len(cases)
+    print(f"kernels: {warm_kernels()} in this process and, before timing, in every pool and cluster process")
 
     def serial() -> float:
         return timed(lambda: len([plan(robot, q0, goal) for q0, goal in pairs]), n)
