@@ -40,7 +40,7 @@ from planner.errors import BatchError, InvalidOptionError, MissingExtraError
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["plan_on_dask", "dask_config", "WORKER_TIMEOUT", "LOG_LENGTH"]
+__all__ = ["plan_on_dask", "dask_config", "start_local_cluster", "WORKER_TIMEOUT", "LOG_LENGTH"]
 
 #: How long to wait for a Dask worker to be connected before giving up, s.
 WORKER_TIMEOUT = 60.0
@@ -289,6 +289,36 @@ class _OrderedChunks:
             self.pending.clear()
 
 
+def start_local_cluster(workers: int, dashboard_address: str | None = None, on_close: Any = None) -> tuple[Any, Any]:
+    """``(cluster, client)``: the LocalCluster ``plan_many(workers=...)`` starts, and a client of it.
+
+    ``workers`` single-threaded worker processes on loopback, started with :func:`dask_config`;
+    no dashboard unless ``dashboard_address`` (then the scheduler's HTTP server for health checks
+    only, on a free loopback port, not 8787). ``on_close(f)`` is given the cluster's and then the
+    client's ``close`` as each exists (an ``ExitStack.callback`` closes the client first); without
+    it the caller closes both.
+    """
+    import dask
+
+    distributed = _require_distributed()
+    no_dashboard = {"dashboard": False, "dashboard_address": "127.0.0.1:0"}
+    with dask.config.set(dask_config(dashboard=dashboard_address is not None)):
+        cluster = distributed.LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=dashboard_address,
+            scheduler_kwargs=None if dashboard_address else no_dashboard,
+        )
+        if on_close is not None:
+            on_close(cluster.close)
+        client = distributed.Client(cluster)
+        if on_close is not None:
+            on_close(client.close)
+    return cluster, client
+
+
 def _connect(
     distributed: Any, stack: contextlib.ExitStack, workers: int, scheduler: Any, dashboard_address: str | None
 ) -> Any:
@@ -300,20 +330,7 @@ def _connect(
     # that joins later gets Dask's defaults there). A cluster started elsewhere keeps its own.
     settings = dask_config(dashboard=dashboard_address is not None)
     if scheduler is None:
-        # no dashboard: the scheduler's HTTP server (health checks only) on a free loopback port, not 8787
-        no_dashboard = {"dashboard": False, "dashboard_address": "127.0.0.1:0"}
-        with dask.config.set(settings):
-            cluster = distributed.LocalCluster(
-                n_workers=workers,
-                threads_per_worker=1,
-                processes=True,
-                host="127.0.0.1",
-                dashboard_address=dashboard_address,
-                scheduler_kwargs=None if dashboard_address else no_dashboard,
-            )
-            stack.callback(cluster.close)
-            client = distributed.Client(cluster)
-            stack.callback(client.close)
+        cluster, client = start_local_cluster(workers, dashboard_address, on_close=stack.callback)
         logger.info("started a LocalCluster of %d worker processes at %s", workers, cluster.scheduler_address)
         return client
     if isinstance(scheduler, str):

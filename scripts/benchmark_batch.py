@@ -94,24 +94,12 @@ def timed(run: Callable[[], int], expected: int) -> float:
 def local_cluster(n: int) -> Iterator[Any]:
     """A client of a running LocalCluster of ``n`` single-threaded worker processes, closed after use.
 
-    Started with the Dask settings of the clusters ``plan_many(workers=n)`` starts (short debugging
-    logs, no worker profiles: :func:`planner.batch_dask.dask_config`), so the memory run measures those.
+    The cluster ``plan_many(workers=n)`` starts (:func:`planner.batch_dask.start_local_cluster`:
+    short debugging logs, no worker profiles), so the rates and the memory run measure that one.
     """
-    import dask
-    import distributed
+    from planner.batch_dask import start_local_cluster
 
-    from planner.batch_dask import dask_config
-
-    with dask.config.set(dask_config()):
-        cluster = distributed.LocalCluster(
-            n_workers=n,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address=None,
-            scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
-        )
-        client = distributed.Client(cluster)
+    cluster, client = start_local_cluster(n)
     try:
         client.submit(sum, [1, 2]).result()  # the workers are up
         client.run(warm_kernels)
