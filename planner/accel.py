@@ -94,6 +94,8 @@ class Ops:
             then ``joint_step`` (:func:`planner.kernels.reconfigure_step`); None: the two calls.
         row_step: the step with collision rows from a configuration, and the next one
             (:func:`planner.kernels.row_step`); None: :func:`planner.step.limited_step` and a clip.
+        advance: the motion guard's bisection in one call, its distances from :mod:`planner.gjk`
+            (:func:`planner.distance_kernels.advance`); None: the checker's own, with coal.
     """
 
     name: str
@@ -115,6 +117,7 @@ class Ops:
     track_step: Callable[..., tuple] | None = None
     reconfigure_step: Callable[..., tuple] | None = None
     row_step: Callable[..., tuple] | None = None
+    advance: Callable[..., tuple] | None = None
 
 
 NUMPY = Ops(
@@ -239,7 +242,7 @@ def _load() -> Ops:
             raise MissingExtraError(_unavailable)
         started = time.perf_counter()
         try:
-            from planner import kernels
+            from planner import distance_kernels, kernels
         except ImportError as err:
             _unavailable = (
                 f"the compiled kernels need numba ({err}); install the extra: pip install 'sclerp-planner[fast]', "
@@ -250,13 +253,13 @@ def _load() -> Ops:
             _unavailable = f"the compiled kernels failed to load: {type(err).__name__}: {err}; set {ENV_VAR}=numpy"
             logger.warning("%s", _unavailable)
             raise MissingExtraError(_unavailable) from err
-        _compiled = _kernel_ops(kernels)
+        _compiled = _kernel_ops(kernels, distance_kernels)
         logger.info("planner kernels loaded in %.3f s", time.perf_counter() - started)
     return _compiled
 
 
-def _kernel_ops(kernels) -> Ops:
-    """The kernels of the module ``kernels`` behind the numpy functions' signatures."""
+def _kernel_ops(kernels, distance_kernels) -> Ops:
+    """The kernels of the modules ``kernels`` and ``distance_kernels`` behind the numpy functions' signatures."""
 
     def box_step(
         J: np.ndarray,
@@ -338,4 +341,5 @@ def _kernel_ops(kernels) -> Ops:
         track_step=kernels.track_step,
         reconfigure_step=kernels.reconfigure_step,
         row_step=kernels.row_step,
+        advance=distance_kernels.advance,
     )

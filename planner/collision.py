@@ -796,6 +796,7 @@ class CollisionChecker:
         )
         self._every_pair = np.arange(len(self._pairs))
         self._kernels: Any = bounds_numpy  # planner.bounds, or the compiled twins (use_kernels)
+        self._kernel_shapes: tuple | None = None  # the compiled guard's geometry (_shape_table), once asked for
         self._frames_key: bytes | None = None
         self._frames = np.zeros((robot.n + 1, 4, 4))
         self._jacobian = np.zeros((6, robot.n))
@@ -864,10 +865,59 @@ class CollisionChecker:
         self._placed = None
 
     def use_kernels(self, ops: Any) -> None:
-        """Compute the distance bounds with ``ops.pair_rates`` / ``ops.proxy_bounds`` (a :class:`planner.accel.Ops`)."""
+        """Compute the distance bounds with ``ops.pair_rates`` / ``ops.proxy_bounds`` (a :class:`planner.accel.Ops`).
+
+        With ``ops.advance`` (the compiled guard, :mod:`planner.distance_kernels`) the motion
+        checks bisect in one compiled call, their distances from :mod:`planner.gjk`.
+        """
         if ops is not self._kernels:
             self._kernels = ops
             self._frames_key = None  # (the frames are the implementation's own: recompute them)
+            if getattr(ops, "advance", None) is not None and self._kernel_shapes is None:
+                self._kernel_shapes = self._shape_table()
+
+    def _shape_table(self) -> tuple:
+        """The geometries for :mod:`planner.distance_kernels`, as one tuple.
+
+        ``(pair_geometries, geometry_joint, kinds, params, local (G, 4, 4), vertices, starts,
+        counts)``; kinds :data:`planner.gjk.UNSUPPORTED` for what gjk does not measure.
+        """
+        from planner import gjk  # (numba's: the compiled kernels are loaded when this is asked for)
+
+        G = self._gm.ngeoms
+        kinds = np.full(G, gjk.UNSUPPORTED, dtype=np.int64)
+        params = np.zeros((G, 3))
+        local = np.array([g.placement.homogeneous for g in self._gm.geometryObjects]).reshape(G, 4, 4)
+        starts, counts = np.zeros(G, dtype=np.int64), np.zeros(G, dtype=np.int64)
+        vertices = [np.zeros((1, 3))]
+        total = 1
+        for i, g in enumerate(self._gm.geometryObjects):
+            shape = g.geometry
+            if shape.getSweptSphereRadius() != 0.0:  # (an inflated shape: coal's)
+                continue
+            if isinstance(shape, coal.Sphere):
+                kinds[i], params[i, 0] = gjk.SPHERE, shape.radius
+            elif isinstance(shape, coal.Box):
+                kinds[i], params[i] = gjk.BOX, shape.halfSide
+            elif isinstance(shape, coal.Cylinder):
+                kinds[i], params[i, :2] = gjk.CYLINDER, (shape.radius, shape.halfLength)
+            elif isinstance(shape, coal.Capsule):
+                kinds[i], params[i, :2] = gjk.CAPSULE, (shape.radius, shape.halfLength)
+            elif isinstance(shape, coal.Convex):
+                points = np.array(shape.points(), dtype=float).reshape(-1, 3)
+                kinds[i], starts[i], counts[i] = gjk.CONVEX, total, len(points)
+                vertices.append(points)
+                total += len(points)
+        return (
+            self._pairs.astype(np.int64),
+            self._geometry_joint.astype(np.int64),
+            kinds,
+            params,
+            np.ascontiguousarray(local),
+            np.ascontiguousarray(np.vstack(vertices)),
+            starts,
+            counts,
+        )
 
     @property
     def n_pairs(self) -> int:
@@ -1371,6 +1421,35 @@ class CollisionChecker:
         distance and the speed are computed, until one of them certifies it. A handful of
         pairs, usually: plain Python floats.
         """
+        advance = getattr(self._kernels, "advance", None)
+        if advance is not None:  # the compiled guard: it certifies, or hands the segment to coal below
+            status, bound, row, queries, e1, e1_exact = advance(
+                qa,
+                qb,
+                margin,
+                resolution,
+                max_queries,
+                todo,
+                d0,
+                d0_exact,
+                B,
+                M,
+                f,
+                (DISTANCE_SLACK, RELATIVE_SLACK),
+                (self._chain_placements, self._chain_axes, self._chain_prismatic),
+                self._kernel_shapes,
+                (self._mover_joint, self._frame_joint, self._mover_centre, self._mover_radius)
+                + self._segment_weights(qa, qb),
+            )
+            if status == 0:
+                self._set_anchors(todo, qb, e1, e1_exact)
+                best = lower.copy()
+                best[todo] = np.inf
+                k = int(np.argmin(best))
+                if bound < best[k]:
+                    k = int(todo[row])
+                    return MotionCheck(True, float(bound), self.pair_names[k], k, None, queries, "clear")
+                return MotionCheck(True, float(best[k]), self.pair_names[k], k, None, queries, "clear")
         dq = qb - qa
         queries = 0
         pairs, e0s, known = todo.tolist(), d0.tolist(), d0_exact.tolist()

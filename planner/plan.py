@@ -757,8 +757,9 @@ class _DefaultLoop(_Loop):
         kinematics = self.kinematics
         checked = 0  # poses before this index were found within off_path of the curve
         steps = 0
-        # Without collision rows, the compiled kernels advance the target and take the step in one call.
-        fused = self.ops.track_step if self.avoidance is None else None
+        # The compiled kernels advance the target and take the step without collision rows in one call
+        # (a step that gets rows is then taken again, with them).
+        fused = self.ops.track_step
         if fused is not None:
             limits = self.limits
             pulled = limits.pull_coefficient is not None
@@ -815,13 +816,17 @@ class _DefaultLoop(_Loop):
             if clock() - started > max_time:  # (out_of_time, inline)
                 track.reason = "time"
                 break
-            if fused is not None:  # (the step toward err / max(1, ratio) is computed: joint_step's, as _step takes it)
+            rows = self.avoidance.rows(q, T, J) if self.avoidance is not None else None
+            if fused is not None and rows is None:  # (the step toward err / max(1, ratio): joint_step's, as _step's)
                 step = StepResult(dq, saturated, sigma_min, scale)
                 stop = "" if math.isfinite(sum(dq.tolist())) else "nan"
+                if not stop and self.avoidance is not None:
+                    track.avoiding = ()
+                    q_next, stop = self._guarded(q, q_next, track)
             else:
                 if ratio > 1.0:
                     err = err / ratio
-                q_next, step, stop = self._step(q, T, J, J, err, self.limits.pull(q), track)
+                q_next, step, stop = self._step(q, T, J, J, err, self.limits.pull(q), rows, track)
             if stop:
                 track.reason = stop
                 break
@@ -845,16 +850,16 @@ class _DefaultLoop(_Loop):
         task_jacobian: np.ndarray,
         task: np.ndarray,
         null: np.ndarray | None,
+        rows: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
         track: _Track | None = None,
     ) -> tuple[np.ndarray, StepResult, str]:
         """One constrained step from q (pose T, tip-point Jacobian J): ``(q_next, step, "")`` or a reason to stop.
 
         The task ``task_jacobian Δq ≈ task`` comes after the joint limits (clamps) and the
-        distance rows of :mod:`planner.avoidance`; the step is then certified collision-free
-        between q and q_next (halved up to GUARD_HALVINGS times when refused). Reasons:
+        distance ``rows`` at q (``self.avoidance.rows(q, T, J)``, None without any); the step is
+        then certified collision-free between q and q_next (:meth:`_guarded`). Reasons:
         ``"nan"`` (non-finite step) and ``"collision"`` (``track.collision`` says which pair).
         """
-        rows = self.avoidance.rows(q, T, J) if self.avoidance is not None else None
         if rows is None:
             q_next, step = self.ops.joint_step(
                 task_jacobian, task, q, self.lower, self.upper, self.opts.max_joint_step, null
@@ -896,17 +901,23 @@ class _DefaultLoop(_Loop):
             return q_next, step, ""
         if track is not None:
             track.avoiding = tuple(self.avoidance.pair_names_of(step.constrained))
+        q_next, stop = self._guarded(q, q_next, track)
+        return q_next, step, stop
+
+    def _guarded(self, q: np.ndarray, q_next: np.ndarray, track: _Track | None) -> tuple[np.ndarray, str]:
+        """``(q_next, "")`` once q → q_next is certified, halved up to GUARD_HALVINGS times; else (q, "collision")."""
+        assert self.avoidance is not None
         for _ in range(GUARD_HALVINGS):
             check = self.avoidance.guard(q, q_next)
             if check.clear:
-                return q_next, step, ""
+                return q_next, ""
             q_next = 0.5 * (q + q_next)
         check = self.avoidance.guard(q, q_next)
         if check.clear:
-            return q_next, step, ""
+            return q_next, ""
         if track is not None:
             track.collision = check
-        return q, step, "collision"
+        return q, "collision"
 
     def _take(self, track: _Track, upto: int | None = None) -> None:
         """Append the forward pass (configurations after q0) up to index ``upto`` to the plan."""
@@ -936,7 +947,7 @@ class _DefaultLoop(_Loop):
         best, best_at, taken, frac = math.inf, 0, 0, 0.0
         stalled = False
         position_task = self.ops.position_task
-        fused = self.ops.reconfigure_step if self.avoidance is None else None
+        fused = self.ops.reconfigure_step
         fixed = (self.lower, self.upper, opts.max_joint_step, DAMPING_THRESHOLD, MAX_DAMPING)
         distance = max(map(abs, (q_to - q).tolist()))
         for iteration in range(max(0, opts.max_iterations - self.iterations_used)):
@@ -952,13 +963,20 @@ class _DefaultLoop(_Loop):
             if taken:
                 self.poses.append(T)  # the pose of the configuration appended last round
             s = s_from + (s_to - s_from) * frac
-            if fused is not None:  # (position_task, _step's joint_step and the distances in one compiled call)
+            rows = self.avoidance.rows(q, T, J) if self.avoidance is not None else None
+            if fused is not None and rows is None:  # (position_task, _step's joint_step, the distances: one call)
                 q_next, finite, moved, left = fused(T, J, curve, s, opts.max_position_step, q, q_to, distance, *fixed)
                 stop = "" if finite else "nan"
+                if finite and self.avoidance is not None:
+                    guarded, stop = self._guarded(q, q_next, None)
+                    if guarded is not q_next:  # (halved, or refused)
+                        q_next = guarded
+                        moved = max(map(abs, (q_next - q).tolist()))
+                        left = max(map(abs, (q_to - q_next).tolist()))
             else:
                 error = position_task(T, curve, s, opts.max_position_step)
                 pull = (q_to - q) * (opts.max_joint_step / distance)
-                q_next, step, stop = self._step(q, T, J, J[:3], error, pull)
+                q_next, step, stop = self._step(q, T, J, J[:3], error, pull, rows)
                 moved = max(map(abs, (q_next - q).tolist()))
                 left = max(map(abs, (q_to - q_next).tolist()))
             if stop or moved < 1e-9:  # a non-finite, refused or vanishing step: stop
