@@ -96,6 +96,9 @@ class Ops:
             (:func:`planner.kernels.row_step`); None: :func:`planner.step.limited_step` and a clip.
         advance: the motion guard's bisection in one call, its distances from :mod:`planner.gjk`
             (:func:`planner.distance_kernels.advance`); None: the checker's own, with coal.
+        clearance_candidates: which (configuration, pair) entries of a path may hold its smallest
+            distance, from GJK's bounds (:func:`planner.distance_kernels.clearance_candidates`);
+            None: the checker asks coal configuration by configuration.
     """
 
     name: str
@@ -118,6 +121,7 @@ class Ops:
     reconfigure_step: Callable[..., tuple] | None = None
     row_step: Callable[..., tuple] | None = None
     advance: Callable[..., tuple] | None = None
+    clearance_candidates: Callable[..., tuple] | None = None
 
 
 NUMPY = Ops(
@@ -189,13 +193,16 @@ def for_plan() -> Ops:
 
 
 def cache_warm() -> bool:
-    """Whether numba's disk cache seems to hold the compiled kernels (an index file of planner.kernels)."""
+    """Whether numba's disk cache seems to hold the compiled kernels (index files of both kernel modules)."""
     global _warm
     if _warm is None:
         folders = [Path(__file__).parent / "__pycache__"]
         if os.environ.get("NUMBA_CACHE_DIR"):
             folders.append(Path(os.environ["NUMBA_CACHE_DIR"]))
-        _warm = any(next(folder.rglob("kernels.*.nbi"), None) is not None for folder in folders if folder.is_dir())
+        _warm = all(
+            any(next(folder.rglob(pattern), None) is not None for folder in folders if folder.is_dir())
+            for pattern in ("kernels.*.nbi", "distance_kernels.*.nbi")
+        )
     return _warm
 
 
@@ -243,6 +250,8 @@ def _load() -> Ops:
         started = time.perf_counter()
         try:
             from planner import distance_kernels, kernels
+
+            distance_kernels.warm()  # (compiled for their callers' types on first use otherwise: in a plan)
         except ImportError as err:
             _unavailable = (
                 f"the compiled kernels need numba ({err}); install the extra: pip install 'sclerp-planner[fast]', "
@@ -342,4 +351,5 @@ def _kernel_ops(kernels, distance_kernels) -> Ops:
         reconfigure_step=kernels.reconfigure_step,
         row_step=kernels.row_step,
         advance=distance_kernels.advance,
+        clearance_candidates=distance_kernels.clearance_candidates,
     )

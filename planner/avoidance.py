@@ -190,13 +190,10 @@ class CollisionAvoidance:
             if d == math.inf or lower < certified(d) - DISTANCE_SLACK:  # (then d may not be q's clearance)
                 todo.append((lower, q))
         todo.sort(key=lambda item: item[0])  # (the likeliest minimum first: the bound rises, the search stops)
-        for lower, q in todo:
-            if lower >= best:
-                break
-            distance, index, queries = self.checker.nearest(q, best)
-            self.queries += queries
-            if distance < best:
-                best, pair = distance, self.checker.pair_names[index]
+        distance, index, queries = self.checker._smallest_over(todo, best)
+        self.queries += queries
+        if index >= 0:
+            best, pair = distance, self.checker.pair_names[index]
         self.seconds += time.perf_counter() - started
         return best, pair
 

@@ -797,6 +797,7 @@ class CollisionChecker:
         self._every_pair = np.arange(len(self._pairs))
         self._kernels: Any = bounds_numpy  # planner.bounds, or the compiled twins (use_kernels)
         self._kernel_shapes: tuple | None = None  # the compiled guard's geometry (_shape_table), once asked for
+        self._measurable = False  # whether planner.gjk measures every pair (then a path's clearance is compiled too)
         self._frames_key: bytes | None = None
         self._frames = np.zeros((robot.n + 1, 4, 4))
         self._jacobian = np.zeros((6, robot.n))
@@ -875,12 +876,15 @@ class CollisionChecker:
             self._frames_key = None  # (the frames are the implementation's own: recompute them)
             if getattr(ops, "advance", None) is not None and self._kernel_shapes is None:
                 self._kernel_shapes = self._shape_table()
+                kinds = self._kernel_shapes[2]
+                self._measurable = bool((kinds[self._pairs] >= 0).all())  # (every pair: gjk's)
 
     def _shape_table(self) -> tuple:
         """The geometries for :mod:`planner.distance_kernels`, as one tuple.
 
-        ``(pair_geometries, geometry_joint, kinds, params, local (G, 4, 4), vertices, starts,
-        counts)``; kinds :data:`planner.gjk.UNSUPPORTED` for what gjk does not measure.
+        ``(pair_geometries, geometry_joint, kinds, params, local (G, 4, 4), vertices, graph_start,
+        graph, starts, counts)`` (:func:`planner.gjk.shape_distance`); kinds
+        :data:`planner.gjk.UNSUPPORTED` for what gjk does not measure.
         """
         from planner import gjk  # (numba's: the compiled kernels are loaded when this is asked for)
 
@@ -890,6 +894,7 @@ class CollisionChecker:
         local = np.array([g.placement.homogeneous for g in self._gm.geometryObjects]).reshape(G, 4, 4)
         starts, counts = np.zeros(G, dtype=np.int64), np.zeros(G, dtype=np.int64)
         vertices = [np.zeros((1, 3))]
+        graph_start, graph = [0, 0], []  # (CSR rows of every vertex's hull neighbours; row 0: the unused vertex)
         total = 1
         for i, g in enumerate(self._gm.geometryObjects):
             shape = g.geometry
@@ -907,6 +912,9 @@ class CollisionChecker:
                 points = np.array(shape.points(), dtype=float).reshape(-1, 3)
                 kinds[i], starts[i], counts[i] = gjk.CONVEX, total, len(points)
                 vertices.append(points)
+                for k in range(len(points)):
+                    graph += [total + j for j in shape.neighbors(k)]
+                    graph_start.append(len(graph))
                 total += len(points)
         return (
             self._pairs.astype(np.int64),
@@ -915,6 +923,8 @@ class CollisionChecker:
             params,
             np.ascontiguousarray(local),
             np.ascontiguousarray(np.vstack(vertices)),
+            np.array(graph_start, dtype=np.int64),
+            np.array(graph, dtype=np.int64).reshape(-1),
             starts,
             counts,
         )
@@ -1153,6 +1163,41 @@ class CollisionChecker:
         self._set_anchors(near, q, certified(d), True)
         k = int(np.argmin(d))
         return float(d[k]), int(near[k]), int(near.size)
+
+    def _smallest_over(self, todo: list[tuple[float, np.ndarray]], best: float) -> tuple[float, int, int]:
+        """``(d, pair, queries)``: the smallest coal distance d below ``best`` [m] over the configurations of ``todo``.
+
+        ``todo``: (bound, q) pairs sorted by bound, a lower bound [m] on every pair's distance at q
+        (n,). ``(best, -1, queries)`` when no pair at any of them is closer than ``best``. With the
+        compiled kernels (and shapes :mod:`planner.gjk` measures), GJK's bounds over all the
+        configurations in one call leave coal only the entries that may hold the minimum
+        (:func:`planner.distance_kernels.clearance_candidates`: the same minimum); else
+        :meth:`nearest` at each configuration, lowest bound first.
+        """
+        found, index, queries = best, -1, 0
+        kernel = getattr(self._kernels, "clearance_candidates", None)
+        if kernel is not None and self._measurable and todo:
+            Q = np.array([q for _, q in todo])
+            bounds = np.array([b for b, _ in todo])
+            chain = (self._chain_placements, self._chain_axes, self._chain_prismatic)
+            slack = (DISTANCE_SLACK, RELATIVE_SLACK)
+            rows, pairs, measured = kernel(Q, bounds, best, slack, chain, self._kernel_shapes, self._proxies)
+            queries = measured + rows.size
+            compute, gm, gd = pin.computeDistance, self._gm, self._gd
+            for row, pair in zip(rows.tolist(), pairs.tolist()):
+                self._place(Q[row])
+                d = compute(gm, gd, pair).min_distance
+                if d < found:
+                    found, index = d, pair
+            return found, index, queries
+        for lower, q in todo:
+            if lower >= found:
+                break
+            d, k, n = self.nearest(q, found)
+            queries += n
+            if d < found:
+                found, index = d, k
+        return found, index, queries
 
     def near_pairs(self, q: Any, distance: float) -> np.ndarray:
         """Indices of the active pairs that may be closer than ``distance`` [m] at ``q``.
@@ -1423,6 +1468,8 @@ class CollisionChecker:
         """
         advance = getattr(self._kernels, "advance", None)
         if advance is not None:  # the compiled guard: it certifies, or hands the segment to coal below
+            if not (qa.flags.writeable and qb.flags.writeable):  # (one compiled type: writable arrays, as warm() gives)
+                qa, qb = qa.copy(), qb.copy()
             status, bound, row, queries, e1, e1_exact = advance(
                 qa,
                 qb,

@@ -33,9 +33,9 @@ import numba
 import numpy as np
 
 from planner import gjk
-from planner.kernels import _rigid_product, chain_frames, pair_rates
+from planner.kernels import _placed, _rigid_product, chain_frames, pair_rates
 
-__all__ = ["CLEAR", "ASK_COAL", "UNSUPPORTED_SHAPE", "advance"]
+__all__ = ["CLEAR", "ASK_COAL", "UNSUPPORTED_SHAPE", "advance", "clearance_candidates"]
 
 #: :func:`advance`'s statuses: certified; not certified here (coal decides); a shape gjk does not measure.
 CLEAR, ASK_COAL, UNSUPPORTED_SHAPE = 0, 1, 2
@@ -48,7 +48,7 @@ _jit = numba.njit(cache=True, nogil=True)
 @_jit
 def _distance(frames, pair, shapes):
     """``(lower, upper)`` [m] of pair ``pair`` with the joints at ``frames`` (n + 1, 4, 4)."""
-    pair_geometries, geometry_joint, kinds, params, local, vertices, starts, counts = shapes
+    pair_geometries, geometry_joint, kinds, params, local, vertices, graph_start, graph, starts, counts = shapes
     a, b = pair_geometries[pair, 0], pair_geometries[pair, 1]
     Ma = _rigid_product(frames[geometry_joint[a]], local[a])
     Mb = _rigid_product(frames[geometry_joint[b]], local[b])
@@ -62,6 +62,8 @@ def _distance(frames, pair, shapes):
         Mb[:3, :3],
         Mb[:3, 3],
         vertices,
+        graph_start,
+        graph,
         starts[a],
         counts[a],
         starts[b],
@@ -115,7 +117,8 @@ def advance(
     (absolute m, relative): a distance whose GJK bounds are that close counts as exact in the
     checker's cache (coal's own slack). ``chain`` = (placements, axes, prismatic) for
     :func:`planner.kernels.chain_frames`; ``shapes`` = (pair_geometries, geometry_joint, kinds,
-    params, local placements (G, 4, 4) in the joints' frames, vertices, starts, counts);
+    params, local placements (G, 4, 4) in the joints' frames, vertices, graph_start, graph, starts,
+    counts: :func:`planner.gjk.shape_distance`'s);
     ``rates`` = pair_rates' (mover_joint, frame_joint, mover_centre, mover_radius,
     reach_weights, weights).
 
@@ -218,3 +221,155 @@ def advance(
             known[top] = True
             top += 1
     return CLEAR, smallest, smallest_row, queries, e1, e1_exact
+
+
+@_jit
+def clearance_candidates(Q, bounds, best, slack, chain, shapes, proxies):
+    """The (configuration, pair) entries that may hold the smallest coal distance over the configurations Q.
+
+    Q (k, n): configurations, sorted by ``bounds`` (k,), a lower bound [m] on every pair's distance
+    at each; ``best`` [m]: a coal distance already known (an upper bound on the smallest); slack =
+    (absolute m, relative): how far above the true distance coal's may be. Returns
+    ``(rows (m,), pairs (m,), measured)``: every entry whose GJK lower bound is within the slack of
+    the smallest upper bound found (or of ``best``) — the entry with the smallest coal distance is
+    among them, so coal measures only those — and how many distances GJK measured.
+    Needs every pair's shapes measurable (kinds ≥ 0). ``proxies``: the checker's proxy arrays
+    (:func:`planner.kernels.proxy_bounds`' after ``pairs``).
+    """
+    placements, axes, prismatic = chain
+    pair_geometries, geometry_joint, centre, radius, pair_box, pair_ball, box_rotation, box_position, box_half = proxies
+    P = pair_geometries.shape[0]
+    upper = best
+    size = 16
+    rows = np.empty(size, dtype=np.int64)
+    pairs = np.empty(size, dtype=np.int64)
+    lows = np.empty(size)
+    m = 0
+    measured = 0
+    G = geometry_joint.size
+    centres = np.empty((G, 3))
+    for c in range(Q.shape[0]):
+        if bounds[c] > upper + slack[0] + slack[1] * abs(upper):
+            break
+        frames, _ = chain_frames(Q[c], placements, axes, prismatic)
+        for g in range(G):  # every bounding sphere's centre in the world, once
+            centres[g, 0], centres[g, 1], centres[g, 2] = _placed(frames, geometry_joint[g], centre, g)
+        for i in range(P):
+            reach = upper + slack[0] + slack[1] * abs(upper)
+            a, b = pair_geometries[i, 0], pair_geometries[i, 1]
+            g0, g1, g2 = centres[a, 0] - centres[b, 0], centres[a, 1] - centres[b, 1], centres[a, 2] - centres[b, 2]
+            proxy = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2) - radius[a] - radius[b]
+            if proxy > reach:
+                continue
+            if pair_box[i] >= 0:  # (the box's own bound: planner.bounds.proxy_bounds)
+                proxy = max(
+                    proxy, _box_bound(centres, i, pair_box, pair_ball, radius, box_rotation, box_position, box_half)
+                )
+                if proxy > reach:
+                    continue
+            lo, up = _distance(frames, i, shapes)
+            measured += 1
+            if up < upper:
+                upper = up
+            if lo <= upper + slack[0] + slack[1] * abs(upper):
+                if m == size:
+                    size *= 2
+                    rows, pairs, lows = _grown(rows, size), _grown(pairs, size), _grown(lows, size)
+                rows[m], pairs[m], lows[m] = c, i, lo
+                m += 1
+    keep = 0
+    reach = upper + slack[0] + slack[1] * abs(upper)
+    for j in range(m):
+        if lows[j] <= reach:
+            rows[keep], pairs[keep] = rows[j], pairs[j]
+            keep += 1
+    return rows[:keep], pairs[:keep], measured
+
+
+@_jit
+def _box_bound(centres, i, pair_box, pair_ball, radius, box_rotation, box_position, box_half):
+    """Pair i's bound [m] from its fixed box and the other body's bounding sphere (``centres``: world, (G, 3))."""
+    k, ball = pair_box[i], pair_ball[i]
+    deepest = -math.inf
+    outside = 0.0
+    for d in range(3):
+        local = (
+            box_rotation[k, 0, d] * (centres[ball, 0] - box_position[k, 0])
+            + box_rotation[k, 1, d] * (centres[ball, 1] - box_position[k, 1])
+            + box_rotation[k, 2, d] * (centres[ball, 2] - box_position[k, 2])
+        )
+        excess = abs(local) - box_half[k, d]
+        deepest = max(deepest, excess)
+        if excess > 0.0:
+            outside += excess * excess
+    return (math.sqrt(outside) if deepest > 0.0 else deepest) - radius[ball]
+
+
+@_jit
+def _grown(a, size):
+    """A copy of the 1-d array a, ``size`` long (its first a.size entries those of a)."""
+    out = np.empty(size, dtype=a.dtype)
+    out[: a.size] = a
+    return out
+
+
+def warm() -> None:
+    """Compile (or load from numba's cache) :func:`advance` and :func:`clearance_candidates` now.
+
+    Both are compiled for their callers' types on first use; this calls them once on a one-joint
+    chain with a sphere on the joint and a fixed box, with the argument types the collision
+    checker passes (C-contiguous, writable float64/int64/bool arrays), so a plan never pays it.
+    """
+    i8 = np.int64
+    eye = np.eye(4)
+    chain = (eye[None].copy(), np.array([[0.0, 0.0, 1.0]]), np.zeros(1, dtype=np.bool_))
+    pairs = np.array([[0, 1]], dtype=i8)
+    joints = np.array([1, 0], dtype=i8)
+    local = np.stack([eye, eye])
+    local[0, 0, 3] = 1.0
+    shapes = (
+        pairs,
+        joints,
+        np.array([gjk.SPHERE, gjk.BOX], dtype=i8),
+        np.array([[0.1, 0.0, 0.0], [0.2, 0.2, 0.2]]),
+        local,
+        np.zeros((1, 3)),
+        np.zeros(2, dtype=i8),
+        np.zeros(1, dtype=i8),
+        np.zeros(2, dtype=i8),
+        np.zeros(2, dtype=i8),
+    )
+    weights = np.ones((1, 1))
+    rates = (np.ones(1, dtype=i8), np.zeros(1, dtype=i8), np.zeros((1, 3)), np.full(1, 0.1), weights, weights.copy())
+    todo = np.zeros(1, dtype=i8)
+    qa, qb = np.zeros(1), np.full(1, 0.1)
+    one = np.ones(1)
+    advance(
+        qa,
+        qb,
+        0.01,
+        1e-4,
+        100,
+        todo,
+        one,
+        np.zeros(1, dtype=np.bool_),
+        one,
+        one,
+        one,
+        (1e-6, 3e-6),
+        chain,
+        shapes,
+        rates,
+    )
+    proxies = (
+        pairs,
+        joints,
+        np.zeros((2, 3)),
+        np.array([0.1, 0.35]),
+        np.array([0], dtype=i8),
+        np.array([0], dtype=i8),
+        np.eye(3)[None].copy(),
+        np.zeros((1, 3)),
+        np.full((1, 3), 0.2),
+    )
+    clearance_candidates(np.zeros((1, 1)), np.zeros(1), 1.0, (1e-6, 3e-6), chain, shapes, proxies)

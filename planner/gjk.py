@@ -18,7 +18,9 @@ are their support functions. Shapes in contact give ``lower = -radii`` (≤ the 
 distance's lower bound of 0 for the cores: the guard then asks coal). Shape kinds:
 :data:`SPHERE`, :data:`BOX`, :data:`CYLINDER`, :data:`CAPSULE`, :data:`CONVEX`;
 ``params`` = (radius, 0, 0), (half sides), (radius, half length, 0), (radius, half length, 0),
-(0, 0, 0) and vertices ``vertices[start : start + count]`` in the shape's frame.
+(0, 0, 0) and vertices ``vertices[start : start + count]`` in the shape's frame, whose support
+points GJK's iterations find by hill climbing the hull's vertex graph (coal's ``neighbors``);
+the final lower bound takes every vertex, so it holds even for a wrong graph.
 """
 
 from __future__ import annotations
@@ -43,13 +45,18 @@ _jit = numba.njit(cache=True, nogil=True)
 
 
 @_jit
-def _support(kind, params, R, t, vertices, start, count, d0, d1, d2, out):
-    """The support point in world direction d of a shape's *core* (a sphere's centre, a capsule's axis) into out."""
+def _support(kind, params, R, t, vertices, graph_start, graph, start, count, hint, d0, d1, d2, out):
+    """The support point in world direction d of a shape's *core* (a sphere's centre, a capsule's axis) into out.
+
+    A convex hull's is found by hill climbing its vertex graph from vertex ``hint`` (global row;
+    every vertex when hint < 0). Returns the vertex taken (-1 for the other kinds).
+    """
     # direction in the shape's frame: Rᵀ d
     l0 = R[0, 0] * d0 + R[1, 0] * d1 + R[2, 0] * d2
     l1 = R[0, 1] * d0 + R[1, 1] * d1 + R[2, 1] * d2
     l2 = R[0, 2] * d0 + R[1, 2] * d1 + R[2, 2] * d2
     s0 = s1 = s2 = 0.0
+    taken = -1
     if kind == BOX:
         s0 = params[0] if l0 >= 0.0 else -params[0]
         s1 = params[1] if l1 >= 0.0 else -params[1]
@@ -63,15 +70,29 @@ def _support(kind, params, R, t, vertices, start, count, d0, d1, d2, out):
     elif kind == CAPSULE:
         s2 = params[1] if l2 >= 0.0 else -params[1]
     elif kind == CONVEX:
-        best = -math.inf
-        for k in range(start, start + count):
-            x = vertices[k, 0] * l0 + vertices[k, 1] * l1 + vertices[k, 2] * l2
-            if x > best:
-                best = x
-                s0, s1, s2 = vertices[k, 0], vertices[k, 1], vertices[k, 2]
+        if hint < 0:
+            best = -math.inf
+            for k in range(start, start + count):
+                x = vertices[k, 0] * l0 + vertices[k, 1] * l1 + vertices[k, 2] * l2
+                if x > best:
+                    best, taken = x, k
+        else:
+            taken = hint
+            best = vertices[taken, 0] * l0 + vertices[taken, 1] * l1 + vertices[taken, 2] * l2
+            for _ in range(count):  # (each move raises the value: at most count moves)
+                moved = False
+                for e in range(graph_start[taken], graph_start[taken + 1]):
+                    k = graph[e]
+                    x = vertices[k, 0] * l0 + vertices[k, 1] * l1 + vertices[k, 2] * l2
+                    if x > best:
+                        best, taken, moved = x, k, True
+                if not moved:
+                    break
+        s0, s1, s2 = vertices[taken, 0], vertices[taken, 1], vertices[taken, 2]
     out[0] = R[0, 0] * s0 + R[0, 1] * s1 + R[0, 2] * s2 + t[0]
     out[1] = R[1, 0] * s0 + R[1, 1] * s1 + R[1, 2] * s2 + t[1]
     out[2] = R[2, 0] * s0 + R[2, 1] * s1 + R[2, 2] * s2 + t[2]
+    return taken
 
 
 @_jit
@@ -180,12 +201,29 @@ def _closest(W, k, v):
 
 @_jit
 def shape_distance(
-    kind_a, params_a, R_a, t_a, kind_b, params_b, R_b, t_b, vertices, start_a, count_a, start_b, count_b
+    kind_a,
+    params_a,
+    R_a,
+    t_a,
+    kind_b,
+    params_b,
+    R_b,
+    t_b,
+    vertices,
+    graph_start,
+    graph,
+    start_a,
+    count_a,
+    start_b,
+    count_b,
 ):
     """``(lower, upper)`` [m] on the distance between two placed convex shapes (module docstring).
 
     R (3, 3), t (3,): each shape's placement in the world; vertices (V, 3): the convex hulls'
-    points, shape frames, rows start..start + count. In contact: ``(−r_a − r_b, 0)``.
+    points, shape frames, rows start..start + count; graph_start (V + 1,), graph: each vertex's
+    neighbours on its hull (rows graph[graph_start[k] : graph_start[k + 1]]), for hill climbing.
+    The lower bound's support points are exact (every vertex, once at the end), whatever the
+    graph. In contact: ``(−r_a − r_b, 0)``.
     """
     ra, rb = _radius(kind_a, params_a), _radius(kind_b, params_b)
     W = np.empty((4, 3))
@@ -193,12 +231,10 @@ def shape_distance(
     pa = np.empty(3)
     pb = np.empty(3)
     # start from the difference of the placements' origins (any point of C does)
-    _support(
-        kind_a, params_a, R_a, t_a, vertices, start_a, count_a, t_b[0] - t_a[0], t_b[1] - t_a[1], t_b[2] - t_a[2], pa
-    )
-    _support(
-        kind_b, params_b, R_b, t_b, vertices, start_b, count_b, t_a[0] - t_b[0], t_a[1] - t_b[1], t_a[2] - t_b[2], pb
-    )
+    ha = _support(kind_a, params_a, R_a, t_a, vertices, graph_start, graph, start_a, count_a, -1,
+                  t_b[0] - t_a[0], t_b[1] - t_a[1], t_b[2] - t_a[2], pa)  # fmt: skip
+    hb = _support(kind_b, params_b, R_b, t_b, vertices, graph_start, graph, start_b, count_b, -1,
+                  t_a[0] - t_b[0], t_a[1] - t_b[1], t_a[2] - t_b[2], pb)  # fmt: skip
     for d in range(3):
         v[d] = pa[d] - pb[d]
         W[0, d] = v[d]
@@ -213,8 +249,12 @@ def shape_distance(
         if not norm > 1e-12:  # the cores touch
             return -ra - rb, 0.0
         # w = s_A(−v) − s_B(v): the support point of C = A − B in −v
-        _support(kind_a, params_a, R_a, t_a, vertices, start_a, count_a, -v[0], -v[1], -v[2], pa)
-        _support(kind_b, params_b, R_b, t_b, vertices, start_b, count_b, v[0], v[1], v[2], pb)
+        ha = _support(
+            kind_a, params_a, R_a, t_a, vertices, graph_start, graph, start_a, count_a, ha, -v[0], -v[1], -v[2], pa
+        )
+        hb = _support(
+            kind_b, params_b, R_b, t_b, vertices, graph_start, graph, start_b, count_b, hb, v[0], v[1], v[2], pb
+        )
         w0, w1, w2 = pa[0] - pb[0], pa[1] - pb[1], pa[2] - pb[2]
         bound = (v[0] * w0 + v[1] * w1 + v[2] * w2) / norm
         if bound > lower:
@@ -226,4 +266,14 @@ def shape_distance(
         k = _closest(W, k + 1, v)
         if k == 0:
             return -ra - rb, 0.0
+    if ha >= 0 or hb >= 0:  # (hill climbing: the bound again from exact support points, in the last direction)
+        norm = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+        if not norm > 1e-12:
+            return -ra - rb, 0.0
+        _support(
+            kind_a, params_a, R_a, t_a, vertices, graph_start, graph, start_a, count_a, -1, -v[0], -v[1], -v[2], pa
+        )
+        _support(kind_b, params_b, R_b, t_b, vertices, graph_start, graph, start_b, count_b, -1, v[0], v[1], v[2], pb)
+        exact = (v[0] * (pa[0] - pb[0]) + v[1] * (pa[1] - pb[1]) + v[2] * (pa[2] - pb[2])) / norm
+        lower = exact
     return lower - ra - rb, upper - ra - rb

@@ -1,0 +1,117 @@
+"""The compiled motion guard and path clearance (planner.distance_kernels) against coal and the numpy checker."""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from planner import Scene, accel, plan
+from planner.collision import CollisionChecker
+
+pytest.importorskip("numba")
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def compiled():
+    """The compiled kernels, their guard's statuses counted (0 certified here, 1 handed to coal)."""
+    ops = accel._load()
+    statuses = collections.Counter()
+
+    def counted(*args):
+        out = ops.advance(*args)
+        statuses[int(out[0])] += 1
+        return out
+
+    return dataclasses.replace(ops, advance=counted), statuses
+
+
+def _scene() -> Scene:
+    scene = Scene().add_box("table", [1.2, 1.2, 0.05], [0.7, 0.3, -0.35, 1, 0, 0, 0])
+    return scene.add_sphere("ball", 0.08, [0.65, 0.45, 0.1])
+
+
+def test_guard_certifies_only_what_dense_coal_sampling_confirms(baxter_left, compiled):
+    ops, statuses = compiled
+    scene = _scene()
+    fast = baxter_left.collision_model.checker(scene)
+    fast.use_kernels(ops)
+    slow = baxter_left.collision_model.checker(scene)  # numpy and coal throughout
+    rng = np.random.default_rng(7)
+    margin = 0.01
+    before = statuses.copy()
+    agree = 0
+    for _ in range(40):
+        qa = baxter_left.random_configuration(rng, 0.05)
+        qb = np.clip(qa + rng.uniform(-0.3, 0.3, baxter_left.n), baxter_left.lower, baxter_left.upper)
+        check = fast.motion_clearance(qa, qb, margin=margin)
+        dense = min(slow.clearance(qa + t * (qb - qa))[0] for t in np.linspace(0, 1, 61))
+        if check.clear:
+            assert dense >= margin - 1e-6 and check.min_distance <= dense + 1e-9
+        if dense < margin:
+            assert not check.clear and check.reason in ("violated", "unresolved")
+        agree += check.clear == slow.motion_clearance(qa, qb, margin=margin).clear
+    assert statuses[0] > before[0] and statuses[1] > before[1]  # (both ways taken)
+    assert agree >= 38  # (the same decisions but where the two bisections' bounds differ near the margin)
+
+
+def test_guard_hands_a_thin_obstacle_to_coal(baxter_left, compiled):
+    """A sheet crossed between two clear configurations: refused, in coal's numbers (test_collision's case)."""
+    ops, _ = compiled
+    qa = np.array([0.0, -0.55, 0.0, 0.75, 0.0, 1.26, 0.0])
+    qb = qa.copy()
+    qb[0] += 0.7
+    mid = baxter_left.fk(0.5 * (qa + qb))
+    travel = baxter_left.fk(qb)[:3, 3] - baxter_left.fk(qa)[:3, 3]
+    x = travel / np.linalg.norm(travel)
+    z = np.cross(x, [0, 0, 1.0])
+    z /= np.linalg.norm(z)
+    pose = np.eye(4)
+    pose[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+    pose[:3, 3] = mid[:3, 3]
+    scene = Scene().add_box("sheet", [0.01, 0.4, 0.4], pose)
+    checkers = [baxter_left.collision_model.checker(scene) for _ in range(2)]
+    checkers[0].use_kernels(ops)
+    fast, slow = (c.motion_clearance(qa, qb, margin=0.0) for c in checkers)
+    assert not fast.clear and fast.reason == "violated" and fast.pair[1] == "sheet"
+    assert (fast.min_distance, fast.at, fast.pair) == (slow.min_distance, slow.at, slow.pair)
+
+
+def test_path_clearance_is_coals_minimum(baxter_left, compiled):
+    """Tabletop plans: min_clearance from the compiled search = coal's smallest over the configurations."""
+    ops, _ = compiled
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from benchmark import make_cases
+
+    scene = Scene.load(ROOT / "scripts" / "scenes" / "baxter_tabletop.json")
+    cases = make_cases(baxter_left, "baxter", 6, 0, accept=lambda q: not baxter_left.collisions(q, scene, margin=0.01))
+    searched = collections.Counter()
+    original = CollisionChecker._smallest_over
+
+    def counted(self, todo, best):
+        searched[bool(todo)] += 1
+        return original(self, todo, best)
+
+    try:
+        CollisionChecker._smallest_over = counted
+        for case in cases:
+            accel.use("numba")
+            accel._compiled, saved = ops, accel._compiled
+            try:
+                p = plan(baxter_left, case.q_start, case.goal, scene=scene, collision_margin=0.01)
+            finally:
+                accel._compiled = saved
+                accel.use(None)  # (the session's choice: numpy, conftest)
+            q = plan(baxter_left, case.q_start, case.goal, scene=scene, collision_margin=0.01)
+            reference = min(baxter_left.clearance(c, scene) for c in p.path)
+            assert p.min_clearance == pytest.approx(reference[0], abs=1e-12) and p.closest_pair == reference[1]
+            if p.path.shape == q.path.shape and np.allclose(p.path, q.path, atol=1e-9):
+                assert p.min_clearance == pytest.approx(q.min_clearance, abs=1e-12) and p.closest_pair == q.closest_pair
+    finally:
+        CollisionChecker._smallest_over = original
+    assert searched[True] >= 3  # (paths whose clearance needed the search)
