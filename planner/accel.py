@@ -99,6 +99,8 @@ class Ops:
         clearance_candidates: which (configuration, pair) entries of a path may hold its smallest
             distance, from GJK's bounds (:func:`planner.distance_kernels.clearance_candidates`);
             None: the checker asks coal configuration by configuration.
+        collision_rows: a step's distance rows in one call, GJK's distances, nearest points and
+            normals (:func:`planner.distance_kernels.collision_rows`); None: coal's, pair by pair.
     """
 
     name: str
@@ -122,6 +124,7 @@ class Ops:
     row_step: Callable[..., tuple] | None = None
     advance: Callable[..., tuple] | None = None
     clearance_candidates: Callable[..., tuple] | None = None
+    collision_rows: Callable[..., tuple] | None = None
 
 
 NUMPY = Ops(
@@ -352,4 +355,5 @@ def _kernel_ops(kernels, distance_kernels) -> Ops:
         row_step=kernels.row_step,
         advance=distance_kernels.advance,
         clearance_candidates=distance_kernels.clearance_candidates,
+        collision_rows=distance_kernels.collision_rows,
     )

@@ -92,6 +92,19 @@ class CollisionAvoidance:
         """
         started = time.perf_counter()
         checker = self.checker
+        compiled = checker._rows_compiled(q, J, T[:3, 3].copy(), self.reach, self.gain, self.safe, PUSH_LIMIT)
+        if (
+            compiled is not None
+        ):  # (GJK's distances and points: no coal distance at q, so its clearance is searched later)
+            pairs, G, h, push, measured = compiled
+            self.queries += measured
+            self._nearest[q.tobytes()] = (math.inf, -1, float(checker._anchor_d.min()))
+            self._row_pairs = pairs
+            self.seconds += time.perf_counter() - started
+            if not pairs.size:
+                return None
+            self.row_steps += 1
+            return G, h, push
         near = checker._near(q, self.reach)  # (q: the planner's own float (n,) array)
         self._row_pairs = near[:0]
         details = checker._near_details(q, near, self.reach) if near.size else None  # (points, normals: within reach)

@@ -1164,6 +1164,37 @@ class CollisionChecker:
         k = int(np.argmin(d))
         return float(d[k]), int(near[k]), int(near.size)
 
+    def _rows_compiled(
+        self, q: np.ndarray, J: np.ndarray, p_tip: np.ndarray, reach: float, gain: float, safe: float, push_limit: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int] | None:
+        """``(pairs, G, h, push, measured)``: a step's distance rows at q from the compiled kernels, or None.
+
+        :func:`planner.distance_kernels.collision_rows` (GJK's distances, nearest points and
+        normals) when it applies: the compiled kernels, shapes gjk measures, and every cached
+        bound at q (the planner's next step, after its guard). None otherwise, and where two
+        shapes touch: the caller then measures with coal (:meth:`_near_details`).
+        """
+        kernel = getattr(self._kernels, "collision_rows", None)
+        if kernel is None or not self._measurable or self._anchor_key != q.tobytes():
+            return None
+        pairs, G, h, push, measured, touching = kernel(
+            self._frames_at(q),
+            J,
+            p_tip,
+            self._anchor_d,
+            self._anchor_exact,
+            reach,
+            self._proxies,
+            self._kernel_shapes,
+            self._pair_joints,
+            (self._base_rot, self._base_pos),
+            (DISTANCE_SLACK, RELATIVE_SLACK),
+            (gain, safe, push_limit),
+        )
+        if touching:
+            return None
+        return pairs, G, h, push, measured
+
     def _smallest_over(self, todo: list[tuple[float, np.ndarray]], best: float) -> tuple[float, int, int]:
         """``(d, pair, queries)``: the smallest coal distance d below ``best`` [m] over the configurations of ``todo``.
 

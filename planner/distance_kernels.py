@@ -33,9 +33,9 @@ import numba
 import numpy as np
 
 from planner import gjk
-from planner.kernels import _placed, _rigid_product, chain_frames, pair_rates
+from planner.kernels import _placed, _rigid_product, chain_frames, distance_rows, near_candidates, pair_rates
 
-__all__ = ["CLEAR", "ASK_COAL", "UNSUPPORTED_SHAPE", "advance", "clearance_candidates"]
+__all__ = ["CLEAR", "ASK_COAL", "UNSUPPORTED_SHAPE", "advance", "clearance_candidates", "collision_rows"]
 
 #: :func:`advance`'s statuses: certified; not certified here (coal decides); a shape gjk does not measure.
 CLEAR, ASK_COAL, UNSUPPORTED_SHAPE = 0, 1, 2
@@ -314,9 +314,9 @@ def _grown(a, size):
 
 
 def warm() -> None:
-    """Compile (or load from numba's cache) :func:`advance` and :func:`clearance_candidates` now.
+    """Compile (or load from numba's cache) this module's kernels now.
 
-    Both are compiled for their callers' types on first use; this calls them once on a one-joint
+    They are compiled for their callers' types on first use; this calls each once on a one-joint
     chain with a sphere on the joint and a fixed box, with the argument types the collision
     checker passes (C-contiguous, writable float64/int64/bool arrays), so a plan never pays it.
     """
@@ -373,3 +373,57 @@ def warm() -> None:
         np.full((1, 3), 0.2),
     )
     clearance_candidates(np.zeros((1, 1)), np.zeros(1), 1.0, (1e-6, 3e-6), chain, shapes, proxies)
+    frames, J = chain_frames(qa, *chain)
+    collision_rows(frames, np.ascontiguousarray(J), np.zeros(3), np.zeros(1), np.zeros(1, dtype=np.bool_), 0.5,
+                   proxies, shapes, np.array([[1, 0]], dtype=i8), (np.eye(3), np.zeros(3)), (1e-6, 3e-6),
+                   (1.0, 0.012, 0.2))  # fmt: skip
+
+
+@_jit
+def collision_rows(frames, J, p_tip, lower, exact, reach, proxies, shapes, pair_joints, base, exact_gap, rows_args):
+    """A step's distance rows in one call, when every cached bound is at its configuration (the next step).
+
+    The pairs that may be within ``reach`` [m] (:func:`planner.kernels.near_candidates`:
+    ``lower`` (P,) raised by the proxies in place) are measured with
+    :func:`planner.gjk.shape_witness` (their bounds written into ``lower``, exact where GJK's gap
+    is within ``exact_gap``); those nearer than reach give the rows
+    (:func:`planner.kernels.distance_rows` with J (6, n), p_tip (3,) and rows_args = (gain, safe,
+    push_limit); points and normals in the base frame: base = (R, t), world → base).
+    Returns ``(pairs (m,), G (m, n), h (m,), push (n,), measured, touching)``; touching: a
+    measured pair's cores meet (nothing else is then meaningful: the caller asks coal).
+    """
+    pair_geometries, geometry_joint, kinds, params, local, vertices, graph_start, graph, starts, counts = shapes
+    near = near_candidates(frames, lower, exact, reach, *proxies)
+    m = near.size
+    pairs = np.empty(m, dtype=np.int64)
+    distance = np.empty(m)
+    point_a, point_b, normal = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
+    joint_a, joint_b = np.empty(m, dtype=np.int64), np.empty(m, dtype=np.int64)
+    pa, pb, nrm = np.empty(3), np.empty(3), np.empty(3)
+    R, t = base
+    k = 0
+    for row in range(m):
+        i = near[row]
+        a, b = pair_geometries[i, 0], pair_geometries[i, 1]
+        Ma = _rigid_product(frames[geometry_joint[a]], local[a])
+        Mb = _rigid_product(frames[geometry_joint[b]], local[b])
+        lo, up, touching = gjk.shape_witness(kinds[a], params[a], Ma[:3, :3], Ma[:3, 3], kinds[b], params[b],
+                                             Mb[:3, :3], Mb[:3, 3], vertices, graph_start, graph, starts[a],
+                                             counts[a], starts[b], counts[b], pa, pb, nrm)  # fmt: skip
+        if touching:
+            return pairs[:0], np.zeros((0, J.shape[1])), np.zeros(0), np.zeros(J.shape[1]), row + 1, True
+        lower[i] = lo
+        exact[i] = up - lo <= exact_gap[0] + exact_gap[1] * abs(up)
+        if up < reach:  # (as coal's distance: the pair's nearest points, up to GJK's gap)
+            pairs[k] = i
+            distance[k] = up
+            for d in range(3):
+                point_a[k, d] = R[d, 0] * pa[0] + R[d, 1] * pa[1] + R[d, 2] * pa[2] + t[d]
+                point_b[k, d] = R[d, 0] * pb[0] + R[d, 1] * pb[1] + R[d, 2] * pb[2] + t[d]
+                normal[k, d] = R[d, 0] * nrm[0] + R[d, 1] * nrm[1] + R[d, 2] * nrm[2]
+            joint_a[k], joint_b[k] = pair_joints[i, 0], pair_joints[i, 1]
+            k += 1
+    gain, safe, push_limit = rows_args
+    G, h, push = distance_rows(J, p_tip, distance[:k], point_a[:k], point_b[:k], normal[:k], joint_a[:k],
+                               joint_b[:k], gain, safe, reach, push_limit)  # fmt: skip
+    return pairs[:k], G, h, push, m, False

@@ -30,7 +30,7 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["SPHERE", "BOX", "CYLINDER", "CAPSULE", "CONVEX", "UNSUPPORTED", "shape_distance"]
+__all__ = ["SPHERE", "BOX", "CYLINDER", "CAPSULE", "CONVEX", "UNSUPPORTED", "shape_distance", "shape_witness"]
 
 SPHERE, BOX, CYLINDER, CAPSULE, CONVEX = 0, 1, 2, 3, 4
 #: A kind this module cannot measure (triangle meshes, …): coal measures it.
@@ -102,9 +102,11 @@ def _radius(kind, params):
 
 
 @_jit
-def _closest(W, k, v):
+def _closest(W, k, v, A, B, lam):
     """Reduce the simplex W[:k] (its last point the newest) to the face nearest the origin; v ← that point.
 
+    A, B (4, 3): the shapes' support points of each simplex point (W = A − B), reduced the same
+    way; lam (4,): the kept points' barycentric weights (v = Σ lam_i W_i).
     Returns the new size (0: the origin is inside the simplex, v = 0). Tries every subset
     holding the newest point (GJK's newest point is in the next simplex): the nearest point of
     each subset's affine hull, kept when its barycentric weights are all ≥ 0; the smallest
@@ -113,6 +115,7 @@ def _closest(W, k, v):
     best = math.inf
     best_mask = 0
     b0 = b1 = b2 = 0.0
+    best_lam = np.zeros(4)
     newest = 1 << (k - 1)
     G = np.empty((3, 3))
     rhs = np.empty(3)
@@ -184,15 +187,22 @@ def _closest(W, k, v):
         if norm < best:
             best, best_mask = norm, mask
             b0, b1, b2 = x0, x1, x2
+            best_lam[0] = lam0
+            for i in range(m - 1):
+                best_lam[i + 1] = mu[i]
     if best_mask == 0:  # (rounding left no face: keep the newest point alone)
         best_mask = newest
         b0, b1, b2 = W[k - 1, 0], W[k - 1, 1], W[k - 1, 2]
+        best_lam[0] = 1.0
     v[0], v[1], v[2] = b0, b1, b2
     m = 0
     for i in range(k):
         if best_mask & (1 << i):
             for d in range(3):
                 W[m, d] = W[i, d]
+                A[m, d] = A[i, d]
+                B[m, d] = B[i, d]
+            lam[m] = best_lam[m]
             m += 1
     if m == 4:
         return 0
@@ -225,8 +235,82 @@ def shape_distance(
     The lower bound's support points are exact (every vertex, once at the end), whatever the
     graph. In contact: ``(−r_a − r_b, 0)``.
     """
+    point_a, point_b = np.empty(3), np.empty(3)
+    lower, upper, _ = _gjk(kind_a, params_a, R_a, t_a, kind_b, params_b, R_b, t_b, vertices, graph_start, graph,
+                           start_a, count_a, start_b, count_b, point_a, point_b)  # fmt: skip
+    return lower, upper
+
+
+@_jit
+def shape_witness(
+    kind_a,
+    params_a,
+    R_a,
+    t_a,
+    kind_b,
+    params_b,
+    R_b,
+    t_b,
+    vertices,
+    graph_start,
+    graph,
+    start_a,
+    count_a,
+    start_b,
+    count_b,
+    point_a,
+    point_b,
+    normal,
+):
+    """:func:`shape_distance`, and the nearest points (into point_a, point_b (3,)) and unit normal a → b (normal).
+
+    The points are those of GJK's last simplex (on the shapes' surfaces: a sphere's or capsule's
+    core point moved by its radius along the normal); normal = (p_b − p_a)/‖p_b − p_a‖ of the
+    cores. Returns ``(lower, upper, touching)``; when touching (the cores meet) the points and
+    normal are not set.
+    """
+    lower, upper, touching = _gjk(kind_a, params_a, R_a, t_a, kind_b, params_b, R_b, t_b, vertices, graph_start,
+                                  graph, start_a, count_a, start_b, count_b, point_a, point_b)  # fmt: skip
+    if touching:
+        return lower, upper, True
+    n0, n1, n2 = point_b[0] - point_a[0], point_b[1] - point_a[1], point_b[2] - point_a[2]
+    norm = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+    if not norm > 1e-12:
+        return lower, upper, True
+    normal[0], normal[1], normal[2] = n0 / norm, n1 / norm, n2 / norm
+    ra, rb = _radius(kind_a, params_a), _radius(kind_b, params_b)
+    for d in range(3):
+        point_a[d] += ra * normal[d]
+        point_b[d] -= rb * normal[d]
+    return lower, upper, False
+
+
+@_jit
+def _gjk(
+    kind_a,
+    params_a,
+    R_a,
+    t_a,
+    kind_b,
+    params_b,
+    R_b,
+    t_b,
+    vertices,
+    graph_start,
+    graph,
+    start_a,
+    count_a,
+    start_b,
+    count_b,
+    point_a,
+    point_b,
+):
+    """GJK: ``(lower, upper, touching)`` of the shapes; the cores' nearest points into point_a, point_b."""
     ra, rb = _radius(kind_a, params_a), _radius(kind_b, params_b)
     W = np.empty((4, 3))
+    A = np.empty((4, 3))
+    B = np.empty((4, 3))
+    lam = np.zeros(4)
     v = np.empty(3)
     pa = np.empty(3)
     pb = np.empty(3)
@@ -237,7 +321,8 @@ def shape_distance(
                   t_a[0] - t_b[0], t_a[1] - t_b[1], t_a[2] - t_b[2], pb)  # fmt: skip
     for d in range(3):
         v[d] = pa[d] - pb[d]
-        W[0, d] = v[d]
+        W[0, d], A[0, d], B[0, d] = v[d], pa[d], pb[d]
+    lam[0] = 1.0
     k = 1
     lower = 0.0
     upper = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
@@ -247,14 +332,12 @@ def shape_distance(
         if norm < upper:
             upper = norm
         if not norm > 1e-12:  # the cores touch
-            return -ra - rb, 0.0
+            return -ra - rb, 0.0, True
         # w = s_A(−v) − s_B(v): the support point of C = A − B in −v
-        ha = _support(
-            kind_a, params_a, R_a, t_a, vertices, graph_start, graph, start_a, count_a, ha, -v[0], -v[1], -v[2], pa
-        )
-        hb = _support(
-            kind_b, params_b, R_b, t_b, vertices, graph_start, graph, start_b, count_b, hb, v[0], v[1], v[2], pb
-        )
+        ha = _support(kind_a, params_a, R_a, t_a, vertices, graph_start, graph, start_a, count_a, ha,
+                      -v[0], -v[1], -v[2], pa)  # fmt: skip
+        hb = _support(kind_b, params_b, R_b, t_b, vertices, graph_start, graph, start_b, count_b, hb,
+                      v[0], v[1], v[2], pb)  # fmt: skip
         w0, w1, w2 = pa[0] - pb[0], pa[1] - pb[1], pa[2] - pb[2]
         bound = (v[0] * w0 + v[1] * w1 + v[2] * w2) / norm
         if bound > lower:
@@ -263,17 +346,24 @@ def shape_distance(
             break
         # (a w already in the simplex would make no progress: the gap test above ends it first)
         W[k, 0], W[k, 1], W[k, 2] = w0, w1, w2
-        k = _closest(W, k + 1, v)
+        for d in range(3):
+            A[k, d], B[k, d] = pa[d], pb[d]
+        k = _closest(W, k + 1, v, A, B, lam)
         if k == 0:
-            return -ra - rb, 0.0
+            return -ra - rb, 0.0, True
+    for d in range(3):  # the nearest points of the cores: the simplex's weights on the shapes' points
+        point_a[d] = 0.0
+        point_b[d] = 0.0
+        for i in range(k):
+            point_a[d] += lam[i] * A[i, d]
+            point_b[d] += lam[i] * B[i, d]
     if ha >= 0 or hb >= 0:  # (hill climbing: the bound again from exact support points, in the last direction)
         norm = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
         if not norm > 1e-12:
-            return -ra - rb, 0.0
+            return -ra - rb, 0.0, True
         _support(
             kind_a, params_a, R_a, t_a, vertices, graph_start, graph, start_a, count_a, -1, -v[0], -v[1], -v[2], pa
         )
         _support(kind_b, params_b, R_b, t_b, vertices, graph_start, graph, start_b, count_b, -1, v[0], v[1], v[2], pb)
-        exact = (v[0] * (pa[0] - pb[0]) + v[1] * (pa[1] - pb[1]) + v[2] * (pa[2] - pb[2])) / norm
-        lower = exact
-    return lower - ra - rb, upper - ra - rb
+        lower = (v[0] * (pa[0] - pb[0]) + v[1] * (pa[1] - pb[1]) + v[2] * (pa[2] - pb[2])) / norm
+    return lower - ra - rb, upper - ra - rb, False
