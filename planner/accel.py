@@ -3,8 +3,9 @@
 The kernels need numba (the optional extra: ``pip install "sclerp-planner[fast]"``). Both
 implementations give the same plans to 1e-9 on the benchmark's cases, except after a join
 (the reconfiguration amplifies rounding: then no more than numpy differs from itself for a
-1-ulp change of q0) and where collision rows shape the steps (coal's nearest points are not
-unique on parallel faces); ``tests/test_kernels.py`` checks exactly that. The choice, for the
+1-ulp change of q0) and where collision rows shape the steps (the compiled rows measure with
+:mod:`planner.gjk`, numpy's with coal, whose nearest points are not unique on parallel faces);
+``tests/test_kernels.py`` checks exactly that. The choice, for the
 whole process, comes from :func:`use` or else from the
 environment variable ``PLANNER_KERNELS``:
 
@@ -14,7 +15,7 @@ environment variable ``PLANNER_KERNELS``:
 * ``auto`` (default) — numpy until this process has spent :data:`AUTO_AFTER` seconds planning
   (:data:`AUTO_AFTER_COLD` while numba's disk cache holds no compiled kernels yet), then the
   kernels if numba is installed. Loading them from the cache costs about 0.3–1.5 s (numba's
-  import included); compiling them into a cold cache 15–30 s of one core. So a one-off
+  import included); compiling them into a cold cache about 90 s of one core. So a one-off
   ``planner plan`` (a few ms of planning) never pays either, while a long-lived process (a
   batch, a benchmark, a service) pays it once, after it has planned for about as long as
   loading takes: the ski-rental rule, never much worse than the better of the two choices.
@@ -23,7 +24,10 @@ environment variable ``PLANNER_KERNELS``:
 The kernels cover the steps without distance rows (the joint-limit box; most steps, also with
 collision checks on), the active set of a step whose distance rows (:mod:`planner.avoidance`)
 bind (:func:`planner.step._constrained_step`), the target advance, the reconfiguration's
-position task, the IK iteration and the distances to the screw curve.
+position task, the IK iteration and the distances to the screw curve; and the collision work
+of :mod:`planner.distance_kernels`: a step's rows, the motion guard's bisection and the search
+for a path's clearance, with :mod:`planner.gjk`'s certified distances instead of coal's Python
+calls (what a guard refuses, and the clearance a plan reports, stay coal's numbers).
 """
 
 from __future__ import annotations
@@ -62,7 +66,7 @@ CHOICES = ("auto", "numpy", "numba")
 #: Seconds of planning (sum of ``Plan.elapsed``) after which ``auto`` loads the kernels from numba's cache.
 AUTO_AFTER = 1.0
 #: The same while the cache holds no compiled kernels (``auto`` then compiles them).
-AUTO_AFTER_COLD = 30.0
+AUTO_AFTER_COLD = 90.0
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,11 @@ distance is to its triangles (negative, but not the depth, when a shape crosses 
 wholly inside a closed mesh is not in contact) and two meshes in contact report 0. (coal 3.0.3
 reports a sphere whose centre is inside a cylinder as leaving through the side even where a cap
 is nearer: a depth too large, by up to the sphere's radius; distances outside contact are right.)
+With the compiled kernels (:mod:`planner.accel`), the checks the planner makes at every step —
+a step's distance rows, the motion guard's bisection, the search for a path's clearance — measure
+shapes with :mod:`planner.gjk` (certified lower bounds, no Python call a pair; in
+:mod:`planner.distance_kernels`); a guard's refusal and the clearance a plan reports are still
+coal's numbers.
 """
 
 from __future__ import annotations

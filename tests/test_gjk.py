@@ -147,3 +147,36 @@ def test_sphere_box_against_the_formula():
         assert upper - lower <= 2e-7 + 2e-6 * exact
         checked += 1
     assert checked >= 100
+
+
+@pytest.mark.parametrize("kind_a", KINDS)
+@pytest.mark.parametrize("kind_b", [gjk.SPHERE, gjk.BOX, gjk.CYLINDER, gjk.CONVEX])
+def test_witness_points_lie_on_the_shapes_and_span_the_distance(kind_a, kind_b):
+    """Nearest points: each within 1e-6 m of its own shape (coal), their gap coal's distance, the normal along it."""
+    rng = np.random.default_rng(100 + 10 * kind_a + kind_b)
+    checked = 0
+    for _ in range(100):
+        A, B = _shape(rng, kind_a), _shape(rng, kind_b)
+        Ma, Mb = pin.SE3.Random(), pin.SE3.Random()
+        Ma.translation *= 0.4
+        Mb.translation *= 0.4
+        V, gs, g, ((sa, ca), (sb, cb)) = _tables([A[3], B[3]])
+        pa, pb, normal = np.empty(3), np.empty(3), np.empty(3)
+        args = (A[0], A[1], Ma.rotation, Ma.translation, B[0], B[1], Mb.rotation, Mb.translation, V, gs, g)
+        lower, upper, touching = gjk.shape_witness(*args, sa, ca, sb, cb, pa, pb, normal)
+        result = coal.DistanceResult()
+        Ta, Tb = coal.Transform3s(Ma.rotation, Ma.translation), coal.Transform3s(Mb.rotation, Mb.translation)
+        coal.distance(A[2], Ta, B[2], Tb, coal.DistanceRequest(), result)
+        d = result.min_distance
+        if d < 1e-3:
+            continue
+        assert not touching
+        checked += 1
+        point = coal.Sphere(1e-9)
+        for p, shape, T in ((pa, A[2], Ta), (pb, B[2], Tb)):  # on its own shape: (almost) touching it
+            on = coal.DistanceResult()
+            coal.distance(point, coal.Transform3s(np.eye(3), p), shape, T, coal.DistanceRequest(), on)
+            assert on.min_distance < 1e-6, on.min_distance
+        assert np.linalg.norm(pb - pa) == pytest.approx(d, abs=COAL_SLACK + COAL_RELATIVE * d)
+        np.testing.assert_allclose(normal, (pb - pa) / np.linalg.norm(pb - pa), atol=1e-9)
+    assert checked >= 10, checked
