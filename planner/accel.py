@@ -14,7 +14,7 @@ environment variable ``PLANNER_KERNELS``:
   is cold; :class:`planner.errors.MissingExtraError` without numba);
 * ``auto`` (default) — numpy until this process has spent :data:`AUTO_AFTER` seconds planning
   (:data:`AUTO_AFTER_COLD` while numba's disk cache holds no compiled kernels yet), then the
-  kernels if numba is installed. Loading them from the cache costs about 0.3–1.5 s (numba's
+  kernels if numba is installed. Loading them from the cache costs about 1–2 s (numba's
   import included); compiling them into a cold cache about 90 s of one core. So a one-off
   ``planner plan`` (a few ms of planning) never pays either, while a long-lived process (a
   batch, a benchmark, a service) pays it once, after it has planned for about as long as

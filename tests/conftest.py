@@ -87,6 +87,23 @@ SMALL_ARM_URDF = """<?xml version="1.0"?>
 """
 
 
+def thin_sheet_across(robot: Robot, qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
+    """Pose (4, 4, base frame) of a 1 cm sheet that the tip crosses midway between qa and qb, across its travel.
+
+    A 0.01 x 0.4 x 0.4 m box at the tip's midway position, its thin side along the travel: the two
+    ends can be clear of it while the motion between them goes through it.
+    """
+    mid = robot.fk(0.5 * (qa + qb))
+    travel = robot.fk(qb)[:3, 3] - robot.fk(qa)[:3, 3]
+    x = travel / np.linalg.norm(travel)
+    z = np.cross(x, [0, 0, 1.0])
+    z /= np.linalg.norm(z)
+    pose = np.eye(4)
+    pose[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+    pose[:3, 3] = mid[:3, 3]
+    return pose
+
+
 @pytest.fixture
 def small_arm_urdf(tmp_path):
     """A 3-joint arm (revolute, revolute, prismatic) written to a file; its path."""

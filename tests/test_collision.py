@@ -18,6 +18,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import yourdfpy
+from conftest import thin_sheet_across
 
 from planner import Robot
 from planner.collision import (
@@ -509,14 +510,7 @@ def test_thin_obstacle_between_two_clear_configurations(baxter):
     qa = Q_TYPICAL.copy()
     qb = qa.copy()
     qb[0] += 0.7  # one large shoulder step: the gripper sweeps ~0.5 m
-    mid = baxter.fk(0.5 * (qa + qb))
-    travel = baxter.fk(qb)[:3, 3] - baxter.fk(qa)[:3, 3]
-    x = travel / np.linalg.norm(travel)
-    z = np.cross(x, [0, 0, 1.0])
-    z /= np.linalg.norm(z)
-    pose = np.eye(4)
-    pose[:3, :3] = np.column_stack([x, np.cross(z, x), z])
-    pose[:3, 3] = mid[:3, 3]
+    pose = thin_sheet_across(baxter, qa, qb)
     scene = Scene().add_box("sheet", [0.01, 0.4, 0.4], pose)
     checker = baxter.collision_model.checker(scene)
     sheet = [i for i, p in enumerate(checker.pair_names) if p[1] == "sheet"]

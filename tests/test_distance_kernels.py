@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import thin_sheet_across
 
 from planner import Scene, accel, plan
 from planner.collision import CollisionChecker
@@ -66,14 +67,7 @@ def test_guard_hands_a_thin_obstacle_to_coal(baxter_left, compiled):
     qa = np.array([0.0, -0.55, 0.0, 0.75, 0.0, 1.26, 0.0])
     qb = qa.copy()
     qb[0] += 0.7
-    mid = baxter_left.fk(0.5 * (qa + qb))
-    travel = baxter_left.fk(qb)[:3, 3] - baxter_left.fk(qa)[:3, 3]
-    x = travel / np.linalg.norm(travel)
-    z = np.cross(x, [0, 0, 1.0])
-    z /= np.linalg.norm(z)
-    pose = np.eye(4)
-    pose[:3, :3] = np.column_stack([x, np.cross(z, x), z])
-    pose[:3, 3] = mid[:3, 3]
+    pose = thin_sheet_across(baxter_left, qa, qb)
     scene = Scene().add_box("sheet", [0.01, 0.4, 0.4], pose)
     checkers = [baxter_left.collision_model.checker(scene) for _ in range(2)]
     checkers[0].use_kernels(ops)
