@@ -93,9 +93,8 @@ class CollisionAvoidance:
         started = time.perf_counter()
         checker = self.checker
         compiled = checker._rows_compiled(q, J, T[:3, 3].copy(), self.reach, self.gain, self.safe, PUSH_LIMIT)
-        if (
-            compiled is not None
-        ):  # (GJK's distances and points: no coal distance at q, so its clearance is searched later)
+        # (compiled: GJK's distances and points, no coal distance at q, so its clearance is searched later)
+        if compiled is not None:
             pairs, G, h, push, measured = compiled
             self.queries += measured
             self._nearest[q.tobytes()] = (math.inf, -1, float(checker._anchor_d.min()))

@@ -318,13 +318,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_plan)
 
     # info
-    p = add(
-        "info",
-        "describe a robot: joints, limits, frames",
-        "List the planned joints with their limits, "
-        "the tip and base, the locked joints and the frames of a robot, and the tip pose at a "
-        "configuration as the 7 numbers 'planner plan --goal' takes.",
-    )
+    p = add("info", "describe a robot: joints, limits, frames", "List the planned joints with their limits, "
+            "the tip and base, the locked joints and the frames of a robot, and the tip pose at a "
+            "configuration as the 7 numbers 'planner plan --goal' takes.")
     _robot_arguments(p)
     p.add_argument(
         "--q",
@@ -378,13 +374,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_replay)
 
     # robots
-    p = add(
-        "robots",
-        "list the example robots",
-        "List the robots of the installed example-robot-data "
-        "package usable as --robot NAME: which are arms, their default tip frame, and for an arm without "
-        "one the link at the end of its longest chain (a --tip to try).",
-    )
+    p = add("robots", "list the example robots", "List the robots of the installed example-robot-data "
+            "package usable as --robot NAME: which are arms, their default tip frame, and for an arm without "
+            "one the link at the end of its longest chain (a --tip to try).")
     p.add_argument("--arms", action="store_true", help="list only the arms")
     p.set_defaults(func=_cmd_robots)
 
@@ -395,9 +387,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _robot_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("robot")
     g.add_argument(
-        "--robot",
-        required=True,
-        metavar="NAME|URDF",
+        "--robot", required=True, metavar="NAME|URDF",
         help="an example robot name (see 'planner robots', e.g. baxter) or a path to a .urdf file",
     )
     g.add_argument("--tip", help="tip frame (a link); required with a URDF file (Baxter default: left_gripper)")
@@ -427,39 +417,18 @@ def _plan_option_arguments(p: argparse.ArgumentParser) -> None:
     for flag, kind, metavar, text in (
         ("--tau", _float_value, None, f"report mode: ScLERP fraction per step τ in (0, 1] ({d.tau:g})"),
         ("--beta", _float_value, None, f"report mode: joint step gain β in (0, 1] ({d.beta:g})"),
-        (
-            "--position-tolerance",
-            _float_value,
-            "M",
-            f"position tolerance, m (eq. 8; default {d.position_tolerance:g} [0.01])",
-        ),
-        (
-            "--rotation-tolerance",
-            _float_value,
-            "PHI",
-            f"rotation tolerance (eq. 9 distance, at most √2; default {d.rotation_tolerance:g} [0.01])",
-        ),
+        ("--position-tolerance", _float_value, "M", f"position tolerance, m (eq. 8; default {d.position_tolerance:g} "
+         "[0.01])"),
+        ("--rotation-tolerance", _float_value, "PHI", "rotation tolerance (eq. 9 distance, at most √2; default "
+         f"{d.rotation_tolerance:g} [0.01])"),
         ("--max-iterations", int, "N", f"iteration bound, 1 to {most} (default {d.max_iterations} [2000])"),
-        (
-            "--max-joint-step",
-            _float_value,
-            "RAD",
-            f"largest joint move per step, rad or m, {low:g} to {high:.4g} (default {d.max_joint_step:g})",
-        ),
-        (
-            "--path-tolerance",
-            _float_value,
-            "M",
-            f"how far the tip may stray from the screw path, m; inf: no limit (default {d.path_tolerance:g})",
-        ),
+        ("--max-joint-step", _float_value, "RAD", f"largest joint move per step, rad or m, {low:g} to {high:.4g} "
+         f"(default {d.max_joint_step:g})"),
+        ("--path-tolerance", _float_value, "M", "how far the tip may stray from the screw path, m; inf: no limit "
+         f"(default {d.path_tolerance:g})"),
         ("--max-time", _float_value, "S", "wall-time bound of the plan, s (default: none, inf)"),
-        (
-            "--collision-margin",
-            _float_value,
-            "M",
-            "distance every checked pair of bodies keeps, m, at and between "
-            f"the path's configurations (default {d.collision_margin:g})",
-        ),
+        ("--collision-margin", _float_value, "M", "distance every checked pair of bodies keeps, m, at and between "
+         f"the path's configurations (default {d.collision_margin:g})"),
     ):
         opts.add_argument(flag, type=kind, metavar=metavar, help=text)
     opts.add_argument(
@@ -527,13 +496,8 @@ def _build_robot(args: argparse.Namespace) -> Any:
         if not args.tip:
             raise UsageError(f"--tip is required when --robot is a URDF file ({args.robot}){_link_hint(args.robot)}")
         return Robot.from_urdf(
-            args.robot,
-            tip=args.tip,
-            base=args.base,
-            joints=args.joints,
-            package_dirs=args.package_dir,
-            locked=locked or None,
-            **srdf,
+            args.robot, tip=args.tip, base=args.base, joints=args.joints, package_dirs=args.package_dir,
+            locked=locked or None, **srdf,
         )
     if args.package_dir:
         raise UsageError("--package-dir applies to a URDF file only, not to an example robot")
@@ -589,19 +553,8 @@ def _goals(args: argparse.Namespace, robot: Any = None) -> list[np.ndarray]:
 
 
 def _plan_options(args: argparse.Namespace) -> dict[str, Any]:
-    names = (
-        "mode",
-        "tau",
-        "beta",
-        "position_tolerance",
-        "rotation_tolerance",
-        "max_iterations",
-        "max_joint_step",
-        "path_tolerance",
-        "max_time",
-        "collision_margin",
-        "self_collision",
-    )
+    names = ("mode", "tau", "beta", "position_tolerance", "rotation_tolerance", "max_iterations", "max_joint_step",
+             "path_tolerance", "max_time", "collision_margin", "self_collision")
     return {name: getattr(args, name) for name in names if getattr(args, name) is not None}
 
 
@@ -747,22 +700,15 @@ def _cmd_info(args: argparse.Namespace) -> int:
     print(f"chain : base '{robot.base}' -> tip '{robot.tip}', {robot.n} planned joints")
     print("joints (q order):")
     rows = [("#", "name", "type", "lower rad", "upper rad", "lower deg", "upper deg")]
-    for i, (name, jtype, lo, hi) in enumerate(
-        zip(robot.joint_names, robot.joint_types, robot.lower, robot.upper, strict=True)
-    ):
+    for i, (name, jtype, lo, hi) in enumerate(zip(robot.joint_names, robot.joint_types, robot.lower, robot.upper,
+                                                  strict=True)):
         deg = (f"{math.degrees(lo):.2f}", f"{math.degrees(hi):.2f}") if jtype != "prismatic" else ("(m)", "(m)")
         rows.append((str(i + 1), name, jtype, f"{lo:.4f}", f"{hi:.4f}", *deg))
     print(_table(rows, indent=2))
     if robot.locked:
         print(f"locked joints ({len(robot.locked)}), rad or m:")
-        print(
-            textwrap.fill(
-                ", ".join(f"{k}={v:g}" for k, v in robot.locked.items()),
-                width=100,
-                initial_indent="  ",
-                subsequent_indent="  ",
-            )
-        )
+        print(textwrap.fill(", ".join(f"{k}={v:g}" for k, v in robot.locked.items()), width=100,
+                            initial_indent="  ", subsequent_indent="  "))
     else:
         print("locked joints: none")
     q = _configuration(args.q, args.seed, robot, "--q")

@@ -853,6 +853,7 @@ class Robot(JointSpace):
         """``(distance_m, (body_a, body_b))`` of the closest pair at ``q``; ``(inf, ("", ""))`` without pairs."""
         return self.collision_model.cached_checker(scene).clearance(q)
 
+
     def __repr__(self) -> str:
         """Short description: name, chain and joint count."""
         return f"Robot({self.name!r}, base={self.base!r}, tip={self.tip!r}, n={self.n})"

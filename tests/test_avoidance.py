@@ -333,9 +333,8 @@ def test_a_pair_whose_distance_barely_changes_does_not_push_the_tip_off_the_path
         if free.converged and free.extra.get("left_path_at") is None and aware.extra["collision"]["row_steps"]:
             checked.append(case.id)
             start, goal = pin.SE3(ur5.fk(case.q0)), pin.SE3(case.goal)
-            curve = np.array(
-                [(start * pin.exp6(s * pin.log6(start.inverse() * goal))).translation for s in np.linspace(0, 1, 2001)]
-            )
+            curve = np.array([(start * pin.exp6(s * pin.log6(start.inverse() * goal))).translation
+                              for s in np.linspace(0, 1, 2001)])
             tips = np.array([ur5.fk(q)[:3, 3] for q in aware.path])
             far = max(np.min(np.linalg.norm(curve - p, axis=1)) for p in tips)
             assert aware.converged and far <= 3e-3 + 1e-4, (case.id, far, aware.message)

@@ -384,7 +384,6 @@ def test_closing_early_releases_the_client_and_its_tasks(baxter_left, cases, thr
     next(results)
     assert threaded_client.run_on_scheduler(clients_and_tasks)[0] == idle[0] + 1
     results.close()
-
     def released() -> bool:  # this client gone, none of its tasks left (an earlier test's may be forgotten too)
         clients, tasks = threaded_client.run_on_scheduler(clients_and_tasks)
         return clients == idle[0] and tasks <= idle[1]

@@ -44,32 +44,19 @@ def make_plan(robot: Robot, steps: int = 6, status: str = "max_iterations") -> P
         position_errors=pos_err,
         rotation_errors=rot_err,
         status=status,
-        message='goal not reached in 6 iterations (a "quoted" word, a comma, and a newline\nhere)',
+        message="goal not reached in 6 iterations (a \"quoted\" word, a comma, and a newline\nhere)",
         joint_names=robot.joint_names,
         mode="default",
-        options={
-            "position_tolerance": 1e-3,
-            "max_time": math.inf,
-            "max_iterations": 6,
-            "leave_path": True,
-            "tau": np.float64(0.5),
-            "patience": np.int64(40),
-            "name": "NaN",
-        },
+        options={"position_tolerance": 1e-3, "max_time": math.inf, "max_iterations": 6, "leave_path": True,
+                 "tau": np.float64(0.5), "patience": np.int64(40), "name": "NaN"},
         elapsed=0.0123,
         path_deviation=float("nan"),
         progress=0.25,
         blocked_joints=("left_s1",),
         best_index=steps,
-        extra={
-            "segments": 3,
-            "weights": np.arange(4.0),
-            "ints": np.arange(3),
-            "nan": float("nan"),
-            "neg_inf": -math.inf,
-            "nested": {"a": [1, 2.5, None], "b": (np.float32(1.5), "x")},
-            "arr_with_nan": np.array([1.0, np.nan, np.inf]),
-        },
+        extra={"segments": 3, "weights": np.arange(4.0), "ints": np.arange(3), "nan": float("nan"),
+               "neg_inf": -math.inf, "nested": {"a": [1, 2.5, None], "b": (np.float32(1.5), "x")},
+               "arr_with_nan": np.array([1.0, np.nan, np.inf])},
     )
 
 
@@ -193,19 +180,8 @@ def test_csv_is_plain_csv(baxter, tmp_path):
     assert comments[-1] == f"# rows: {len(plan.path)}"
     rows = list(csv.reader(line for line in lines if not line.startswith("#")))
     header = rows[0]
-    assert header == [
-        "step",
-        *baxter.joint_names,
-        "x",
-        "y",
-        "z",
-        "qw",
-        "qx",
-        "qy",
-        "qz",
-        "position_error",
-        "rotation_error",
-    ]
+    assert header == ["step", *baxter.joint_names, "x", "y", "z", "qw", "qx", "qy", "qz",
+                      "position_error", "rotation_error"]
     table = np.array(rows[1:], dtype=float)
     assert table.shape == (len(plan.path), 1 + 7 + 7 + 2)
     np.testing.assert_array_equal(table[:, 0], np.arange(len(plan.path)))

@@ -78,9 +78,8 @@ def test_path_deviation_perpendicular_offset():
     points = np.column_stack([s, offset[:, None] * direction])
     np.testing.assert_allclose(path_deviation(points, Ta, Tb), offset, atol=1e-12)
     # beyond the ends: distance to the end point
-    np.testing.assert_allclose(
-        path_deviation(np.array([[1.3, 0.4, 0.0], [-0.3, 0.0, 0.0]]), Ta, Tb), [0.5, 0.3], atol=1e-12
-    )
+    np.testing.assert_allclose(path_deviation(np.array([[1.3, 0.4, 0.0], [-0.3, 0.0, 0.0]]), Ta, Tb),
+                               [0.5, 0.3], atol=1e-12)
 
 
 def test_path_deviation_many_points_chunked():

@@ -116,7 +116,6 @@ def test_report_mode_at_singular_start(ur5, ref):
 # Default mode on random batches
 # ---------------------------------------------------------------------------------------
 
-
 def kinematic_plan(*args, **kwargs):
     """``plan`` without the collision checks: these tests are about joint paths (collisions: test_avoidance.py)."""
     return plan(*args, self_collision=False, **kwargs)
@@ -145,9 +144,8 @@ def test_default_mode_random_batch(name, count, request, ref):
         assert np.max(steps) <= 0.05 + 1e-12
         fks = np.array([robot.fk(q) for q in path])
         np.testing.assert_allclose(result.poses, fks, atol=1e-12)
-        np.testing.assert_allclose(
-            result.position_errors, np.linalg.norm(fks[:, :3, 3] - goal[:3, 3], axis=1), atol=1e-12
-        )
+        np.testing.assert_allclose(result.position_errors, np.linalg.norm(fks[:, :3, 3] - goal[:3, 3], axis=1),
+                                   atol=1e-12)
         if result.converged:
             converged += 1
             e_p, e_r = _errors(ref, fks[-1], goal)

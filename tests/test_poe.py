@@ -36,7 +36,9 @@ from planner.robot import Robot
 PRISMATIC_URDF = Path(__file__).resolve().parents[1] / "urdf" / "prismatic_arm.urdf"
 
 # Printed in the report, Section 4.1: the rotation of FK(π/3) (all seven joints at π/3).
-REPORT_FK_PI3_ROTATION = np.array([[-0.4881, -0.8727, -0.0163], [-0.1422, 0.0979, -0.9850], [0.8611, -0.4784, -0.1719]])
+REPORT_FK_PI3_ROTATION = np.array(
+    [[-0.4881, -0.8727, -0.0163], [-0.1422, 0.0979, -0.9850], [0.8611, -0.4784, -0.1719]]
+)
 
 ROBOTS = {
     "baxter_left": lambda: Robot.from_example("baxter"),
@@ -54,9 +56,7 @@ ROBOTS = {
         locked={"panda_joint3": 0.7, "panda_joint6": 1.2},
     ),
     "prismatic_locked": lambda: Robot.from_urdf(
-        PRISMATIC_URDF,
-        tip="tool",
-        joints=["j1_base_yaw", "j3_shoulder", "j5_wrist_pitch", "j6_wrist_roll"],
+        PRISMATIC_URDF, tip="tool", joints=["j1_base_yaw", "j3_shoulder", "j5_wrist_pitch", "j6_wrist_roll"],
         locked={"j2_lift": 0.1, "j4_telescope": 0.2},
     ),
 }

@@ -91,9 +91,8 @@ def test_kinova_continuous_joints_wrap(kinova, urdf_fk):
     np.testing.assert_allclose(kinova.fk(shifted), kinova.fk(q), atol=1e-12)
     # one angle per continuous joint, also for angles beyond ±π
     assert kinova.to_pinocchio(q).shape == (9,)
-    np.testing.assert_allclose(
-        kinova.fk(shifted), urdf_fk(kinova.urdf_path, kinova.tip, kinova.base, _cfg(kinova, shifted)), atol=1e-12
-    )
+    np.testing.assert_allclose(kinova.fk(shifted), urdf_fk(kinova.urdf_path, kinova.tip, kinova.base,
+                                                           _cfg(kinova, shifted)), atol=1e-12)
     assert kinova.within_limits(shifted) == kinova.within_limits(q)
 
 
@@ -126,10 +125,12 @@ def test_other_base_frame(base, baxter_left, urdf_fk, ref):
         q = _random_q(robot, rng)
         world = baxter_left.fk(q)
         np.testing.assert_allclose(robot.fk(q), np.linalg.inv(T_world_base) @ world, atol=1e-12)
-        np.testing.assert_allclose(robot.fk(q), urdf_fk(robot.urdf_path, robot.tip, base, _cfg(robot, q)), atol=1e-12)
+        np.testing.assert_allclose(robot.fk(q), urdf_fk(robot.urdf_path, robot.tip, base, _cfg(robot, q)),
+                                   atol=1e-12)
         J = robot.jacobian(q)
         np.testing.assert_allclose(J, ref.fd_jacobian(robot.fk, q), atol=1e-8)
-        np.testing.assert_allclose(J, ref.adjoint(np.linalg.inv(T_world_base)) @ baxter_left.jacobian(q), atol=1e-12)
+        np.testing.assert_allclose(J, ref.adjoint(np.linalg.inv(T_world_base)) @ baxter_left.jacobian(q),
+                                   atol=1e-12)
         # the tip-point Jacobian [ṗ; ω]: ṗ by finite differences of the tip position, ω as above
         T, J_tip = robot.fk_tip_jacobian(q)
         np.testing.assert_allclose(T, robot.fk(q), atol=1e-15)

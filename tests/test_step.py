@@ -277,6 +277,7 @@ def test_limited_step_fewer_than_six_joints():
     np.testing.assert_allclose(res.dq, np.linalg.pinv(J) @ twist, atol=1e-12)
 
 
+
 def _reference_limited_step(J, twist, low, high, bound, z=None, eps=0.04, lam_max=0.04):
     """limited_step's rule written plainly with SVDs and a fresh solve per clamped joint."""
     rows, n = J.shape
@@ -395,7 +396,7 @@ def test_constraints_hold_and_bounds_hold_on_random_cases():
         # Feasible here (Δq = 0 satisfies every row since h ≥ 0); the greedy set holds them unless
         # clamped joints leave a held row without free columns.
         if not res.saturated.any():
-            assert np.all(G @ res.dq <= h + 1e-10), G @ res.dq - h
+            assert np.all(G @ res.dq <= h + 1e-10), (G @ res.dq - h)
     assert binding > 100
 
 
