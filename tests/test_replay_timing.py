@@ -131,7 +131,8 @@ def test_pages_open_at_the_start_and_play_at_real_speed(baxter, baxter_plan, tmp
     for name, info in (("timed", timed), ("untimed", untimed)):
         at_ready, a0, a1, wall, duration, _, before = result[name]
         assert duration == pytest.approx(info.duration, abs=1e-6)
-        assert at_ready == 0.0  # the page opens on the start pose, not at the end
+        # the page opens on the start pose, not at the end (it may have drawn a frame of play since: ≤ 0.1 s)
+        assert 0.0 <= at_ready <= 0.1, (name, at_ready)
         # playing from the start: at most 0.1 s of motion per frame drawn since the page was ready
         assert 0 < a0 <= 0.1 * (before + 1) and a0 <= a1 < duration, (name, a0, a1, duration, before)
     at_ready, a0, a1, wall, duration, frames, _ = result["timed"]
