@@ -903,7 +903,8 @@ class CollisionChecker:
         total = 1
         for i, g in enumerate(self._gm.geometryObjects):
             shape = g.geometry
-            if shape.getSweptSphereRadius() != 0.0:  # (an inflated shape: coal's)
+            swept = getattr(shape, "getSweptSphereRadius", None)  # (triangle meshes have none: unsupported)
+            if swept is None or swept() != 0.0:  # (an inflated shape: coal's)
                 continue
             if isinstance(shape, coal.Sphere):
                 kinds[i], params[i, 0] = gjk.SPHERE, shape.radius

@@ -109,3 +109,32 @@ def test_path_clearance_is_coals_minimum(baxter_left, compiled):
     finally:
         CollisionChecker._smallest_over = original
     assert searched[True] >= 3  # (paths whose clearance needed the search)
+
+
+def test_a_mesh_obstacle_is_left_to_coal(baxter_left, compiled, tmp_path):
+    """A triangle-mesh obstacle (which gjk does not measure): the compiled checker asks coal for everything."""
+    import trimesh
+
+    ops, _ = compiled
+    path = tmp_path / "block.stl"
+    trimesh.creation.box(extents=(0.2, 0.2, 0.3)).export(path)
+    scene = _scene().add_mesh("block", path, [0.75, 0.6, -0.15, 1, 0, 0, 0])
+    checker = baxter_left.collision_model.checker(scene)
+    checker.use_kernels(ops)
+    assert not checker._measurable  # (the mesh's pairs: coal's)
+    kinds = checker._kernel_shapes[2]
+    assert kinds[checker.geometry_names.index("scene/block")] < 0
+    q0 = np.array([0.0, -0.55, 0.0, 0.75, 0.0, 1.26, 0.0])
+    goal = baxter_left.fk(q0 + np.array([0.3, 0.2, -0.2, 0.3, 0.1, -0.2, 0.2]))
+    accel.use("numba")
+    accel._compiled, saved = ops, accel._compiled
+    try:
+        a = plan(baxter_left, q0, goal, scene=scene, collision_margin=0.01)
+    finally:
+        accel._compiled = saved
+        accel.use(None)
+    b = plan(baxter_left, q0, goal, scene=scene, collision_margin=0.01)
+    assert a.extra["kernels"] == "numba" and b.extra["kernels"] == "numpy"
+    assert a.status == b.status and a.min_clearance == pytest.approx(b.min_clearance, abs=1e-9)
+    reference = min(baxter_left.clearance(q, scene)[0] for q in a.path)
+    assert a.min_clearance == pytest.approx(reference, abs=1e-12)
