@@ -1525,7 +1525,7 @@ class CollisionChecker:
                 (self._mover_joint, self._frame_joint, self._mover_centre, self._mover_radius)
                 + self._segment_weights(qa, qb),
             )
-            if status == 0:
+            if status == 0:  # (planner.distance_kernels.CLEAR: certified)
                 self._set_anchors(todo, qb, e1, e1_exact)
                 best = lower.copy()
                 best[todo] = np.inf

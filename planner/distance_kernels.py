@@ -33,7 +33,7 @@ import numba
 import numpy as np
 
 from planner import gjk
-from planner.kernels import _placed, _rigid_product, chain_frames, distance_rows, near_candidates, pair_rates
+from planner.kernels import _placed, _rigid_product, box_gap, chain_frames, distance_rows, near_candidates, pair_rates
 
 __all__ = ["CLEAR", "ASK_COAL", "UNSUPPORTED_SHAPE", "advance", "clearance_candidates", "collision_rows"]
 
@@ -262,9 +262,10 @@ def clearance_candidates(Q, bounds, best, slack, chain, shapes, proxies):
             if proxy > reach:
                 continue
             if pair_box[i] >= 0:  # (the box's own bound: planner.bounds.proxy_bounds)
-                proxy = max(
-                    proxy, _box_bound(centres, i, pair_box, pair_ball, radius, box_rotation, box_position, box_half)
-                )
+                ball = pair_ball[i]
+                gap = box_gap(centres[ball, 0], centres[ball, 1], centres[ball, 2], pair_box[i], box_rotation,
+                              box_position, box_half)  # fmt: skip
+                proxy = max(proxy, gap - radius[ball])
                 if proxy > reach:
                     continue
             lo, up = _distance(frames, i, shapes)
@@ -284,25 +285,6 @@ def clearance_candidates(Q, bounds, best, slack, chain, shapes, proxies):
             rows[keep], pairs[keep] = rows[j], pairs[j]
             keep += 1
     return rows[:keep], pairs[:keep], measured
-
-
-@_jit
-def _box_bound(centres, i, pair_box, pair_ball, radius, box_rotation, box_position, box_half):
-    """Pair i's bound [m] from its fixed box and the other body's bounding sphere (``centres``: world, (G, 3))."""
-    k, ball = pair_box[i], pair_ball[i]
-    deepest = -math.inf
-    outside = 0.0
-    for d in range(3):
-        local = (
-            box_rotation[k, 0, d] * (centres[ball, 0] - box_position[k, 0])
-            + box_rotation[k, 1, d] * (centres[ball, 1] - box_position[k, 1])
-            + box_rotation[k, 2, d] * (centres[ball, 2] - box_position[k, 2])
-        )
-        excess = abs(local) - box_half[k, d]
-        deepest = max(deepest, excess)
-        if excess > 0.0:
-            outside += excess * excess
-    return (math.sqrt(outside) if deepest > 0.0 else deepest) - radius[ball]
 
 
 @_jit

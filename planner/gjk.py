@@ -35,7 +35,8 @@ __all__ = ["SPHERE", "BOX", "CYLINDER", "CAPSULE", "CONVEX", "UNSUPPORTED", "sha
 SPHERE, BOX, CYLINDER, CAPSULE, CONVEX = 0, 1, 2, 3, 4
 #: A kind this module cannot measure (triangle meshes, …): coal measures it.
 UNSUPPORTED = -1
-#: GJK iterations before it stops with the bounds it has (polytopes converge in a few; curved shapes ~10–30).
+#: GJK iterations before it stops with the bounds it has (polytopes converge in a few; a cylinder's rim can
+#: take all of them, its bounds then up to ~1e-6 m apart: still bounds).
 MAX_ITERATIONS = 64
 #: Stop once upper − lower ≤ ABSOLUTE_GAP + RELATIVE_GAP·upper [m].
 ABSOLUTE_GAP = 1e-7
@@ -102,11 +103,19 @@ def _radius(kind, params):
 
 
 @_jit
-def _closest(W, k, v, A, B, lam):
+def _workspace():
+    """Scratch arrays of :func:`_closest`: (G, rhs, E, H, mu, idx, best_lam)."""
+    return (np.empty((3, 3)), np.empty(3), np.empty((3, 3)), np.empty((3, 3)), np.empty(3), np.empty(4, dtype=np.int64),
+            np.empty(4))  # fmt: skip
+
+
+@_jit
+def _closest(W, k, v, A, B, lam, work):
     """Reduce the simplex W[:k] (its last point the newest) to the face nearest the origin; v ← that point.
 
     A, B (4, 3): the shapes' support points of each simplex point (W = A − B), reduced the same
-    way; lam (4,): the kept points' barycentric weights (v = Σ lam_i W_i).
+    way; lam (4,): the kept points' barycentric weights (v = Σ lam_i W_i); work: the scratch
+    arrays :func:`_workspace` gives (allocated once a distance, not once an iteration).
     Returns the new size (0: the origin is inside the simplex, v = 0). Tries every subset
     holding the newest point (GJK's newest point is in the next simplex): the nearest point of
     each subset's affine hull, kept when its barycentric weights are all ≥ 0; the smallest
@@ -115,14 +124,9 @@ def _closest(W, k, v, A, B, lam):
     best = math.inf
     best_mask = 0
     b0 = b1 = b2 = 0.0
-    best_lam = np.zeros(4)
+    G, rhs, E, H, mu, idx, best_lam = work
+    best_lam[:] = 0.0
     newest = 1 << (k - 1)
-    G = np.empty((3, 3))
-    rhs = np.empty(3)
-    E = np.empty((3, 3))
-    H = np.empty((3, 3))
-    mu = np.empty(3)
-    idx = np.empty(4, dtype=np.int64)
     for mask in range(1, 1 << k):
         if not mask & newest:
             continue
@@ -311,6 +315,7 @@ def _gjk(
     A = np.empty((4, 3))
     B = np.empty((4, 3))
     lam = np.zeros(4)
+    work = _workspace()
     v = np.empty(3)
     pa = np.empty(3)
     pb = np.empty(3)
@@ -348,7 +353,7 @@ def _gjk(
         W[k, 0], W[k, 1], W[k, 2] = w0, w1, w2
         for d in range(3):
             A[k, d], B[k, d] = pa[d], pb[d]
-        k = _closest(W, k + 1, v, A, B, lam)
+        k = _closest(W, k + 1, v, A, B, lam, work)
         if k == 0:
             return -ra - rb, 0.0, True
     for d in range(3):  # the nearest points of the cores: the simplex's weights on the shapes' points

@@ -868,21 +868,26 @@ def _proxy_bound(
     if k >= 0:
         ball = pair_ball[i]
         c0, c1, c2 = (a0, a1, a2) if ball == a else (b0, b1, b2)
-        deepest = -math.inf
-        outside = 0.0
-        for d in range(3):
-            local = (
-                box_rotation[k, 0, d] * (c0 - box_position[k, 0])
-                + box_rotation[k, 1, d] * (c1 - box_position[k, 1])
-                + box_rotation[k, 2, d] * (c2 - box_position[k, 2])
-            )
-            excess = abs(local) - box_half[k, d]
-            deepest = max(deepest, excess)
-            if excess > 0.0:
-                outside += excess * excess
-        gap = math.sqrt(outside) if deepest > 0.0 else deepest
-        lower = max(lower, gap - radius[ball])
+        lower = max(lower, box_gap(c0, c1, c2, k, box_rotation, box_position, box_half) - radius[ball])
     return lower
+
+
+@_jit
+def box_gap(c0, c1, c2, k, box_rotation, box_position, box_half) -> float:
+    """Signed distance [m] of the world point c from fixed box k: outside, to its surface; inside, −the way out."""
+    deepest = -math.inf
+    outside = 0.0
+    for d in range(3):
+        local = (
+            box_rotation[k, 0, d] * (c0 - box_position[k, 0])
+            + box_rotation[k, 1, d] * (c1 - box_position[k, 1])
+            + box_rotation[k, 2, d] * (c2 - box_position[k, 2])
+        )
+        excess = abs(local) - box_half[k, d]
+        deepest = max(deepest, excess)
+        if excess > 0.0:
+            outside += excess * excess
+    return math.sqrt(outside) if deepest > 0.0 else deepest
 
 
 @numba.njit(
