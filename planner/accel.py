@@ -105,6 +105,9 @@ class Ops:
             None: the checker asks coal configuration by configuration.
         collision_rows: a step's distance rows in one call, GJK's distances, nearest points and
             normals (:func:`planner.distance_kernels.collision_rows`); None: coal's, pair by pair.
+        rows_or_carry: ``collision_rows`` and, for a step without rows, the guard's
+            ``carry_bounds``, in one call (:func:`planner.distance_kernels.rows_or_carry`);
+            None: the two calls.
     """
 
     name: str
@@ -129,6 +132,7 @@ class Ops:
     advance: Callable[..., tuple] | None = None
     clearance_candidates: Callable[..., tuple] | None = None
     collision_rows: Callable[..., tuple] | None = None
+    rows_or_carry: Callable[..., tuple] | None = None
 
 
 NUMPY = Ops(
@@ -360,4 +364,5 @@ def _kernel_ops(kernels, distance_kernels) -> Ops:
         advance=distance_kernels.advance,
         clearance_candidates=distance_kernels.clearance_candidates,
         collision_rows=distance_kernels.collision_rows,
+        rows_or_carry=distance_kernels.rows_or_carry,
     )

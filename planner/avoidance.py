@@ -104,6 +104,44 @@ class CollisionAvoidance:
                 return None
             self.row_steps += 1
             return G, h, push
+        return self._coal_rows(q, T, J, started)
+
+    def rows_and_guard(
+        self, q: np.ndarray, T: np.ndarray, J: np.ndarray, q_next: np.ndarray, finite: bool
+    ) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray] | None, MotionCheck | None]:
+        """``(rows(q, T, J), check)``: the rows at q and, without rows, :meth:`guard` (q, q_next) — one compiled call.
+
+        ``q_next``: the step's end without rows; ``finite``: that step is finite (else it is not
+        checked). ``check`` is None when there are rows, when the step is not finite, or where
+        the compiled call does not apply (then this is :meth:`rows`, the guard left to the
+        caller). The same rows, bounds and checks as the two calls.
+        """
+        started = time.perf_counter()
+        checker = self.checker
+        found = checker._rows_or_carry(
+            q, q_next, J, T[:3, 3].copy(), (self.reach, self.gain, self.safe, PUSH_LIMIT), self.margin, finite
+        )
+        if found is None:
+            return self.rows(q, T, J), None
+        if found.touching:  # (as rows: coal measures them, GJK's work not counted)
+            return self._coal_rows(q, T, J, started), None
+        self.queries += found.measured
+        self._nearest[q.tobytes()] = (math.inf, -1, found.lowest)
+        self._row_pairs = found.pairs
+        check = found.check
+        if found.rows is not None:
+            self.row_steps += 1
+        elif check is not None:
+            self.queries += check.queries
+            self.guards += 1
+        self.seconds += time.perf_counter() - started
+        return found.rows, check
+
+    def _coal_rows(
+        self, q: np.ndarray, T: np.ndarray, J: np.ndarray, started: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """:meth:`rows` measured with coal (``started``: the call's perf_counter, for ``seconds``)."""
+        checker = self.checker
         near = checker._near(q, self.reach)  # (q: the planner's own float (n,) array)
         self._row_pairs = near[:0]
         details = checker._near_details(q, near, self.reach) if near.size else None  # (points, normals: within reach)
@@ -194,15 +232,15 @@ class CollisionAvoidance:
         """
         started = time.perf_counter()
         best, pair = self.start_clearance
-        todo = []  # (lower bound at q, q) of the configurations whose clearance is not known exactly
-        for q in path[1:]:
+        Q = np.array(path[1:], dtype=float)
+        bounds = np.full(len(Q), math.inf)  # a bound at each configuration whose clearance is not known exactly
+        for c, q in enumerate(Q):
             d, k, lower = self._nearest.get(q.tobytes(), (math.inf, -1, -math.inf))
             if d < best:
                 best, pair = d, self.checker.pair_names[k]
             if d == math.inf or lower < certified(d) - DISTANCE_SLACK:  # (then d may not be q's clearance)
-                todo.append((lower, q))
-        todo.sort(key=lambda item: item[0])  # (the likeliest minimum first: the bound rises, the search stops)
-        distance, index, queries = self.checker._smallest_over(todo, best)
+                bounds[c] = lower
+        distance, index, queries = self.checker._smallest_over(Q, bounds, best)  # (lowest bound first)
         self.queries += queries
         if index >= 0:
             best, pair = distance, self.checker.pair_names[index]

@@ -45,7 +45,7 @@ import weakref
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import coal
 import numpy as np
@@ -149,6 +149,30 @@ class MotionCheck:
     at: float | None
     queries: int
     reason: str
+
+
+class RowsOrCheck(NamedTuple):
+    """What :meth:`CollisionChecker._rows_or_carry` found at a step's configuration q.
+
+    Attributes:
+        touching: two shapes touch at q: nothing else is meaningful (coal measures the rows).
+        pairs: (m,) the pairs of the rows (indices into the checker's pairs).
+        rows: ``(G, h, push)`` of those pairs (:func:`planner.avoidance.distance_rows`), None when m = 0.
+        measured: distances GJK computed.
+        lowest: a lower bound [m] on every pair's distance at q.
+        check: without rows, the first check of the step (None: not made).
+    """
+
+    touching: bool
+    pairs: np.ndarray
+    rows: tuple[np.ndarray, np.ndarray, np.ndarray] | None
+    measured: int
+    lowest: float
+    check: MotionCheck | None
+
+
+#: :func:`planner.distance_kernels.rows_or_carry`'s outcomes this module reads (tested equal to them).
+_CARRIED, _TOUCHING = 1, 3
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1201,24 +1225,24 @@ class CollisionChecker:
             return None
         return pairs, G, h, push, measured
 
-    def _smallest_over(self, todo: list[tuple[float, np.ndarray]], best: float) -> tuple[float, int, int]:
-        """``(d, pair, queries)``: the smallest coal distance d below ``best`` [m] over the configurations of ``todo``.
+    def _smallest_over(self, Q: np.ndarray, bounds: np.ndarray, best: float) -> tuple[float, int, int]:
+        """``(d, pair, queries)``: the smallest coal distance d below ``best`` [m] over a path's configurations.
 
-        ``todo``: (bound, q) pairs sorted by bound, a lower bound [m] on every pair's distance at q
-        (n,). ``(best, -1, queries)`` when no pair at any of them is closer than ``best``. With the
-        compiled kernels (and shapes :mod:`planner.gjk` measures), GJK's bounds over all the
-        configurations in one call leave coal only the entries that may hold the minimum
+        Q (k, n): the configurations, in the path's order; ``bounds`` (k,): a lower bound [m] on
+        every pair's distance at each (inf: its clearance is known, not looked at). ``(best, -1,
+        queries)`` when no pair at any of them is closer than ``best``. With the compiled kernels
+        (and shapes :mod:`planner.gjk` measures), GJK's bounds over the configurations in one call
+        leave coal only the entries that may hold the minimum
         (:func:`planner.distance_kernels.clearance_candidates`: the same minimum); else
         :meth:`nearest` at each configuration, lowest bound first.
         """
         found, index, queries = best, -1, 0
         kernel = getattr(self._kernels, "clearance_candidates", None)
-        if kernel is not None and self._measurable and todo:
-            Q = np.array([q for _, q in todo])
-            bounds = np.array([b for b, _ in todo])
+        if kernel is not None and self._measurable and len(Q):
             chain = (self._chain_placements, self._chain_axes, self._chain_prismatic)
             slack = (DISTANCE_SLACK, RELATIVE_SLACK)
-            rows, pairs, measured = kernel(Q, bounds, best, slack, chain, self._kernel_shapes, self._proxies)
+            radii = self._bounds._radii
+            rows, pairs, measured = kernel(Q, bounds, best, slack, chain, self._kernel_shapes, self._proxies, radii)
             queries = measured + rows.size
             compute, gm, gd = pin.computeDistance, self._gm, self._gd
             for row, pair in zip(rows.tolist(), pairs.tolist()):
@@ -1227,10 +1251,10 @@ class CollisionChecker:
                 if d < found:
                     found, index = d, pair
             return found, index, queries
-        for lower, q in todo:
-            if lower >= found:
+        for c in np.argsort(bounds, kind="stable").tolist():
+            if bounds[c] >= found:
                 break
-            d, k, n = self.nearest(q, found)
+            d, k, n = self.nearest(Q[c], found)
             queries += n
             if d < found:
                 found, index = d, k
@@ -1410,11 +1434,7 @@ class CollisionChecker:
                 r,
                 *self._carried,
             )
-            self._set_anchors(slice(None), qb, D, False)  # (D, exact: carried in place)
-            if count == 0:
-                return MotionCheck(True, float(D[k]), self.pair_names[k], k, None, 0, "clear")
-            todo, d0, d0_exact, B, f, M = (a[:count] for a in self._carried)  # (views, read before the next carry)
-            return self._advance(qa, qb, margin, resolution, max_queries, D.copy(), todo, d0, d0_exact, B, f, M)
+            return self._carried_check(qa, qb, margin, resolution, max_queries, count, k)
         # Bounds cached at other configurations (after a jump: another pass, an IK solution, a detour).
         A = self._anchors()
         W = self._weights_for(qa, qb, A)
@@ -1435,6 +1455,67 @@ class CollisionChecker:
             return MotionCheck(True, float(lower[k]), self.pair_names[k], k, None, 0, "clear")
         d0, d0_exact, B, f, M = d0[todo], d0_exact[todo], B[todo], f[todo], M[todo]
         return self._advance(qa, qb, margin, resolution, max_queries, lower, todo, d0, d0_exact, B, f, M)
+
+    def _carried_check(
+        self, qa: np.ndarray, qb: np.ndarray, margin: float, resolution: float, max_queries: int, count: int, k: int
+    ) -> MotionCheck:
+        """The check of q_a → q_b once ``carry_bounds`` carried every bound to q_b (``count`` left, k the smallest)."""
+        D = self._anchor_d
+        self._set_anchors(slice(None), qb, D, False)  # (D, exact: carried in place)
+        if count == 0:
+            return MotionCheck(True, float(D[k]), self.pair_names[k], k, None, 0, "clear")
+        todo, d0, d0_exact, B, f, M = (a[:count] for a in self._carried)  # (views, read before the next carry)
+        return self._advance(qa, qb, margin, resolution, max_queries, D.copy(), todo, d0, d0_exact, B, f, M)
+
+    def _rows_or_carry(
+        self,
+        q: np.ndarray,
+        q_next: np.ndarray,
+        J: np.ndarray,
+        p_tip: np.ndarray,
+        rows_args: tuple[float, float, float, float],
+        margin: float,
+        carry: bool,
+    ) -> RowsOrCheck | None:
+        """:meth:`_rows_compiled` at q and, without rows, the first check of q → q_next (``_motion``'s), in one call.
+
+        :func:`planner.distance_kernels.rows_or_carry`; ``rows_args`` = (reach, gain, safe,
+        push_limit); ``carry``: check q → q_next when there are no rows. None where
+        :meth:`_rows_compiled` would not apply (or a prismatic joint makes the weights
+        configuration-dependent): the caller takes the two calls.
+        """
+        kernel = getattr(self._kernels, "rows_or_carry", None)
+        if kernel is None or not self._measurable or self._bounds.has_prismatic or self._anchor_key != q.tobytes():
+            return None
+        reach, gain, safe, push_limit = rows_args
+        frames = self._frames_at(q)
+        outcome, pairs, G, h, push, measured, lowest, count, k = kernel(
+            frames,
+            self._jacobian,
+            J,
+            p_tip,
+            q_next - q,
+            self._anchor_d,
+            self._anchor_exact,
+            reach,
+            margin,
+            TIGHT_WITHIN,
+            carry,
+            self._proxies,
+            self._kernel_shapes,
+            self._pair_joints,
+            (self._base_rot, self._base_pos),
+            (DISTANCE_SLACK, RELATIVE_SLACK),
+            (gain, safe, push_limit),
+            (self._mover_joint, self._frame_joint, self._mover_centre, self._mover_radius, self._reach_weights,
+             self._weights),
+            self._carried,
+        )  # fmt: skip
+        if outcome == _TOUCHING:
+            return RowsOrCheck(True, pairs, None, measured, lowest, None)
+        rows = (G, h, push) if pairs.size else None
+        check = self._carried_check(q, q_next, margin, 1e-4, 20_000, count, k) if outcome == _CARRIED else None
+        return RowsOrCheck(False, pairs, rows, measured, lowest, check)
 
     def _compiled_candidates(self) -> bool:
         """Whether :meth:`nearest` away from the anchors takes the compiled ``candidates_at`` (revolute chains).

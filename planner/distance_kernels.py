@@ -33,12 +33,36 @@ import numba
 import numpy as np
 
 from planner import gjk
-from planner.kernels import _placed, _rigid_product, box_gap, chain_frames, distance_rows, near_candidates, pair_rates
+from planner.kernels import (
+    _placed,
+    _rigid_product,
+    box_gap,
+    carry_bounds,
+    chain_frames,
+    distance_rows,
+    near_candidates,
+    pair_rates,
+)
 
-__all__ = ["CLEAR", "ASK_COAL", "UNSUPPORTED_SHAPE", "advance", "clearance_candidates", "collision_rows"]
+__all__ = [
+    "ASK_COAL",
+    "CARRIED",
+    "CLEAR",
+    "NOT_CARRIED",
+    "ROWS",
+    "TOUCHING",
+    "UNSUPPORTED_SHAPE",
+    "advance",
+    "clearance_candidates",
+    "collision_rows",
+    "rows_or_carry",
+]
 
 #: :func:`advance`'s statuses: certified; not certified here (coal decides); a shape gjk does not measure.
 CLEAR, ASK_COAL, UNSUPPORTED_SHAPE = 0, 1, 2
+#: :func:`rows_or_carry`'s outcomes: rows at q; no rows, bounds carried to q + Δq; no rows, nothing
+#: carried (``carry`` False); two shapes touch (nothing is meaningful: the caller asks coal).
+ROWS, CARRIED, NOT_CARRIED, TOUCHING = 0, 1, 2, 3
 #: Intervals one pair's bisection may hold at once (a depth-first stack; deeper: coal decides).
 STACK = 64
 
@@ -224,21 +248,42 @@ def advance(
 
 
 @_jit
-def clearance_candidates(Q, bounds, best, slack, chain, shapes, proxies):
-    """The (configuration, pair) entries that may hold the smallest coal distance over the configurations Q.
+def clearance_candidates(Q, bounds, best, slack, chain, shapes, proxies, radii):
+    """The (configuration, pair) entries that may hold the smallest coal distance over a path's configurations Q.
 
-    Q (k, n): configurations, sorted by ``bounds`` (k,), a lower bound [m] on every pair's distance
-    at each; ``best`` [m]: a coal distance already known (an upper bound on the smallest); slack =
-    (absolute m, relative): how far above the true distance coal's may be. Returns
-    ``(rows (m,), pairs (m,), measured)``: every entry whose GJK lower bound is within the slack of
-    the smallest upper bound found (or of ``best``) — the entry with the smallest coal distance is
-    among them, so coal measures only those — and how many distances GJK measured.
+    Q (k, n): configurations in the path's order; ``bounds`` (k,): a lower bound [m] on every
+    pair's distance at each (inf: not to be looked at); ``best`` [m]: a coal distance already
+    known (an upper bound on the smallest); slack = (absolute m, relative): how far above the
+    true distance coal's may be. Returns ``(rows (m,), pairs (m,), measured)``: every entry
+    whose GJK lower bound is within the slack of the smallest upper bound found (or of
+    ``best``) — the entry with the smallest coal distance is among them, so coal measures only
+    those — and how many distances GJK measured.
+
+    Configurations are looked at lowest bound first, until a bound is above the smallest upper
+    bound (+ slack). In each, a pair is skipped while its last lower bound (GJK's, or a proxy's),
+    at configuration c', less how far its two bodies can have moved along the path between c'
+    and this one, stays above it: a geometry moves at most Σ_j r_gj |Δq_j| over each straight
+    step (``radii`` (G', n): :class:`planner.collision._ChainBounds`' r_gj of the first G'
+    geometries; the others are fixed), and a pair's distance at most by both its bodies'
+    moves. Else its proxy bound (:func:`planner.kernels.proxy_bounds`'s), then GJK.
     Needs every pair's shapes measurable (kinds ≥ 0). ``proxies``: the checker's proxy arrays
     (:func:`planner.kernels.proxy_bounds`' after ``pairs``).
     """
     placements, axes, prismatic = chain
     pair_geometries, geometry_joint, centre, radius, pair_box, pair_ball, box_rotation, box_position, box_half = proxies
     P = pair_geometries.shape[0]
+    G = geometry_joint.size
+    k, n = Q.shape
+    travel = np.zeros((k, G))  # travel[c, g]: how far geometry g can have moved along the path from Q[0] to Q[c]
+    for c in range(1, k):
+        for g in range(G):
+            step = 0.0
+            if g < radii.shape[0] and geometry_joint[g] > 0:
+                for j in range(n):
+                    step += radii[g, j] * abs(Q[c, j] - Q[c - 1, j])
+            travel[c, g] = travel[c - 1, g] + step
+    known = np.full(P, -np.inf)  # each pair's last lower bound, at configuration at[i]
+    at = np.zeros(P, dtype=np.int64)
     upper = best
     size = 16
     rows = np.empty(size, dtype=np.int64)
@@ -246,30 +291,38 @@ def clearance_candidates(Q, bounds, best, slack, chain, shapes, proxies):
     lows = np.empty(size)
     m = 0
     measured = 0
-    G = geometry_joint.size
     centres = np.empty((G, 3))
-    for c in range(Q.shape[0]):
+    frames = np.empty((n + 1, 4, 4))
+    for c in np.argsort(bounds, kind="mergesort"):  # (stable: equal bounds in the path's order)
         if bounds[c] > upper + slack[0] + slack[1] * abs(upper):
             break
-        frames, _ = chain_frames(Q[c], placements, axes, prismatic)
-        for g in range(G):  # every bounding sphere's centre in the world, once
-            centres[g, 0], centres[g, 1], centres[g, 2] = _placed(frames, geometry_joint[g], centre, g)
+        placed = False
         for i in range(P):
             reach = upper + slack[0] + slack[1] * abs(upper)
             a, b = pair_geometries[i, 0], pair_geometries[i, 1]
+            moved = abs(travel[c, a] - travel[at[i], a]) + abs(travel[c, b] - travel[at[i], b])
+            carried = known[i] - moved
+            if carried > reach:
+                continue
+            if not placed:
+                frames, _ = chain_frames(Q[c], placements, axes, prismatic)
+                for g in range(G):  # every bounding sphere's centre in the world, once
+                    centres[g, 0], centres[g, 1], centres[g, 2] = _placed(frames, geometry_joint[g], centre, g)
+                placed = True
             g0, g1, g2 = centres[a, 0] - centres[b, 0], centres[a, 1] - centres[b, 1], centres[a, 2] - centres[b, 2]
             proxy = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2) - radius[a] - radius[b]
-            if proxy > reach:
-                continue
-            if pair_box[i] >= 0:  # (the box's own bound: planner.bounds.proxy_bounds)
+            if pair_box[i] >= 0 and proxy <= reach:  # (the box's own bound: planner.bounds.proxy_bounds)
                 ball = pair_ball[i]
                 gap = box_gap(centres[ball, 0], centres[ball, 1], centres[ball, 2], pair_box[i], box_rotation,
                               box_position, box_half)  # fmt: skip
                 proxy = max(proxy, gap - radius[ball])
-                if proxy > reach:
-                    continue
+            if proxy > reach:
+                if proxy > carried:
+                    known[i], at[i] = proxy, c
+                continue
             lo, up = _distance(frames, i, shapes)
             measured += 1
+            known[i], at[i] = max(lo, proxy), c
             if up < upper:
                 upper = up
             if lo <= upper + slack[0] + slack[1] * abs(upper):
@@ -285,6 +338,39 @@ def clearance_candidates(Q, bounds, best, slack, chain, shapes, proxies):
             rows[keep], pairs[keep] = rows[j], pairs[j]
             keep += 1
     return rows[:keep], pairs[:keep], measured
+
+
+@_jit
+def rows_or_carry(frames, Js, J, p_tip, dq, lower, exact, reach, margin, tight_within, carry, proxies, shapes,
+                  pair_joints, base, exact_gap, rows_args, movers, carried):  # fmt: skip
+    """A step's rows at q and, when it has none, its guard's first check: one call where two were.
+
+    :func:`collision_rows` at q (frames (n + 1, 4, 4) and ``lower``/``exact`` (P,) at q, J and
+    p_tip the tip-point Jacobian and point); when no pair is within ``reach`` and ``carry`` (the
+    step q → q + Δq without rows is finite), :func:`planner.kernels.carry_bounds` over Δq (n,)
+    with Js (6, n) the spatial Jacobian at q, ``movers`` = (mover_joint, frame_joint,
+    mover_centre, mover_radius, reach_weights, weights) and its six output arrays ``carried``:
+    the same two calls, in the same order, on the same arrays as the checker makes them.
+    Returns ``(outcome, pairs, G, h, push, measured, lowest, count, smallest)``: ``outcome`` one
+    of ROWS, CARRIED, NOT_CARRIED, TOUCHING; ``lowest`` = min(lower) after the rows (a bound on
+    every pair's distance at q); ``count``, ``smallest``: carry_bounds' (pairs left to check,
+    the pair with the smallest carried bound), 0 unless CARRIED.
+    """
+    pairs, G, h, push, measured, touching = collision_rows(frames, J, p_tip, lower, exact, reach, proxies, shapes,
+                                                           pair_joints, base, exact_gap, rows_args)  # fmt: skip
+    lowest = lower.min()
+    if touching:
+        return TOUCHING, pairs, G, h, push, measured, lowest, 0, 0
+    if pairs.size:
+        return ROWS, pairs, G, h, push, measured, lowest, 0, 0
+    if not carry:
+        return NOT_CARRIED, pairs, G, h, push, measured, lowest, 0, 0
+    mover_joint, frame_joint, mover_centre, mover_radius, reach_weights, weights = movers
+    todo, d0, d0_exact, B, f, M = carried
+    count, smallest = carry_bounds(Js, frames, dq, lower, exact, margin, tight_within, mover_joint, frame_joint,
+                                   mover_centre, mover_radius, reach_weights, weights, todo, d0, d0_exact, B, f,
+                                   M)  # fmt: skip
+    return CARRIED, pairs, G, h, push, measured, lowest, count, smallest
 
 
 @_jit
@@ -354,11 +440,15 @@ def warm() -> None:
         np.zeros((1, 3)),
         np.full((1, 3), 0.2),
     )
-    clearance_candidates(np.zeros((1, 1)), np.zeros(1), 1.0, (1e-6, 3e-6), chain, shapes, proxies)
+    clearance_candidates(np.zeros((1, 1)), np.zeros(1), 1.0, (1e-6, 3e-6), chain, shapes, proxies, np.ones((1, 1)))
     frames, J = chain_frames(qa, *chain)
     collision_rows(frames, np.ascontiguousarray(J), np.zeros(3), np.zeros(1), np.zeros(1, dtype=np.bool_), 0.5,
                    proxies, shapes, np.array([[1, 0]], dtype=i8), (np.eye(3), np.zeros(3)), (1e-6, 3e-6),
                    (1.0, 0.012, 0.2))  # fmt: skip
+    carried = (np.zeros(1, dtype=i8), np.zeros(1), np.zeros(1, dtype=np.bool_), np.zeros(1), np.zeros(1), np.zeros(1))
+    rows_or_carry(frames, J, np.ascontiguousarray(J), np.zeros(3), np.full(1, 0.1), np.zeros(1),
+                  np.zeros(1, dtype=np.bool_), 0.5, 0.01, 0.15, True, proxies, shapes, np.array([[1, 0]], dtype=i8),
+                  (np.eye(3), np.zeros(3)), (1e-6, 3e-6), (1.0, 0.012, 0.2), rates, carried)  # fmt: skip
 
 
 @_jit

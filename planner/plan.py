@@ -816,13 +816,14 @@ class _DefaultLoop(_Loop):
             if clock() - started > max_time:  # (out_of_time, inline)
                 track.reason = "time"
                 break
-            rows = self.avoidance.rows(q, T, J) if self.avoidance is not None else None
+            finite = fused is not None and math.isfinite(sum(dq.tolist()))
+            rows, check = self._rows(q, T, J, q_next if fused is not None else None, finite)
             if fused is not None and rows is None:  # (the step toward err / max(1, ratio): joint_step's, as _step's)
                 step = StepResult(dq, saturated, sigma_min, scale)
-                stop = "" if math.isfinite(sum(dq.tolist())) else "nan"
+                stop = "" if finite else "nan"
                 if not stop and self.avoidance is not None:
                     track.avoiding = ()
-                    q_next, stop = self._guarded(q, q_next, track)
+                    q_next, stop = self._guarded(q, q_next, track, check)
             else:
                 if ratio > 1.0:
                     err = err / ratio
@@ -904,15 +905,34 @@ class _DefaultLoop(_Loop):
         q_next, stop = self._guarded(q, q_next, track)
         return q_next, step, stop
 
-    def _guarded(self, q: np.ndarray, q_next: np.ndarray, track: _Track | None) -> tuple[np.ndarray, str]:
-        """``(q_next, "")`` once q → q_next is certified, halved up to GUARD_HALVINGS times; else (q, "collision")."""
+    def _rows(
+        self, q: np.ndarray, T: np.ndarray, J: np.ndarray, q_next: np.ndarray | None, finite: bool
+    ) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray] | None, MotionCheck | None]:
+        """``(rows, check)``: the collision rows at q (None: none) and the first check of the step without rows.
+
+        Given that step's end q_next (``finite``: the step is), its guard's first check is made
+        with the rows when there are none (``avoidance.rows_and_guard``); ``check`` None: not made.
+        """
+        if self.avoidance is None:
+            return None, None
+        if q_next is None:
+            return self.avoidance.rows(q, T, J), None
+        return self.avoidance.rows_and_guard(q, T, J, q_next, finite)
+
+    def _guarded(
+        self, q: np.ndarray, q_next: np.ndarray, track: _Track | None, first: MotionCheck | None = None
+    ) -> tuple[np.ndarray, str]:
+        """``(q_next, "")`` once q → q_next is certified, halved up to GUARD_HALVINGS times; else (q, "collision").
+
+        ``first``: the check of q → q_next when it is already made (:meth:`_rows`).
+        """
         assert self.avoidance is not None
+        check = first if first is not None else self.avoidance.guard(q, q_next)
         for _ in range(GUARD_HALVINGS):
-            check = self.avoidance.guard(q, q_next)
             if check.clear:
                 return q_next, ""
             q_next = 0.5 * (q + q_next)
-        check = self.avoidance.guard(q, q_next)
+            check = self.avoidance.guard(q, q_next)
         if check.clear:
             return q_next, ""
         if track is not None:
@@ -963,12 +983,13 @@ class _DefaultLoop(_Loop):
             if taken:
                 self.poses.append(T)  # the pose of the configuration appended last round
             s = s_from + (s_to - s_from) * frac
-            rows = self.avoidance.rows(q, T, J) if self.avoidance is not None else None
-            if fused is not None and rows is None:  # (position_task, _step's joint_step, the distances: one call)
+            if fused is not None:  # (position_task, _step's joint_step, the distances: one call; unused with rows)
                 q_next, finite, moved, left = fused(T, J, curve, s, opts.max_position_step, q, q_to, distance, *fixed)
+            rows, check = self._rows(q, T, J, q_next if fused is not None else None, fused is not None and finite)
+            if fused is not None and rows is None:
                 stop = "" if finite else "nan"
                 if finite and self.avoidance is not None:
-                    guarded, stop = self._guarded(q, q_next, None)
+                    guarded, stop = self._guarded(q, q_next, None, check)
                     if guarded is not q_next:  # (halved, or refused)
                         q_next = guarded
                         moved = max(map(abs, (q_next - q).tolist()))

@@ -87,9 +87,9 @@ def test_path_clearance_is_coals_minimum(baxter_left, compiled):
     searched = collections.Counter()
     original = CollisionChecker._smallest_over
 
-    def counted(self, todo, best):
-        searched[bool(todo)] += 1
-        return original(self, todo, best)
+    def counted(self, Q, bounds, best):
+        searched[bool(np.isfinite(bounds).any())] += 1
+        return original(self, Q, bounds, best)
 
     try:
         CollisionChecker._smallest_over = counted
