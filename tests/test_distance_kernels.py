@@ -138,3 +138,87 @@ def test_a_mesh_obstacle_is_left_to_coal(baxter_left, compiled, tmp_path):
     assert a.status == b.status and a.min_clearance == pytest.approx(b.min_clearance, abs=1e-9)
     reference = min(baxter_left.clearance(q, scene)[0] for q in a.path)
     assert a.min_clearance == pytest.approx(reference, abs=1e-12)
+
+
+def _planned_with(ops, robot, case, scene):
+    """A plan with the compiled kernels ``ops`` (the session's own choice restored after)."""
+    accel.use("numba")
+    accel._compiled, saved = ops, accel._compiled
+    try:
+        return plan(robot, case.q_start, case.goal, scene=scene, collision_margin=0.01)
+    finally:
+        accel._compiled = saved
+        accel.use(None)
+
+
+def test_rows_and_guard_in_one_call_are_the_two_calls(baxter_left, compiled):
+    """rows_or_carry against the compiled rows and guard called apart: the same plans, clearances and queries."""
+    from planner import collision, distance_kernels
+
+    assert (collision._CARRIED, collision._TOUCHING) == (distance_kernels.CARRIED, distance_kernels.TOUCHING)
+    ops, _ = compiled
+    calls = collections.Counter()
+
+    def counted(*args):
+        out = ops.rows_or_carry(*args)
+        calls[int(out[0])] += 1
+        return out
+
+    fused, apart = dataclasses.replace(ops, rows_or_carry=counted), dataclasses.replace(ops, rows_or_carry=None)
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from benchmark import make_cases
+
+    scene = Scene.load(ROOT / "scripts" / "scenes" / "baxter_tabletop.json")
+    cases = make_cases(baxter_left, "baxter", 6, 0, accept=lambda q: not baxter_left.collisions(q, scene, margin=0.01))
+    for case in cases:
+        a, b = (_planned_with(o, baxter_left, case, scene) for o in (fused, apart))
+        assert a.status == b.status and np.array_equal(a.path, b.path)
+        assert (a.min_clearance, a.closest_pair) == (b.min_clearance, b.closest_pair)
+        assert {k: v for k, v in a.extra["collision"].items() if k != "seconds"} == {
+            k: v for k, v in b.extra["collision"].items() if k != "seconds"
+        }
+    assert calls[distance_kernels.CARRIED] > 50 and calls[distance_kernels.ROWS] > 0  # (both outcomes taken)
+
+
+def test_path_travel_bounds_the_change_of_every_pair_distance(baxter_left):
+    """The clearance search's skip: a pair's coal distance changes between two configurations of a path by at
+    most both bodies' travel along it (Σ over its steps of Σ_j r_gj |Δq_j|), checked on a plan's path."""
+    scene = _scene()
+    checker = baxter_left.collision_model.checker(scene)
+    q0 = np.array([0.0, -0.55, 0.0, 0.75, 0.0, 1.26, 0.0])
+    goal = baxter_left.fk(q0 + np.array([0.5, 0.3, -0.4, 0.4, 0.3, -0.3, 0.4]))
+    path = plan(baxter_left, q0, goal, self_collision=False).path
+    radii = np.zeros((len(checker.geometry_names), baxter_left.n))
+    radii[: len(checker._bounds._radii)] = checker._bounds._radii
+    travel = np.vstack([np.zeros(len(radii)), np.cumsum(np.abs(np.diff(path, axis=0)) @ radii.T, axis=0)])
+    pairs = checker._pairs  # (P, 2) geometry indices
+    distances = np.array([checker.distances(q).distance for q in path])  # (k, P), coal
+    rng = np.random.default_rng(3)
+    for _ in range(40):
+        c, d = rng.integers(len(path), size=2)
+        moved = np.abs(travel[c] - travel[d])
+        allowed = moved[pairs[:, 0]] + moved[pairs[:, 1]]
+        assert np.all(np.abs(distances[c] - distances[d]) <= allowed + 1e-6)
+    assert len(path) > 10 and travel[-1].max() > 0.1  # (a path that moves)
+
+
+def test_path_clearance_far_from_everything_is_coals_minimum(baxter_left, compiled):
+    """A path whose clearance is above the rows' reach (every configuration searched, pairs skipped by travel)."""
+    ops, _ = compiled
+    measured = []
+
+    def counted(*args):
+        out = ops.clearance_candidates(*args)
+        measured.append(int(out[2]))
+        return out
+
+    q0 = np.array([0.0, -0.55, 0.0, 0.75, 0.0, 1.26, 0.0])
+    goal = baxter_left.fk(q0 + np.array([0.25, 0.1, -0.1, 0.15, 0.1, -0.1, 0.1]))
+    case = collections.namedtuple("Case", "q_start goal")(q0, goal)
+    p = _planned_with(dataclasses.replace(ops, clearance_candidates=counted), baxter_left, case, None)
+    clearances = [baxter_left.clearance(q) for q in p.path]
+    reference = min(clearances, key=lambda c: c[0])
+    assert p.status == "converged" and reference[0] > 0.06  # (beyond the rows' reach: a search over the path)
+    assert p.min_clearance == pytest.approx(reference[0], abs=1e-12) and p.closest_pair == reference[1]
+    pairs = baxter_left.collision_model.checker().n_pairs
+    assert measured and measured[0] < pairs * (len(p.path) - 1) / 4  # (most pair-configurations skipped)
