@@ -1214,16 +1214,16 @@ class CollisionChecker:
             self._anchor_d,
             self._anchor_exact,
             reach,
-            self._proxies,
-            self._kernel_shapes,
-            self._pair_joints,
-            (self._base_rot, self._base_pos),
-            (DISTANCE_SLACK, RELATIVE_SLACK),
-            (gain, safe, push_limit),
+            *self._rows_inputs(gain, safe, push_limit),
         )
         if touching:
             return None
         return pairs, G, h, push, measured
+
+    def _rows_inputs(self, gain: float, safe: float, push_limit: float) -> tuple:
+        """The compiled rows' arguments after ``reach``: shapes, pairs' joints, base, slack and gains."""
+        base, slack = (self._base_rot, self._base_pos), (DISTANCE_SLACK, RELATIVE_SLACK)
+        return self._proxies, self._kernel_shapes, self._pair_joints, base, slack, (gain, safe, push_limit)
 
     def _smallest_over(self, Q: np.ndarray, bounds: np.ndarray, best: float) -> tuple[float, int, int]:
         """``(d, pair, queries)``: the smallest coal distance d below ``best`` [m] over a path's configurations.
@@ -1501,12 +1501,7 @@ class CollisionChecker:
             margin,
             TIGHT_WITHIN,
             carry,
-            self._proxies,
-            self._kernel_shapes,
-            self._pair_joints,
-            (self._base_rot, self._base_pos),
-            (DISTANCE_SLACK, RELATIVE_SLACK),
-            (gain, safe, push_limit),
+            *self._rows_inputs(gain, safe, push_limit),
             (self._mover_joint, self._frame_joint, self._mover_centre, self._mover_radius, self._reach_weights,
              self._weights),
             self._carried,
