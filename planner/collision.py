@@ -124,9 +124,10 @@ class Distances:
     joint_b: np.ndarray
 
 
-@dataclass(frozen=True)
-class MotionCheck:
+class MotionCheck(NamedTuple):
     """Whether the straight joint-space segment q_a → q_b keeps every active pair at ≥ margin.
+
+    (A named tuple: the planner makes one a step, and a frozen dataclass costs 1.5 µs to make.)
 
     Attributes:
         clear: True when certified: no pair comes closer than the margin anywhere on the segment.
@@ -848,6 +849,7 @@ class CollisionChecker:
         self._anchor_pending = False  # whether _anchor_q still has to be set to it (_anchors)
         # carry_bounds' outputs (the pairs left to check, their bounds and rates), reused step to step
         self._carried = (np.empty(P, np.int64), np.empty(P), np.empty(P, bool), np.empty(P), np.empty(P), np.empty(P))
+        self._step_buffers = None  # (_rows_or_carry's frames and Jacobian, its rows: made on first use)
         self._security_margin = 0.0
         self._placed: bytes | None = None
         baseMo = oMbase.inverse()
@@ -1336,6 +1338,15 @@ class CollisionChecker:
             self._anchor_pending = False
         return self._anchor_q
 
+    def _anchors_carried_to(self, q: np.ndarray) -> None:
+        """Every pair's anchor at q, its bound and exactness already carried there in place (``carry_bounds``).
+
+        ``_set_anchors(slice(None), q, self._anchor_d, False)`` without rewriting the arrays.
+        """
+        self._anchor_all = q.copy()
+        self._anchor_pending = True
+        self._anchor_key = q.tobytes()
+
     def _set_anchors(self, idx: Any, q: np.ndarray, d: Any, exact: bool) -> None:
         """Cache lower bounds ``d`` at q for the pairs ``idx`` (a slice(None): all of them)."""
         key = q.tobytes()
@@ -1461,7 +1472,7 @@ class CollisionChecker:
     ) -> MotionCheck:
         """The check of q_a → q_b once ``carry_bounds`` carried every bound to q_b (``count`` left, k the smallest)."""
         D = self._anchor_d
-        self._set_anchors(slice(None), qb, D, False)  # (D, exact: carried in place)
+        self._anchors_carried_to(qb)
         if count == 0:
             return MotionCheck(True, float(D[k]), self.pair_names[k], k, None, 0, "clear")
         todo, d0, d0_exact, B, f, M = (a[:count] for a in self._carried)  # (views, read before the next carry)
@@ -1480,18 +1491,28 @@ class CollisionChecker:
         """:meth:`_rows_compiled` at q and, without rows, the first check of q → q_next (``_motion``'s), in one call.
 
         :func:`planner.distance_kernels.rows_or_carry`; ``rows_args`` = (reach, gain, safe,
-        push_limit); ``carry``: check q → q_next when there are no rows. None where
-        :meth:`_rows_compiled` would not apply (or a prismatic joint makes the weights
-        configuration-dependent): the caller takes the two calls.
+        push_limit); ``carry``: check q → q_next when there are no rows. The rows are views of
+        this checker's buffers, valid until its next call. None where :meth:`_rows_compiled`
+        would not apply (or a prismatic joint makes the weights configuration-dependent): the
+        caller takes the separate calls.
         """
         kernel = getattr(self._kernels, "rows_or_carry", None)
-        if kernel is None or not self._measurable or self._bounds.has_prismatic or self._anchor_key != q.tobytes():
+        key = q.tobytes()
+        if kernel is None or not self._measurable or self._bounds.has_prismatic or self._anchor_key != key:
             return None
+        if self._step_buffers is None:
+            P, n = self.n_pairs, self.robot.n
+            self._step_buffers = (np.zeros((n + 1, 4, 4)), np.zeros((6, n)))
+            self._row_buffers = (np.zeros(P, dtype=np.int64), np.zeros((P, n)), np.zeros(P), np.zeros(n))
+            self._chain = (self._chain_placements, self._chain_axes, self._chain_prismatic)
+            self._movers = (self._mover_joint, self._frame_joint, self._mover_centre, self._mover_radius)
+        frames, jacobian = self._step_buffers
         reach, gain, safe, push_limit = rows_args
-        frames = self._frames_at(q)
-        outcome, pairs, G, h, push, measured, lowest, count, k = kernel(
+        outcome, m, measured, lowest, count, k = kernel(
+            q if q.flags.writeable else q.copy(),  # (one compiled type: writable arrays, as warm() gives)
+            self._chain,
             frames,
-            self._jacobian,
+            jacobian,
             J,
             p_tip,
             q_next - q,
@@ -1502,15 +1523,20 @@ class CollisionChecker:
             TIGHT_WITHIN,
             carry,
             *self._rows_inputs(gain, safe, push_limit),
-            (self._mover_joint, self._frame_joint, self._mover_centre, self._mover_radius, self._reach_weights,
-             self._weights),
+            (*self._movers, self._reach_weights, self._weights),
             self._carried,
-        )  # fmt: skip
+            self._row_buffers,
+        )
+        self._frames, self._jacobian, self._frames_key = frames, jacobian, key
         if outcome == _TOUCHING:
-            return RowsOrCheck(True, pairs, None, measured, lowest, None)
-        rows = (G, h, push) if pairs.size else None
-        check = self._carried_check(q, q_next, margin, 1e-4, 20_000, count, k) if outcome == _CARRIED else None
-        return RowsOrCheck(False, pairs, rows, measured, lowest, check)
+            return RowsOrCheck(True, self._every_pair[:0], None, measured, lowest, None)
+        if m:
+            pairs, G, h, push = self._row_buffers
+            return RowsOrCheck(False, pairs[:m].copy(), (G[:m], h[:m], push), measured, lowest, None)
+        check = None
+        if outcome == _CARRIED:
+            check = self._carried_check(q, q_next, margin, 1e-4, 20_000, count, k)
+        return RowsOrCheck(False, self._every_pair[:0], None, measured, lowest, check)
 
     def _compiled_candidates(self) -> bool:
         """Whether :meth:`nearest` away from the anchors takes the compiled ``candidates_at`` (revolute chains).

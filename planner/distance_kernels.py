@@ -341,36 +341,49 @@ def clearance_candidates(Q, bounds, best, slack, chain, shapes, proxies, radii):
 
 
 @_jit
-def rows_or_carry(frames, Js, J, p_tip, dq, lower, exact, reach, margin, tight_within, carry, proxies, shapes,
-                  pair_joints, base, exact_gap, rows_args, movers, carried):  # fmt: skip
-    """A step's rows at q and, when it has none, its guard's first check: one call where two were.
+def rows_or_carry(q, chain, frames, Js, J, p_tip, dq, lower, exact, reach, margin, tight_within, carry, proxies, shapes,
+                  pair_joints, base, exact_gap, rows_args, movers, carried, rows_out):  # fmt: skip
+    """A step's frames, its rows at q and, when it has none, its guard's first check: one call where three were.
 
-    :func:`collision_rows` at q (frames (n + 1, 4, 4) and ``lower``/``exact`` (P,) at q, J and
-    p_tip the tip-point Jacobian and point); when no pair is within ``reach`` and ``carry`` (the
+    The joints' placements and spatial Jacobian at q (:func:`planner.kernels.chain_frames` with
+    chain = (placements, axes, prismatic)) are written into ``frames`` (n + 1, 4, 4) and Js
+    (6, n); then :func:`collision_rows` at q (``lower``/``exact`` (P,) at q, J and p_tip the
+    tip-point Jacobian and point), its rows written into ``rows_out`` = (pairs (P,), G (P, n),
+    h (P,), push (n,)), the first m entries; when no pair is within ``reach`` and ``carry`` (the
     step q → q + Δq without rows is finite), :func:`planner.kernels.carry_bounds` over Δq (n,)
-    with Js (6, n) the spatial Jacobian at q, ``movers`` = (mover_joint, frame_joint,
-    mover_centre, mover_radius, reach_weights, weights) and its six output arrays ``carried``:
-    the same two calls, in the same order, on the same arrays as the checker makes them.
-    Returns ``(outcome, pairs, G, h, push, measured, lowest, count, smallest)``: ``outcome`` one
-    of ROWS, CARRIED, NOT_CARRIED, TOUCHING; ``lowest`` = min(lower) after the rows (a bound on
-    every pair's distance at q); ``count``, ``smallest``: carry_bounds' (pairs left to check,
-    the pair with the smallest carried bound), 0 unless CARRIED.
+    with ``movers`` = (mover_joint, frame_joint, mover_centre, mover_radius, reach_weights,
+    weights) and its six output arrays ``carried``: the same calls, in the same order, on the
+    same arrays as the checker makes them one by one. Returns ``(outcome, m, measured, lowest,
+    count, smallest)``: ``outcome`` one of ROWS, CARRIED, NOT_CARRIED, TOUCHING; ``lowest`` =
+    min(lower) after the rows (a bound on every pair's distance at q); ``count``, ``smallest``:
+    carry_bounds' (pairs left to check, the pair with the smallest carried bound), 0 unless
+    CARRIED. (Scalars only: numba returns each array through a Python call.)
     """
+    placements, axes, prismatic = chain
+    at_q, jacobian = chain_frames(q, placements, axes, prismatic)
+    frames[:] = at_q
+    Js[:] = jacobian
     pairs, G, h, push, measured, touching = collision_rows(frames, J, p_tip, lower, exact, reach, proxies, shapes,
                                                            pair_joints, base, exact_gap, rows_args)  # fmt: skip
     lowest = lower.min()
+    m = pairs.size
     if touching:
-        return TOUCHING, pairs, G, h, push, measured, lowest, 0, 0
-    if pairs.size:
-        return ROWS, pairs, G, h, push, measured, lowest, 0, 0
+        return TOUCHING, 0, measured, lowest, 0, 0
+    if m:
+        out_pairs, out_G, out_h, out_push = rows_out
+        out_pairs[:m] = pairs
+        out_G[:m] = G
+        out_h[:m] = h
+        out_push[:] = push
+        return ROWS, m, measured, lowest, 0, 0
     if not carry:
-        return NOT_CARRIED, pairs, G, h, push, measured, lowest, 0, 0
+        return NOT_CARRIED, 0, measured, lowest, 0, 0
     mover_joint, frame_joint, mover_centre, mover_radius, reach_weights, weights = movers
     todo, d0, d0_exact, B, f, M = carried
     count, smallest = carry_bounds(Js, frames, dq, lower, exact, margin, tight_within, mover_joint, frame_joint,
                                    mover_centre, mover_radius, reach_weights, weights, todo, d0, d0_exact, B, f,
                                    M)  # fmt: skip
-    return CARRIED, pairs, G, h, push, measured, lowest, count, smallest
+    return CARRIED, 0, measured, lowest, count, smallest
 
 
 @_jit
@@ -446,9 +459,11 @@ def warm() -> None:
                    proxies, shapes, np.array([[1, 0]], dtype=i8), (np.eye(3), np.zeros(3)), (1e-6, 3e-6),
                    (1.0, 0.012, 0.2))  # fmt: skip
     carried = (np.zeros(1, dtype=i8), np.zeros(1), np.zeros(1, dtype=np.bool_), np.zeros(1), np.zeros(1), np.zeros(1))
-    rows_or_carry(frames, J, np.ascontiguousarray(J), np.zeros(3), np.full(1, 0.1), np.zeros(1),
-                  np.zeros(1, dtype=np.bool_), 0.5, 0.01, 0.15, True, proxies, shapes, np.array([[1, 0]], dtype=i8),
-                  (np.eye(3), np.zeros(3)), (1e-6, 3e-6), (1.0, 0.012, 0.2), rates, carried)  # fmt: skip
+    rows_out = (np.zeros(1, dtype=i8), np.zeros((1, 1)), np.zeros(1), np.zeros(1))
+    rows_or_carry(qa, chain, np.zeros((2, 4, 4)), np.zeros((6, 1)), np.ascontiguousarray(J), np.zeros(3),
+                  np.full(1, 0.1), np.zeros(1), np.zeros(1, dtype=np.bool_), 0.5, 0.01, 0.15, True, proxies, shapes,
+                  np.array([[1, 0]], dtype=i8), (np.eye(3), np.zeros(3)), (1e-6, 3e-6), (1.0, 0.012, 0.2), rates,
+                  carried, rows_out)  # fmt: skip
 
 
 @_jit

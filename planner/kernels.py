@@ -1203,37 +1203,51 @@ def carry_bounds(
     f_todo,
     M_todo,
 ):
-    """``planner.bounds.carry_bounds``: every pair's bound carried over the segment, in place; what is left to check."""
+    """``planner.bounds.carry_bounds``: every pair's bound carried over the segment, in place; what is left to check.
+
+    One pass over the pairs: the static bound B of each, and the speed bound f and its change M
+    of :func:`pair_rates` (the same arithmetic) for those the static bound leaves within
+    ``tight_within`` of zero.
+    """
     P, n = lower.size, dq.size
     adq = np.abs(dq)
-    B = np.empty(P)
+    twists = np.zeros((n + 1, 6))  # (pair_rates': the joints' accumulated twists along Δq)
+    for k in range(n):
+        for d in range(6):
+            twists[k + 1, d] = twists[k, d] + J[d, k] * dq[k]
+    before = np.empty(n)  # 2 |Δq_j| Σ_{i<j} |Δq_i|
+    upto = np.empty(n)  # |Δq_j| Σ_{i≤j} |Δq_i|
+    total = 0.0
+    for j in range(n):
+        before[j] = 2.0 * adq[j] * total
+        total += adq[j]
+        upto[j] = adq[j] * total
+    k = 0
+    smallest = 0
     for i in range(P):
         b = 0.0
         for j in range(n):
             b += weights[i, j] * adq[j]
-        B[i] = b
-    close = np.empty(P, dtype=np.int64)
-    c = 0
-    for i in range(P):
-        if lower[i] - B[i] < tight_within:
-            close[c] = i
-            c += 1
-    _, fc, Mc = pair_rates(
-        J, frames, dq, close[:c], mover_joint, frame_joint, mover_centre, mover_radius, reach_weights, weights
-    )
-    f = np.full(P, np.inf)
-    M = np.full(P, np.inf)
-    for k in range(c):
-        f[close[k]] = fc[k]
-        M[close[k]] = Mc[k]
-    k = 0
-    smallest = 0
-    for i in range(P):
-        before = lower[i]
-        lower[i] = before - min(B[i], f[i] + 0.5 * M[i])
+        f = np.inf
+        m = np.inf
+        if lower[i] - b < tight_within:
+            km, kf = mover_joint[i], frame_joint[i]
+            c0, c1, c2 = _placed(frames, km, mover_centre, i)
+            w0 = twists[km, 3] - twists[kf, 3]
+            w1 = twists[km, 4] - twists[kf, 4]
+            w2 = twists[km, 5] - twists[kf, 5]
+            v0 = twists[km, 0] - twists[kf, 0] + w1 * c2 - w2 * c1
+            v1 = twists[km, 1] - twists[kf, 1] + w2 * c0 - w0 * c2
+            v2 = twists[km, 2] - twists[kf, 2] + w0 * c1 - w1 * c0
+            f = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2) + math.sqrt(w0 * w0 + w1 * w1 + w2 * w2) * mover_radius[i]
+            m = 0.0
+            for j in range(n):
+                m += reach_weights[i, j] * before[j] + weights[i, j] * upto[j]
+        previous = lower[i]
+        lower[i] = previous - min(b, f + 0.5 * m)
         if lower[i] < margin:
-            todo[k], d0[k], d0_exact[k] = i, before, exact[i]
-            B_todo[k], f_todo[k], M_todo[k] = B[i], f[i], M[i]
+            todo[k], d0[k], d0_exact[k] = i, previous, exact[i]
+            B_todo[k], f_todo[k], M_todo[k] = b, f, m
             k += 1
         exact[i] = False
         if lower[i] < lower[smallest]:
