@@ -35,7 +35,7 @@ import numpy as np
 from planner import gjk
 from planner.kernels import (
     _placed,
-    _rigid_product,
+    _rigid_product_into,
     box_gap,
     carry_bounds,
     chain_frames,
@@ -70,13 +70,20 @@ _jit = numba.njit(cache=True, nogil=True)
 
 
 @_jit
-def _distance(frames, pair, shapes):
-    """``(lower, upper)`` [m] of pair ``pair`` with the joints at ``frames`` (n + 1, 4, 4)."""
+def _scratch():
+    """What :func:`_distance` and the rows' GJK runs write into: (gjk.workspace(), two 4 × 4 placements)."""
+    return gjk.workspace(), np.empty((4, 4)), np.empty((4, 4))
+
+
+@_jit
+def _distance(frames, pair, shapes, scratch):
+    """``(lower, upper)`` [m] of pair ``pair`` with the joints at ``frames`` (n + 1, 4, 4); scratch: ``_scratch()``."""
     pair_geometries, geometry_joint, kinds, params, local, vertices, graph_start, graph, starts, counts = shapes
+    ws, Ma, Mb = scratch
     a, b = pair_geometries[pair, 0], pair_geometries[pair, 1]
-    Ma = _rigid_product(frames[geometry_joint[a]], local[a])
-    Mb = _rigid_product(frames[geometry_joint[b]], local[b])
-    return gjk.shape_distance(
+    _rigid_product_into(frames[geometry_joint[a]], local[a], Ma)
+    _rigid_product_into(frames[geometry_joint[b]], local[b], Mb)
+    return gjk.shape_distance_in(
         kinds[a],
         params[a],
         Ma[:3, :3],
@@ -92,6 +99,7 @@ def _distance(frames, pair, shapes):
         counts[a],
         starts[b],
         counts[b],
+        ws,
     )
 
 
@@ -160,9 +168,10 @@ def advance(
     placements, axes, prismatic = chain
     dq = qb - qa
     frames_b, J_b = chain_frames(qb, placements, axes, prismatic)
+    scratch = _scratch()
     queries = 0
     for i in range(p):
-        lo, up = _distance(frames_b, todo[i], shapes)
+        lo, up = _distance(frames_b, todo[i], shapes, scratch)
         e1[i] = lo
         e1_exact[i] = up - lo <= exact_gap[0] + exact_gap[1] * abs(up)
         queries += 1
@@ -177,7 +186,7 @@ def advance(
             continue
         if frames_a.shape[0] == 0:
             frames_a, _ = chain_frames(qa, placements, axes, prismatic)
-        e0[i] = _distance(frames_a, todo[i], shapes)[0]
+        e0[i] = _distance(frames_a, todo[i], shapes, scratch)[0]
         queries += 1
     for i in range(p):
         if e0[i] < margin:
@@ -219,7 +228,7 @@ def advance(
             for j in range(q.size):
                 q[j] = qa[j] + t * dq[j]
             frames, J = chain_frames(q, placements, axes, prismatic)
-            dm = _distance(frames, todo[i], shapes)[0]
+            dm = _distance(frames, todo[i], shapes, scratch)[0]
             queries += 1
             if dm < margin:
                 return ASK_COAL, 0.0, -1, queries, e1, e1_exact
@@ -274,6 +283,7 @@ def clearance_candidates(Q, bounds, best, slack, chain, shapes, proxies, radii):
     P = pair_geometries.shape[0]
     G = geometry_joint.size
     k, n = Q.shape
+    scratch = _scratch()
     travel = np.zeros((k, G))  # travel[c, g]: how far geometry g can have moved along the path from Q[0] to Q[c]
     for c in range(1, k):
         for g in range(G):
@@ -320,7 +330,7 @@ def clearance_candidates(Q, bounds, best, slack, chain, shapes, proxies, radii):
                 if proxy > carried:
                     known[i], at[i] = proxy, c
                 continue
-            lo, up = _distance(frames, i, shapes)
+            lo, up = _distance(frames, i, shapes, scratch)
             measured += 1
             known[i], at[i] = max(lo, proxy), c
             if up < upper:
@@ -487,16 +497,17 @@ def collision_rows(frames, J, p_tip, lower, exact, reach, proxies, shapes, pair_
     point_a, point_b, normal = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
     joint_a, joint_b = np.empty(m, dtype=np.int64), np.empty(m, dtype=np.int64)
     pa, pb, nrm = np.empty(3), np.empty(3), np.empty(3)
+    ws, Ma, Mb = _scratch()
     R, t = base
     k = 0
     for row in range(m):
         i = near[row]
         a, b = pair_geometries[i, 0], pair_geometries[i, 1]
-        Ma = _rigid_product(frames[geometry_joint[a]], local[a])
-        Mb = _rigid_product(frames[geometry_joint[b]], local[b])
-        lo, up, touching = gjk.shape_witness(kinds[a], params[a], Ma[:3, :3], Ma[:3, 3], kinds[b], params[b],
-                                             Mb[:3, :3], Mb[:3, 3], vertices, graph_start, graph, starts[a],
-                                             counts[a], starts[b], counts[b], pa, pb, nrm)  # fmt: skip
+        _rigid_product_into(frames[geometry_joint[a]], local[a], Ma)
+        _rigid_product_into(frames[geometry_joint[b]], local[b], Mb)
+        lo, up, touching = gjk.shape_witness_in(kinds[a], params[a], Ma[:3, :3], Ma[:3, 3], kinds[b], params[b],
+                                                Mb[:3, :3], Mb[:3, 3], vertices, graph_start, graph, starts[a],
+                                                counts[a], starts[b], counts[b], pa, pb, nrm, ws)  # fmt: skip
         if touching:
             return pairs[:0], np.zeros((0, J.shape[1])), np.zeros(0), np.zeros(J.shape[1]), row + 1, True
         lower[i] = lo

@@ -30,7 +30,17 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["SPHERE", "BOX", "CYLINDER", "CAPSULE", "CONVEX", "UNSUPPORTED", "shape_distance", "shape_witness"]
+__all__ = [
+    "SPHERE",
+    "BOX",
+    "CYLINDER",
+    "CAPSULE",
+    "CONVEX",
+    "UNSUPPORTED",
+    "shape_distance",
+    "shape_witness",
+    "workspace",
+]
 
 SPHERE, BOX, CYLINDER, CAPSULE, CONVEX = 0, 1, 2, 3, 4
 #: A kind this module cannot measure (triangle meshes, …): coal measures it.
@@ -107,6 +117,16 @@ def _workspace():
     """Scratch arrays of :func:`_closest`: (G, rhs, E, H, mu, idx, best_lam)."""
     return (np.empty((3, 3)), np.empty(3), np.empty((3, 3)), np.empty((3, 3)), np.empty(3), np.empty(4, dtype=np.int64),
             np.empty(4))  # fmt: skip
+
+
+@_jit
+def workspace():
+    """The scratch arrays of one GJK run, for a caller that measures many distances (numba allocates each array).
+
+    ``(W, A, B (4, 3), lam (4,), closest's (see _workspace), v, pa, pb, point_a, point_b (3,))``.
+    """
+    return (np.empty((4, 3)), np.empty((4, 3)), np.empty((4, 3)), np.empty(4), _workspace(), np.empty(3), np.empty(3),
+            np.empty(3), np.empty(3), np.empty(3))  # fmt: skip
 
 
 @_jit
@@ -239,9 +259,17 @@ def shape_distance(
     The lower bound's support points are exact (every vertex, once at the end), whatever the
     graph. In contact: ``(−r_a − r_b, 0)``.
     """
-    point_a, point_b = np.empty(3), np.empty(3)
+    return shape_distance_in(kind_a, params_a, R_a, t_a, kind_b, params_b, R_b, t_b, vertices, graph_start, graph,
+                             start_a, count_a, start_b, count_b, workspace())  # fmt: skip
+
+
+@_jit
+def shape_distance_in(kind_a, params_a, R_a, t_a, kind_b, params_b, R_b, t_b, vertices, graph_start, graph, start_a,
+                      count_a, start_b, count_b, ws):  # fmt: skip
+    """:func:`shape_distance` in the scratch arrays ``ws`` (:func:`workspace`)."""
+    point_a, point_b = ws[8], ws[9]
     lower, upper, _ = _gjk(kind_a, params_a, R_a, t_a, kind_b, params_b, R_b, t_b, vertices, graph_start, graph,
-                           start_a, count_a, start_b, count_b, point_a, point_b)  # fmt: skip
+                           start_a, count_a, start_b, count_b, point_a, point_b, ws)  # fmt: skip
     return lower, upper
 
 
@@ -273,8 +301,16 @@ def shape_witness(
     cores. Returns ``(lower, upper, touching)``; when touching (the cores meet) the points and
     normal are not set.
     """
+    return shape_witness_in(kind_a, params_a, R_a, t_a, kind_b, params_b, R_b, t_b, vertices, graph_start, graph,
+                            start_a, count_a, start_b, count_b, point_a, point_b, normal, workspace())  # fmt: skip
+
+
+@_jit
+def shape_witness_in(kind_a, params_a, R_a, t_a, kind_b, params_b, R_b, t_b, vertices, graph_start, graph, start_a,
+                     count_a, start_b, count_b, point_a, point_b, normal, ws):  # fmt: skip
+    """:func:`shape_witness` in the scratch arrays ``ws`` (:func:`workspace`)."""
     lower, upper, touching = _gjk(kind_a, params_a, R_a, t_a, kind_b, params_b, R_b, t_b, vertices, graph_start,
-                                  graph, start_a, count_a, start_b, count_b, point_a, point_b)  # fmt: skip
+                                  graph, start_a, count_a, start_b, count_b, point_a, point_b, ws)  # fmt: skip
     if touching:
         return lower, upper, True
     n0, n1, n2 = point_b[0] - point_a[0], point_b[1] - point_a[1], point_b[2] - point_a[2]
@@ -308,17 +344,12 @@ def _gjk(
     count_b,
     point_a,
     point_b,
+    ws,
 ):
-    """GJK: ``(lower, upper, touching)`` of the shapes; the cores' nearest points into point_a, point_b."""
+    """GJK: ``(lower, upper, touching)``; the cores' nearest points into point_a, point_b (ws: :func:`workspace`)."""
     ra, rb = _radius(kind_a, params_a), _radius(kind_b, params_b)
-    W = np.empty((4, 3))
-    A = np.empty((4, 3))
-    B = np.empty((4, 3))
-    lam = np.zeros(4)
-    work = _workspace()
-    v = np.empty(3)
-    pa = np.empty(3)
-    pb = np.empty(3)
+    W, A, B, lam, work, v, pa, pb = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6], ws[7]
+    lam[:] = 0.0
     # start from the difference of the placements' origins (any point of C does)
     ha = _support(kind_a, params_a, R_a, t_a, vertices, graph_start, graph, start_a, count_a, -1,
                   t_b[0] - t_a[0], t_b[1] - t_a[1], t_b[2] - t_a[2], pa)  # fmt: skip

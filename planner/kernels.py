@@ -930,11 +930,17 @@ def proxy_bounds(
 @_jit
 def _rigid_product(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """A · B of two 4×4 rigid transforms (the last rows [0, 0, 0, 1]), written out (no BLAS)."""
-    out = np.zeros((4, 4))
+    return _rigid_product_into(A, B, np.zeros((4, 4)))
+
+
+@_jit
+def _rigid_product_into(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """:func:`_rigid_product` into out (4, 4), returned."""
     for r in range(3):
         for c in range(4):
             out[r, c] = A[r, 0] * B[0, c] + A[r, 1] * B[1, c] + A[r, 2] * B[2, c]
         out[r, 3] += A[r, 3]
+        out[3, r] = 0.0
     out[3, 3] = 1.0
     return out
 
