@@ -11,6 +11,7 @@ import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
+import eigenpy
 import numpy as np
 import pinocchio as pin
 
@@ -86,7 +87,7 @@ def ik_iteration(
         J = J * ~held
     A = J @ J.T
     A.flat[:: A.shape[0] + 1] += max(lam2, min(min_damping2, 0.01 * cost * cost)) + 1e-12
-    dq = J.T @ np.linalg.solve(A, err)
+    dq = J.T @ eigenpy.LLT(A).solve(err).reshape(len(A))  # (A ≻ 0: damped; Eigen without numpy.linalg's wrappers)
     largest = max(map(abs, dq.tolist()))  # (finite: the errors are)
     if largest > 2.0 * max_joint_step:
         lam2 = min(4.0 * lam2, 1.0)

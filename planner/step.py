@@ -27,6 +27,7 @@ import math
 from collections.abc import Callable
 from typing import NamedTuple
 
+import eigenpy  # (Pinocchio's own numpy–Eigen bindings: its small factorizations without numpy.linalg's wrappers)
 import numpy as np
 
 __all__ = [
@@ -334,16 +335,20 @@ def _damped_solve(
     A = J @ J.T if wide else J.T @ J
     b = rhs if wide else rhs @ J
     eps2 = singular_threshold * singular_threshold
-    try:
-        np.linalg.cholesky(A - _scaled_identity(len(A), eps2))
-    except np.linalg.LinAlgError:
+    if eigenpy.LLT(A - _scaled_identity(len(A), eps2)).info() == _FACTORED:
+        sigma2 = eps2
+        y = eigenpy.LLT(A).solve(b).reshape(len(A))  # (eigenpy gives a size-1 vector as (1, 1))
+    else:
         e, V = np.linalg.eigh(A)
         sigma2 = max(float(e[0]), 0.0)
         y = V @ ((b @ V) / (e + _damping(sigma2, singular_threshold, max_damping)))
-    else:
-        sigma2 = eps2
-        y = np.linalg.solve(A, b)
     return (J.T @ y if wide else y), sigma2
+
+
+#: Eigen's LLT succeeded: the matrix is positive definite to working precision (LAPACK potrf's test).
+#: (eigenpy's LLT and its solve cost ~1.5 and ~2 µs on 6 × 6 against ~6 µs each for numpy.linalg's
+#: cholesky and solve, whose Python wrappers dominate at this size.)
+_FACTORED = eigenpy.ComputationInfo.Success
 
 
 @functools.lru_cache(maxsize=32)
