@@ -112,9 +112,10 @@ class CollisionAvoidance:
         """``(rows(q, T, J), check)``: the rows at q and, without rows, :meth:`guard` (q, q_next) — one compiled call.
 
         ``q_next``: the step's end without rows; ``finite``: that step is finite (else it is not
-        checked). ``check`` is None when there are rows, when the step is not finite, or where
-        the compiled call does not apply (then this is :meth:`rows`, the guard left to the
-        caller). The same rows, bounds and checks as the two calls.
+        checked). ``check`` is None when there are rows, when the step is not finite, when two
+        shapes touch at q (coal then measures the rows), or where the compiled call does not
+        apply (then this is :meth:`rows`); the guard is then the caller's. The same rows,
+        bounds and checks as the separate calls.
         """
         started = time.perf_counter()
         checker = self.checker
@@ -227,8 +228,9 @@ class CollisionAvoidance:
         distance, exact, and a lower bound on all the others (``_record``). Only configurations
         whose bound is below the smallest distance found so far are looked at again, lowest bound
         first (so the search stops early), and there only the pairs whose bound is below it are
-        computed (the checker's distance cache and proxies): a path far from everything costs
-        few queries.
+        computed (the checker's distance cache and proxies; with the compiled kernels, GJK's bounds
+        and each pair's last bound carried along the path: ``_smallest_over``): a path far from
+        everything costs few queries.
         """
         started = time.perf_counter()
         best, pair = self.start_clearance

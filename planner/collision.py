@@ -90,6 +90,10 @@ RELATIVE_SLACK = 3e-6
 #: Pairs whose cached bound, carried over a step by the static bound alone, stays above this [m]
 #: keep that bound; the others get the tighter rate (:func:`planner.bounds.carry_bounds`).
 TIGHT_WITHIN = 0.15
+#: The planner's motion guard (:meth:`CollisionChecker._motion`): the smallest motion bound [m] an
+#: interval is split to, and its budget of distance computations.
+GUARD_RESOLUTION = 1e-4
+GUARD_MAX_QUERIES = 20_000
 
 
 def certified(distance: Any) -> Any:
@@ -849,7 +853,11 @@ class CollisionChecker:
         self._anchor_pending = False  # whether _anchor_q still has to be set to it (_anchors)
         # carry_bounds' outputs (the pairs left to check, their bounds and rates), reused step to step
         self._carried = (np.empty(P, np.int64), np.empty(P), np.empty(P, bool), np.empty(P), np.empty(P), np.empty(P))
-        self._step_buffers = None  # (_rows_or_carry's frames and Jacobian, its rows: made on first use)
+        # _rows_or_carry's frames and Jacobian, its rows' buffers and its static arguments (made on first use)
+        self._step_buffers: tuple | None = None
+        self._row_buffers: tuple = ()
+        self._chain: tuple = ()
+        self._movers: tuple = ()
         self._security_margin = 0.0
         self._placed: bytes | None = None
         baseMo = oMbase.inverse()
@@ -1243,7 +1251,7 @@ class CollisionChecker:
         if kernel is not None and self._measurable and len(Q):
             chain = (self._chain_placements, self._chain_axes, self._chain_prismatic)
             slack = (DISTANCE_SLACK, RELATIVE_SLACK)
-            radii = self._bounds._radii
+            radii = self._bounds.matrix(Q)  # (valid over every configuration of the path)
             rows, pairs, measured = kernel(Q, bounds, best, slack, chain, self._kernel_shapes, self._proxies, radii)
             queries = measured + rows.size
             compute, gm, gd = pin.computeDistance, self._gm, self._gd
@@ -1421,7 +1429,12 @@ class CollisionChecker:
         return self._motion(qa, qb, margin, resolution, max_queries)
 
     def _motion(
-        self, qa: np.ndarray, qb: np.ndarray, margin: float, resolution: float = 1e-4, max_queries: int = 20_000
+        self,
+        qa: np.ndarray,
+        qb: np.ndarray,
+        margin: float,
+        resolution: float = GUARD_RESOLUTION,
+        max_queries: int = GUARD_MAX_QUERIES,
     ) -> MotionCheck:
         """:meth:`motion_clearance` for checked arguments ((n,) float arrays, margin ≥ 0) and a checker with pairs."""
         D = self._anchor_d
@@ -1535,7 +1548,7 @@ class CollisionChecker:
             return RowsOrCheck(False, pairs[:m].copy(), (G[:m], h[:m], push), measured, lowest, None)
         check = None
         if outcome == _CARRIED:
-            check = self._carried_check(q, q_next, margin, 1e-4, 20_000, count, k)
+            check = self._carried_check(q, q_next, margin, GUARD_RESOLUTION, GUARD_MAX_QUERIES, count, k)
         return RowsOrCheck(False, self._every_pair[:0], None, measured, lowest, check)
 
     def _compiled_candidates(self) -> bool:

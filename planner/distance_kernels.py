@@ -4,7 +4,7 @@ r"""The motion guard's conservative advancement, compiled (numba): every query a
 q(t) = q_a + t Δq for the pairs no cached bound could: it measures them at the ends and
 bisects each one where its rate bound is not enough. In Python every interval is a few µs
 of bookkeeping and every distance a coal call; :func:`advance` does the same bisection here,
-its distances from :func:`planner.gjk.shape_distance` (a certified lower bound, so a
+its distances from :func:`planner.gjk.shape_distance_in` (a certified lower bound, so a
 certificate stays one), its frames from :func:`planner.kernels.chain_frames` and its
 speeds from :func:`planner.kernels.pair_rates`.
 

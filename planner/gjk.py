@@ -135,7 +135,7 @@ def _closest(W, k, v, A, B, lam, work):
 
     A, B (4, 3): the shapes' support points of each simplex point (W = A − B), reduced the same
     way; lam (4,): the kept points' barycentric weights (v = Σ lam_i W_i); work: the scratch
-    arrays :func:`_workspace` gives (allocated once a distance, not once an iteration).
+    arrays :func:`_workspace` gives (allocated once by the caller, not once an iteration).
     Returns the new size (0: the origin is inside the simplex, v = 0). Tries every subset
     holding the newest point (GJK's newest point is in the next simplex): the nearest point of
     each subset's affine hull, kept when its barycentric weights are all ≥ 0; the smallest
