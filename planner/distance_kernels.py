@@ -4,7 +4,7 @@ r"""The motion guard's conservative advancement, compiled (numba): every query a
 q(t) = q_a + t Δq for the pairs no cached bound could: it measures them at the ends and
 bisects each one where its rate bound is not enough. In Python every interval is a few µs
 of bookkeeping and every distance a coal call; :func:`advance` does the same bisection here,
-its distances from :func:`planner.gjk.shape_distance_in` (a certified lower bound, so a
+its distances from :func:`planner.gjk.shape_distance` (a certified lower bound, so a
 certificate stays one), its frames from :func:`planner.kernels.chain_frames` and its
 speeds from :func:`planner.kernels.pair_rates`.
 
@@ -83,7 +83,7 @@ def _distance(frames, pair, shapes, scratch):
     a, b = pair_geometries[pair, 0], pair_geometries[pair, 1]
     _rigid_product_into(frames[geometry_joint[a]], local[a], Ma)
     _rigid_product_into(frames[geometry_joint[b]], local[b], Mb)
-    return gjk.shape_distance_in(
+    return gjk.shape_distance(
         kinds[a],
         params[a],
         Ma[:3, :3],
@@ -505,7 +505,7 @@ def collision_rows(frames, J, p_tip, lower, exact, reach, proxies, shapes, pair_
         a, b = pair_geometries[i, 0], pair_geometries[i, 1]
         _rigid_product_into(frames[geometry_joint[a]], local[a], Ma)
         _rigid_product_into(frames[geometry_joint[b]], local[b], Mb)
-        lo, up, touching = gjk.shape_witness_in(kinds[a], params[a], Ma[:3, :3], Ma[:3, 3], kinds[b], params[b],
+        lo, up, touching = gjk.shape_witness(kinds[a], params[a], Ma[:3, :3], Ma[:3, 3], kinds[b], params[b],
                                                 Mb[:3, :3], Mb[:3, 3], vertices, graph_start, graph, starts[a],
                                                 counts[a], starts[b], counts[b], pa, pb, nrm, ws)  # fmt: skip
         if touching:

@@ -250,6 +250,7 @@ def shape_distance(
     count_a,
     start_b,
     count_b,
+    ws,
 ):
     """``(lower, upper)`` [m] on the distance between two placed convex shapes (module docstring).
 
@@ -257,16 +258,9 @@ def shape_distance(
     points, shape frames, rows start..start + count; graph_start (V + 1,), graph: each vertex's
     neighbours on its hull (rows graph[graph_start[k] : graph_start[k + 1]]), for hill climbing.
     The lower bound's support points are exact (every vertex, once at the end), whatever the
-    graph. In contact: ``(−r_a − r_b, 0)``.
+    graph. In contact: ``(−r_a − r_b, 0)``. ws: the scratch arrays (:func:`workspace`; one for
+    many distances).
     """
-    return shape_distance_in(kind_a, params_a, R_a, t_a, kind_b, params_b, R_b, t_b, vertices, graph_start, graph,
-                             start_a, count_a, start_b, count_b, workspace())  # fmt: skip
-
-
-@_jit
-def shape_distance_in(kind_a, params_a, R_a, t_a, kind_b, params_b, R_b, t_b, vertices, graph_start, graph, start_a,
-                      count_a, start_b, count_b, ws):  # fmt: skip
-    """:func:`shape_distance` in the scratch arrays ``ws`` (:func:`workspace`)."""
     point_a, point_b = ws[8], ws[9]
     lower, upper, _ = _gjk(kind_a, params_a, R_a, t_a, kind_b, params_b, R_b, t_b, vertices, graph_start, graph,
                            start_a, count_a, start_b, count_b, point_a, point_b, ws)  # fmt: skip
@@ -293,6 +287,7 @@ def shape_witness(
     point_a,
     point_b,
     normal,
+    ws,
 ):
     """:func:`shape_distance`, and the nearest points (into point_a, point_b (3,)) and unit normal a → b (normal).
 
@@ -301,14 +296,6 @@ def shape_witness(
     cores. Returns ``(lower, upper, touching)``; when touching (the cores meet) the points and
     normal are not set.
     """
-    return shape_witness_in(kind_a, params_a, R_a, t_a, kind_b, params_b, R_b, t_b, vertices, graph_start, graph,
-                            start_a, count_a, start_b, count_b, point_a, point_b, normal, workspace())  # fmt: skip
-
-
-@_jit
-def shape_witness_in(kind_a, params_a, R_a, t_a, kind_b, params_b, R_b, t_b, vertices, graph_start, graph, start_a,
-                     count_a, start_b, count_b, point_a, point_b, normal, ws):  # fmt: skip
-    """:func:`shape_witness` in the scratch arrays ``ws`` (:func:`workspace`)."""
     lower, upper, touching = _gjk(kind_a, params_a, R_a, t_a, kind_b, params_b, R_b, t_b, vertices, graph_start,
                                   graph, start_a, count_a, start_b, count_b, point_a, point_b, ws)  # fmt: skip
     if touching:

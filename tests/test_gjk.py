@@ -65,9 +65,8 @@ def _pair(rng, kind_a, kind_b, spread=0.4, drop_edges=False):
     Ma.translation *= spread
     Mb.translation *= spread
     V, gs, g, ((sa, ca), (sb, cb)) = _tables([A[3], B[3]], drop_edges)
-    lower, upper = gjk.shape_distance(
-        A[0], A[1], Ma.rotation, Ma.translation, B[0], B[1], Mb.rotation, Mb.translation, V, gs, g, sa, ca, sb, cb
-    )
+    placed = (A[0], A[1], Ma.rotation, Ma.translation, B[0], B[1], Mb.rotation, Mb.translation)
+    lower, upper = gjk.shape_distance(*placed, V, gs, g, sa, ca, sb, cb, gjk.workspace())
     result = coal.DistanceResult()
     coal.distance(
         A[2],
@@ -119,11 +118,11 @@ def test_far_and_touching_spheres_are_exact():
     R = np.eye(3)
     sphere = np.array([0.1, 0.0, 0.0])
     lower, upper = gjk.shape_distance(gjk.SPHERE, sphere, R, np.zeros(3), gjk.SPHERE, sphere, R, np.array([0.5, 0, 0]),
-                                      V, gs, g, 0, 0, 0, 0)  # fmt: skip
+                                      V, gs, g, 0, 0, 0, 0, gjk.workspace())  # fmt: skip
     assert lower == pytest.approx(0.3, abs=1e-12) and upper == pytest.approx(0.3, abs=1e-12)
     box = np.array([0.2, 0.2, 0.2])
     lower, upper = gjk.shape_distance(gjk.SPHERE, sphere, R, np.zeros(3), gjk.BOX, box, R, np.array([0.25, 0, 0]),
-                                      V, gs, g, 0, 0, 0, 0)  # fmt: skip
+                                      V, gs, g, 0, 0, 0, 0, gjk.workspace())  # fmt: skip
     assert lower <= -0.05 + 1e-12 and upper <= 0.0  # (the sphere reaches 5 cm into the box)
 
 
@@ -142,7 +141,7 @@ def test_sphere_box_against_the_formula():
         if exact <= 1e-3:
             continue
         lower, upper = gjk.shape_distance(gjk.SPHERE, np.array([r, 0, 0]), np.eye(3), c, gjk.BOX, h, M.rotation,
-                                          M.translation, V, gs, g, 0, 0, 0, 0)  # fmt: skip
+                                          M.translation, V, gs, g, 0, 0, 0, 0, gjk.workspace())  # fmt: skip
         assert lower <= exact + 1e-12 and upper >= exact - 1e-12, (lower, exact, upper)
         assert upper - lower <= 2e-7 + 2e-6 * exact
         checked += 1
@@ -163,7 +162,7 @@ def test_witness_points_lie_on_the_shapes_and_span_the_distance(kind_a, kind_b):
         V, gs, g, ((sa, ca), (sb, cb)) = _tables([A[3], B[3]])
         pa, pb, normal = np.empty(3), np.empty(3), np.empty(3)
         args = (A[0], A[1], Ma.rotation, Ma.translation, B[0], B[1], Mb.rotation, Mb.translation, V, gs, g)
-        lower, upper, touching = gjk.shape_witness(*args, sa, ca, sb, cb, pa, pb, normal)
+        lower, upper, touching = gjk.shape_witness(*args, sa, ca, sb, cb, pa, pb, normal, gjk.workspace())
         result = coal.DistanceResult()
         Ta, Tb = coal.Transform3s(Ma.rotation, Ma.translation), coal.Transform3s(Mb.rotation, Mb.translation)
         coal.distance(A[2], Ta, B[2], Tb, coal.DistanceRequest(), result)
