@@ -76,8 +76,11 @@ def _scratch():
 
 
 @_jit
-def _distance(frames, pair, shapes, scratch):
-    """``(lower, upper)`` [m] of pair ``pair`` with the joints at ``frames`` (n + 1, 4, 4); scratch: ``_scratch()``."""
+def _distance(frames, pair, shapes, scratch, above):
+    """``(lower, upper)`` [m] of pair ``pair`` with the joints at ``frames`` (n + 1, 4, 4); scratch: ``_scratch()``.
+
+    GJK stops once the lower bound exceeds ``above`` [m] (math.inf: exact to its gap).
+    """
     pair_geometries, geometry_joint, kinds, params, local, vertices, graph_start, graph, starts, counts = shapes
     ws, Ma, Mb = scratch
     a, b = pair_geometries[pair, 0], pair_geometries[pair, 1]
@@ -99,6 +102,7 @@ def _distance(frames, pair, shapes, scratch):
         counts[a],
         starts[b],
         counts[b],
+        above,
         ws,
     )
 
@@ -171,7 +175,7 @@ def advance(
     scratch = _scratch()
     queries = 0
     for i in range(p):
-        lo, up = _distance(frames_b, todo[i], shapes, scratch)
+        lo, up = _distance(frames_b, todo[i], shapes, scratch, math.inf)
         e1[i] = lo
         e1_exact[i] = up - lo <= exact_gap[0] + exact_gap[1] * abs(up)
         queries += 1
@@ -186,7 +190,7 @@ def advance(
             continue
         if frames_a.shape[0] == 0:
             frames_a, _ = chain_frames(qa, placements, axes, prismatic)
-        e0[i] = _distance(frames_a, todo[i], shapes, scratch)[0]
+        e0[i] = _distance(frames_a, todo[i], shapes, scratch, math.inf)[0]
         queries += 1
     for i in range(p):
         if e0[i] < margin:
@@ -228,7 +232,7 @@ def advance(
             for j in range(q.size):
                 q[j] = qa[j] + t * dq[j]
             frames, J = chain_frames(q, placements, axes, prismatic)
-            dm = _distance(frames, todo[i], shapes, scratch)[0]
+            dm = _distance(frames, todo[i], shapes, scratch, math.inf)[0]
             queries += 1
             if dm < margin:
                 return ASK_COAL, 0.0, -1, queries, e1, e1_exact
@@ -270,11 +274,15 @@ def clearance_candidates(Q, bounds, best, slack, chain, shapes, proxies, radii):
 
     Configurations are looked at lowest bound first, until a bound is above the smallest upper
     bound (+ slack). In each, a pair is skipped while its last lower bound (GJK's, or a proxy's),
-    at configuration c', less how far its two bodies can have moved along the path between c'
-    and this one, stays above it: a geometry moves at most Σ_j r_gj |Δq_j| over each straight
-    step (``radii`` (G', n): :class:`planner.collision._ChainBounds`' r_gj of the first G'
-    geometries; the others are fixed), and a pair's distance at most by both its bodies'
-    moves. Else its proxy bound (:func:`planner.kernels.proxy_bounds`'s), then GJK.
+    at configuration c', less how far its two bodies can have moved between c' and this one,
+    stays above it: first along the path (a geometry moves at most Σ_j r_gj |Δq_j| over each
+    straight step; ``radii`` (G', n): :class:`planner.collision._ChainBounds`' r_gj of the first
+    G' geometries; the others are fixed). Else its proxy bound
+    (:func:`planner.kernels.proxy_bounds`'s); else the bodies' direct moves since c' (no point
+    of a body moves more than ‖x − x'‖ + ρ ‖R − R'‖_F: x its bounding sphere's centre, ρ the
+    sphere's radius, R its joint's rotation); a pair's distance changes at most by both its
+    bodies' moves. Else GJK, stopped as soon as its lower bound passes the smallest upper bound
+    (+ slack).
     Needs every pair's shapes measurable (kinds ≥ 0). ``proxies``: the checker's proxy arrays
     (:func:`planner.kernels.proxy_bounds`' after ``pairs``).
     """
@@ -301,12 +309,14 @@ def clearance_candidates(Q, bounds, best, slack, chain, shapes, proxies, radii):
     lows = np.empty(size)
     m = 0
     measured = 0
-    centres = np.empty((G, 3))
+    centres_at = np.empty((k, G, 3))  # (at the configurations placed so far: the direct bound's)
+    rotations_at = np.empty((k, n + 1, 3, 3))
     frames = np.empty((n + 1, 4, 4))
     for c in np.argsort(bounds, kind="mergesort"):  # (stable: equal bounds in the path's order)
         if bounds[c] > upper + slack[0] + slack[1] * abs(upper):
             break
         placed = False
+        centres = centres_at[c]
         for i in range(P):
             reach = upper + slack[0] + slack[1] * abs(upper)
             a, b = pair_geometries[i, 0], pair_geometries[i, 1]
@@ -318,6 +328,7 @@ def clearance_candidates(Q, bounds, best, slack, chain, shapes, proxies, radii):
                 frames, _ = chain_frames(Q[c], placements, axes, prismatic)
                 for g in range(G):  # every bounding sphere's centre in the world, once
                     centres[g, 0], centres[g, 1], centres[g, 2] = _placed(frames, geometry_joint[g], centre, g)
+                rotations_at[c] = frames[:, :3, :3]
                 placed = True
             g0, g1, g2 = centres[a, 0] - centres[b, 0], centres[a, 1] - centres[b, 1], centres[a, 2] - centres[b, 2]
             proxy = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2) - radius[a] - radius[b]
@@ -330,7 +341,12 @@ def clearance_candidates(Q, bounds, best, slack, chain, shapes, proxies, radii):
                 if proxy > carried:
                     known[i], at[i] = proxy, c
                 continue
-            lo, up = _distance(frames, i, shapes, scratch)
+            if known[i] > -np.inf:  # (placed at at[i]: the bodies' direct moves since)
+                moved = _moved(centres_at, rotations_at, geometry_joint, radius, a, at[i], c)
+                moved += _moved(centres_at, rotations_at, geometry_joint, radius, b, at[i], c)
+                if known[i] - moved > reach:
+                    continue
+            lo, up = _distance(frames, i, shapes, scratch, reach)
             measured += 1
             known[i], at[i] = max(lo, proxy), c
             if up < upper:
@@ -348,6 +364,26 @@ def clearance_candidates(Q, bounds, best, slack, chain, shapes, proxies, radii):
             rows[keep], pairs[keep] = rows[j], pairs[j]
             keep += 1
     return rows[:keep], pairs[:keep], measured
+
+
+@_jit
+def _moved(centres_at, rotations_at, geometry_joint, radius, g, c0, c1):
+    """How far [m] any point of geometry g moved from configuration c0 to c1: ‖x₁ − x₀‖ + ρ ‖R₁ − R₀‖_F.
+
+    (A point x + R v, ‖v‖ ≤ ρ the bounding sphere's radius, moves by (x₁ − x₀) + (R₁ − R₀) v, and
+    ‖R₁ − R₀‖₂ ≤ ‖R₁ − R₀‖_F; R: the rotation of the geometry's joint, the same difference in
+    norm as the geometry's own, R L.)
+    """
+    j = geometry_joint[g]
+    d0 = centres_at[c1, g, 0] - centres_at[c0, g, 0]
+    d1 = centres_at[c1, g, 1] - centres_at[c0, g, 1]
+    d2 = centres_at[c1, g, 2] - centres_at[c0, g, 2]
+    turn = 0.0
+    for r in range(3):
+        for s in range(3):
+            e = rotations_at[c1, j, r, s] - rotations_at[c0, j, r, s]
+            turn += e * e
+    return math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) + radius[g] * math.sqrt(turn)
 
 
 @_jit
@@ -507,7 +543,7 @@ def collision_rows(frames, J, p_tip, lower, exact, reach, proxies, shapes, pair_
         _rigid_product_into(frames[geometry_joint[b]], local[b], Mb)
         lo, up, touching = gjk.shape_witness(kinds[a], params[a], Ma[:3, :3], Ma[:3, 3], kinds[b], params[b],
                                                 Mb[:3, :3], Mb[:3, 3], vertices, graph_start, graph, starts[a],
-                                                counts[a], starts[b], counts[b], pa, pb, nrm, ws)  # fmt: skip
+                                                counts[a], starts[b], counts[b], pa, pb, nrm, math.inf, ws)  # fmt: skip
         if touching:
             return pairs[:0], np.zeros((0, J.shape[1])), np.zeros(0), np.zeros(J.shape[1]), row + 1, True
         lower[i] = lo

@@ -250,6 +250,7 @@ def shape_distance(
     count_a,
     start_b,
     count_b,
+    above,
     ws,
 ):
     """``(lower, upper)`` [m] on the distance between two placed convex shapes (module docstring).
@@ -258,12 +259,14 @@ def shape_distance(
     points, shape frames, rows start..start + count; graph_start (V + 1,), graph: each vertex's
     neighbours on its hull (rows graph[graph_start[k] : graph_start[k + 1]]), for hill climbing.
     The lower bound's support points are exact (every vertex, once at the end), whatever the
-    graph. In contact: ``(−r_a − r_b, 0)``. ws: the scratch arrays (:func:`workspace`; one for
+    graph. In contact: ``(−r_a − r_b, 0)``. ``above`` [m]: GJK stops as soon as its lower bound
+    exceeds it (math.inf: at the gap; a caller that only needs "farther than x" passes x, and
+    gets a valid but looser lower bound). ws: the scratch arrays (:func:`workspace`; one for
     many distances).
     """
     point_a, point_b = ws[8], ws[9]
     lower, upper, _ = _gjk(kind_a, params_a, R_a, t_a, kind_b, params_b, R_b, t_b, vertices, graph_start, graph,
-                           start_a, count_a, start_b, count_b, point_a, point_b, ws)  # fmt: skip
+                           start_a, count_a, start_b, count_b, point_a, point_b, above, ws)  # fmt: skip
     return lower, upper
 
 
@@ -287,17 +290,18 @@ def shape_witness(
     point_a,
     point_b,
     normal,
+    above,
     ws,
 ):
     """:func:`shape_distance`, and the nearest points (into point_a, point_b (3,)) and unit normal a → b (normal).
 
     The points are those of GJK's last simplex (on the shapes' surfaces: a sphere's or capsule's
     core point moved by its radius along the normal); normal = (p_b − p_a)/‖p_b − p_a‖ of the
-    cores. Returns ``(lower, upper, touching)``; when touching (the cores meet) the points and
-    normal are not set.
+    cores (with ``above`` finite and exceeded: those of GJK's simplex when it stopped). Returns
+    ``(lower, upper, touching)``; when touching (the cores meet) the points and normal are not set.
     """
     lower, upper, touching = _gjk(kind_a, params_a, R_a, t_a, kind_b, params_b, R_b, t_b, vertices, graph_start,
-                                  graph, start_a, count_a, start_b, count_b, point_a, point_b, ws)  # fmt: skip
+                                  graph, start_a, count_a, start_b, count_b, point_a, point_b, above, ws)  # fmt: skip
     if touching:
         return lower, upper, True
     n0, n1, n2 = point_b[0] - point_a[0], point_b[1] - point_a[1], point_b[2] - point_a[2]
@@ -331,9 +335,13 @@ def _gjk(
     count_b,
     point_a,
     point_b,
+    above,
     ws,
 ):
-    """GJK: ``(lower, upper, touching)``; the cores' nearest points into point_a, point_b (ws: :func:`workspace`)."""
+    """GJK: ``(lower, upper, touching)``; the cores' nearest points into point_a, point_b (ws: :func:`workspace`).
+
+    Stops at the duality gap, or once the lower bound (radii off) exceeds ``above`` [m].
+    """
     ra, rb = _radius(kind_a, params_a), _radius(kind_b, params_b)
     W, A, B, lam, work, v, pa, pb = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6], ws[7]
     lam[:] = 0.0
@@ -365,7 +373,7 @@ def _gjk(
         bound = (v[0] * w0 + v[1] * w1 + v[2] * w2) / norm
         if bound > lower:
             lower = bound
-        if upper - lower <= ABSOLUTE_GAP + RELATIVE_GAP * upper:
+        if upper - lower <= ABSOLUTE_GAP + RELATIVE_GAP * upper or lower - ra - rb > above:
             break
         # (a w already in the simplex would make no progress: the gap test above ends it first)
         W[k, 0], W[k, 1], W[k, 2] = w0, w1, w2

@@ -202,6 +202,38 @@ def test_path_travel_bounds_the_change_of_every_pair_distance(baxter_left):
     assert len(path) > 10 and travel[-1].max() > 0.1  # (a path that moves)
 
 
+def test_direct_moves_bound_the_change_of_every_pair_distance(baxter_left):
+    """The clearance search's second skip: between any two configurations, a pair's coal distance changes by at
+    most both bodies' moves ‖x₁ − x₀‖ + ρ ‖R₁ − R₀‖_F (bounding sphere centre x, radius ρ, joint rotation R)."""
+    from planner import distance_kernels, kernels
+
+    scene = _scene()
+    checker = baxter_left.collision_model.checker(scene)
+    _, geometry_joint, centre, radius = checker._proxies[:4]
+    chain = (checker._chain_placements, checker._chain_axes, checker._chain_prismatic)
+    rng = np.random.default_rng(8)
+    lower, upper = baxter_left.lower, baxter_left.upper
+    Q = rng.uniform(lower, upper, size=(12, baxter_left.n))
+    Q[1::2] = np.clip(Q[::2] + rng.normal(scale=0.15, size=(6, baxter_left.n)), lower, upper)  # (near pairs too)
+    G = len(geometry_joint)
+    centres_at, rotations_at = np.empty((len(Q), G, 3)), np.empty((len(Q), baxter_left.n + 1, 3, 3))
+    for c, q in enumerate(Q):
+        frames, _ = kernels.chain_frames(q, *chain)
+        rotations_at[c] = frames[:, :3, :3]
+        centres_at[c] = np.einsum("gij,gj->gi", frames[geometry_joint, :3, :3], centre) + frames[geometry_joint, :3, 3]
+    distances = np.array([checker.distances(q).distance for q in Q])  # (k, P), coal
+    tight = 0
+    for c0 in range(len(Q)):
+        for c1 in range(len(Q)):
+            moved = np.array([distance_kernels._moved(centres_at, rotations_at, geometry_joint, radius, g, c0, c1)
+                              for g in range(G)])  # fmt: skip
+            allowed = moved[checker._pairs[:, 0]] + moved[checker._pairs[:, 1]]
+            change = np.abs(distances[c1] - distances[c0])
+            assert np.all(change <= allowed + 1e-6)
+            tight += np.count_nonzero(change > 0.5 * allowed)
+    assert tight > 0  # (a bound that some pairs come near: not vacuous)
+
+
 def test_path_clearance_far_from_everything_is_coals_minimum(baxter_left, compiled):
     """A path whose clearance is above the rows' reach (every configuration searched, pairs skipped by travel)."""
     ops, _ = compiled

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import coal
 import numpy as np
 import pinocchio as pin
@@ -59,14 +61,15 @@ def _tables(hulls, drop_edges=False):
     return np.vstack(vertices), np.array(graph_start), np.array(graph + [0]), spans
 
 
-def _pair(rng, kind_a, kind_b, spread=0.4, drop_edges=False):
+def _pair(rng, kind_a, kind_b, spread=0.4, drop_edges=False, above=(math.inf,)):
+    """``(lower, upper, coal's distance)`` of a random placed pair; with several ``above``: one (lower, upper) each."""
     A, B = _shape(rng, kind_a), _shape(rng, kind_b)
     Ma, Mb = pin.SE3.Random(), pin.SE3.Random()
     Ma.translation *= spread
     Mb.translation *= spread
     V, gs, g, ((sa, ca), (sb, cb)) = _tables([A[3], B[3]], drop_edges)
     placed = (A[0], A[1], Ma.rotation, Ma.translation, B[0], B[1], Mb.rotation, Mb.translation)
-    lower, upper = gjk.shape_distance(*placed, V, gs, g, sa, ca, sb, cb, gjk.workspace())
+    bounds = [gjk.shape_distance(*placed, V, gs, g, sa, ca, sb, cb, x, gjk.workspace()) for x in above]
     result = coal.DistanceResult()
     coal.distance(
         A[2],
@@ -76,7 +79,9 @@ def _pair(rng, kind_a, kind_b, spread=0.4, drop_edges=False):
         coal.DistanceRequest(),
         result,
     )
-    return lower, upper, result.min_distance
+    if len(above) > 1:
+        return bounds, result.min_distance
+    return *bounds[0], result.min_distance
 
 
 KINDS = [gjk.SPHERE, gjk.BOX, gjk.CYLINDER, gjk.CAPSULE, gjk.CONVEX]
@@ -101,6 +106,25 @@ def test_bounds_hold_coal_distance(kind_a, kind_b):
     assert separated >= 10 and touching >= 1, (separated, touching)
 
 
+@pytest.mark.parametrize("kind_a", KINDS)
+@pytest.mark.parametrize("kind_b", [gjk.BOX, gjk.CYLINDER, gjk.CONVEX])
+def test_stopping_above_a_threshold_keeps_a_lower_bound(kind_a, kind_b):
+    """With ``above`` = x: still lower ≤ coal's distance ≤ upper; the lower bound passes x, or the bounds are tight."""
+    rng = np.random.default_rng(500 + 10 * kind_a + kind_b)
+    thresholds = (0.0, 0.05, 0.1, 0.2, 0.4)
+    early = 0
+    for _ in range(80):
+        bounds, d = _pair(rng, kind_a, kind_b, above=thresholds)
+        if not d > 1e-3:
+            continue
+        for threshold, (lower, upper) in zip(thresholds, bounds):
+            assert lower <= d + COAL_BELOW and upper >= d - COAL_SLACK - COAL_RELATIVE * d, (lower, d, upper)
+            tight = upper - lower <= COAL_SLACK + COAL_RELATIVE * d
+            assert lower > threshold or tight  # (not stopped early: as tight as without a threshold)
+            early += not tight
+    assert early >= 1  # (some runs did stop before the gap)
+
+
 def test_a_wrong_vertex_graph_still_gives_a_lower_bound():
     """Hill climbing on a graph without edges stops at its first vertex: the final bound scans every vertex."""
     rng = np.random.default_rng(3)
@@ -118,11 +142,11 @@ def test_far_and_touching_spheres_are_exact():
     R = np.eye(3)
     sphere = np.array([0.1, 0.0, 0.0])
     lower, upper = gjk.shape_distance(gjk.SPHERE, sphere, R, np.zeros(3), gjk.SPHERE, sphere, R, np.array([0.5, 0, 0]),
-                                      V, gs, g, 0, 0, 0, 0, gjk.workspace())  # fmt: skip
+                                      V, gs, g, 0, 0, 0, 0, math.inf, gjk.workspace())  # fmt: skip
     assert lower == pytest.approx(0.3, abs=1e-12) and upper == pytest.approx(0.3, abs=1e-12)
     box = np.array([0.2, 0.2, 0.2])
     lower, upper = gjk.shape_distance(gjk.SPHERE, sphere, R, np.zeros(3), gjk.BOX, box, R, np.array([0.25, 0, 0]),
-                                      V, gs, g, 0, 0, 0, 0, gjk.workspace())  # fmt: skip
+                                      V, gs, g, 0, 0, 0, 0, math.inf, gjk.workspace())  # fmt: skip
     assert lower <= -0.05 + 1e-12 and upper <= 0.0  # (the sphere reaches 5 cm into the box)
 
 
@@ -141,7 +165,7 @@ def test_sphere_box_against_the_formula():
         if exact <= 1e-3:
             continue
         lower, upper = gjk.shape_distance(gjk.SPHERE, np.array([r, 0, 0]), np.eye(3), c, gjk.BOX, h, M.rotation,
-                                          M.translation, V, gs, g, 0, 0, 0, 0, gjk.workspace())  # fmt: skip
+                                          M.translation, V, gs, g, 0, 0, 0, 0, math.inf, gjk.workspace())  # fmt: skip
         assert lower <= exact + 1e-12 and upper >= exact - 1e-12, (lower, exact, upper)
         assert upper - lower <= 2e-7 + 2e-6 * exact
         checked += 1
@@ -162,7 +186,7 @@ def test_witness_points_lie_on_the_shapes_and_span_the_distance(kind_a, kind_b):
         V, gs, g, ((sa, ca), (sb, cb)) = _tables([A[3], B[3]])
         pa, pb, normal = np.empty(3), np.empty(3), np.empty(3)
         args = (A[0], A[1], Ma.rotation, Ma.translation, B[0], B[1], Mb.rotation, Mb.translation, V, gs, g)
-        lower, upper, touching = gjk.shape_witness(*args, sa, ca, sb, cb, pa, pb, normal, gjk.workspace())
+        lower, upper, touching = gjk.shape_witness(*args, sa, ca, sb, cb, pa, pb, normal, math.inf, gjk.workspace())
         result = coal.DistanceResult()
         Ta, Tb = coal.Transform3s(Ma.rotation, Ma.translation), coal.Transform3s(Mb.rotation, Mb.translation)
         coal.distance(A[2], Ta, B[2], Tb, coal.DistanceRequest(), result)
