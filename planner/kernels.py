@@ -655,8 +655,9 @@ def joint_step(
 
 
 @numba.njit(
-    "Tuple((i8, f8[:], f8, b1, f8[:], f8[:], b1[:], f8, f8))"
-    "(f8[:, :], f8[:, :], f8[:, :, :], i8, i8, i8, f8[:], f8[:], f8[:], f8[:], f8, f8[:], f8[:], b1, f8, f8)",
+    "Tuple((i8, f8, b1, b1, f8, f8))"
+    "(f8[:, :], f8[:, :], f8[:, :, :], i8, i8, i8, f8[:], f8[:], f8[:], f8[:], f8, f8[:], f8[:], b1, f8, f8,"
+    " f8[:], f8[:], f8[:], b1[:])",
     cache=True,
     nogil=True,
 )
@@ -677,22 +678,28 @@ def track_step(
     pulled: bool,
     singular_threshold: float,
     max_damping: float,
+    err_out: np.ndarray,
+    q_next_out: np.ndarray,
+    dq_out: np.ndarray,
+    saturated_out: np.ndarray,
 ):
     """One tracking iteration without collision rows: :func:`advance_target`, then :func:`joint_step` toward it.
 
-    ``(k, error (6,), ratio, more, q_next, dq, saturated, σ_min, scale)``: the target's advance
-    from the pose T (4, 4) as ``advance_target`` gives it; when ``more`` (the window's last
-    target reached) nothing else is computed (the step's arrays are empty). Else the step of
-    ``joint_step`` for the tip-point Jacobian J (6, n) and the task error / max(1, ratio), with
-    the null-space velocity pull ⊙ (q − middle) when ``pulled`` (:meth:`PositionLimits.pull`),
-    zeros otherwise. The planner's ``_track`` loop without collision rows: one call per
-    iteration instead of two, and no step object built in Python.
+    ``(k, ratio, more, finite, σ_min, scale)``, the target's advance from the pose T (4, 4) as
+    ``advance_target`` gives it, its error (6,) written into ``err_out``; when ``more`` (the
+    window's last target reached) nothing else is computed. Else the step of ``joint_step`` for
+    the tip-point Jacobian J (6, n) and the task error / max(1, ratio), with the null-space
+    velocity pull ⊙ (q − middle) when ``pulled`` (:meth:`PositionLimits.pull`), zeros
+    otherwise: q_next, Δq and the saturated joints written into ``q_next_out``, ``dq_out``,
+    ``saturated_out`` (n,); ``finite``: every Δq_j is. The planner's ``_track`` loop without
+    collision rows: one call per iteration instead of two, no step object built in Python, and
+    no array handed back (numba boxes each returned array through a Python call, ~0.5 µs).
     """
     k, err, ratio, more = advance_target(T, window, k0, k, segments, step_limit)
+    err_out[:] = err
     n = q.size
     if more:
-        empty = np.empty(0)
-        return k, err, ratio, more, empty, empty, np.empty(0, dtype=np.bool_), 0.0, 0.0
+        return k, ratio, more, False, 0.0, 0.0
     task = err / ratio if ratio > 1.0 else err.copy()
     null = np.empty(n)
     for i in range(n):
@@ -700,7 +707,12 @@ def track_step(
     q_next, dq, saturated, sigma_min, scale = joint_step(
         J, task, q, lower, upper, max_joint_step, null, singular_threshold, max_damping
     )
-    return k, err, ratio, more, q_next, dq, saturated, sigma_min, scale
+    finite = True
+    for i in range(n):
+        q_next_out[i], dq_out[i], saturated_out[i] = q_next[i], dq[i], saturated[i]
+        if not math.isfinite(dq[i]):
+            finite = False
+    return k, ratio, more, finite, sigma_min, scale
 
 
 @numba.njit("f8[:](f8[:, :], f8[:, :], f8, f8)", cache=True, nogil=True)

@@ -774,6 +774,7 @@ class _DefaultLoop(_Loop):
                 DAMPING_THRESHOLD,
                 MAX_DAMPING,
             )
+            n, empty, err = len(q), np.empty, np.empty(6)
         last = opts.max_iterations - self.iterations_used  # (the loop's constants, looked up once)
         keep, patience, max_time, clock = 1.0 - opts.min_progress, opts.patience, opts.max_time, time.perf_counter
         for iteration in range(last + 1):
@@ -783,14 +784,15 @@ class _DefaultLoop(_Loop):
                 if self._first_off_path(track, checked, off_path, curve):
                     break
                 checked = len(track.poses)
-            if fused is not None:
-                k, err, ratio, more, q_next, dq, saturated, sigma_min, scale = fused(
-                    T, J, window, k0, k, segments, step_limit, q, *fixed
+            if fused is not None:  # (the step's arrays: written by the kernel, fresh each iteration but err)
+                q_next, dq, saturated = empty(n), empty(n), empty(n, dtype=bool)
+                k, ratio, more, finite, sigma_min, scale = fused(
+                    T, J, window, k0, k, segments, step_limit, q, *fixed, err, q_next, dq, saturated
                 )
                 while more:  # the advance reached the last target of the window
                     window, k0 = targets.window(k), k
-                    k, err, ratio, more, q_next, dq, saturated, sigma_min, scale = fused(
-                        T, J, window, k0, k, segments, step_limit, q, *fixed
+                    k, ratio, more, finite, sigma_min, scale = fused(
+                        T, J, window, k0, k, segments, step_limit, q, *fixed, err, q_next, dq, saturated
                     )
             else:
                 k, err, ratio, more = advance(T, window, k0, k, segments, step_limit)
@@ -816,7 +818,7 @@ class _DefaultLoop(_Loop):
             if clock() - started > max_time:  # (out_of_time, inline)
                 track.reason = "time"
                 break
-            finite = fused is not None and math.isfinite(sum(dq.tolist()))
+            finite = fused is not None and finite
             rows, check = self._rows(q, T, J, q_next if fused is not None else None, finite)
             if fused is not None and rows is None:  # (the step toward err / max(1, ratio): joint_step's, as _step's)
                 step = StepResult(dq, saturated, sigma_min, scale)

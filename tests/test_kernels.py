@@ -231,20 +231,22 @@ def test_fused_tracking_and_reconfiguration_steps_match_numpy(kernels, baxter_le
         pulled = case % 2 == 0
         pull = rng.uniform(0.0, 0.1, 7) if pulled else middle
         k_a, err, ratio, more = advance_target(T, window, k, k, segments, limit)
+        out = (np.full(6, np.nan), np.full(7, np.nan), np.full(7, np.nan), np.zeros(7, dtype=bool))
         got = kernels.track_step(
-            T, J, window, k, k, segments, limit, q, lower, upper, 0.05, pull, middle, pulled, 0.04, 0.04
+            T, J, window, k, k, segments, limit, q, lower, upper, 0.05, pull, middle, pulled, 0.04, 0.04, *out
         )
-        assert (got[0], got[3]) == (k_a, more)
-        np.testing.assert_allclose(got[1], err, rtol=0, atol=1e-12)
-        assert got[2] == pytest.approx(ratio, rel=1e-12)
+        assert (got[0], got[2]) == (k_a, more)
+        np.testing.assert_allclose(out[0], err, rtol=0, atol=1e-12)
+        assert got[1] == pytest.approx(ratio, rel=1e-12)
         if more:
             ended += 1
-            assert got[4].size == got[5].size == got[6].size == 0
+            assert np.isnan(out[1]).all() and np.isnan(out[2]).all()  # (nothing computed past the window)
         else:
             task = err / ratio if ratio > 1.0 else err
             q_next, expected = step.joint_step(J, task, q, lower, upper, 0.05, pull * (q - middle) if pulled else None)
-            _same_step(expected, step.StepResult(got[5], got[6], got[7], got[8]))
-            np.testing.assert_allclose(got[4], q_next, rtol=0, atol=1e-12)
+            _same_step(expected, step.StepResult(out[2], out[3], got[4], got[5]))
+            np.testing.assert_allclose(out[1], q_next, rtol=0, atol=1e-12)
+            assert got[3] is bool(np.isfinite(expected.dq).all())
         curve = screw_positions(start, goal, 257)
         s = float(rng.uniform())
         distance = float(np.max(np.abs(q1 - q)))
