@@ -113,7 +113,6 @@ def _speed(frames, J, dq, pair, rates):
     mover_joint, frame_joint, mover_centre, mover_radius, reach_weights, weights = rates
     one = np.empty(1, dtype=np.int64)
     one[0] = pair
-    J, frames = np.ascontiguousarray(J), np.ascontiguousarray(frames)  # (chain_frames' arrays are typed 'A')
     return pair_rates(J, frames, dq, one, mover_joint, frame_joint, mover_centre, mover_radius, reach_weights, weights)[
         1
     ][0]

@@ -958,7 +958,7 @@ def _rigid_product_into(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> np.nda
 
 
 @numba.njit(
-    numba.types.Tuple((numba.float64[:, :, :], numba.float64[:, :]))(
+    numba.types.Tuple((numba.float64[:, :, ::1], numba.float64[:, ::1]))(
         _RO_F1, numba.float64[:, :, :], numba.float64[:, :], numba.boolean[:]
     ),
     cache=True,
