@@ -61,10 +61,18 @@ def _tables(hulls, drop_edges=False):
     return np.vstack(vertices), np.array(graph_start), np.array(graph + [0]), spans
 
 
+def _placement(rng) -> pin.SE3:
+    """A random rigid placement from ``rng`` (uniform rotation, translation uniform in [-1, 1]³): tests that do not
+    depend on pinocchio's global random state (``pin.SE3.Random``), so on which tests ran before."""
+    quaternion = rng.normal(size=4)
+    w, x, y, z = quaternion / np.linalg.norm(quaternion)
+    return pin.SE3(pin.Quaternion(w, x, y, z).matrix(), rng.uniform(-1.0, 1.0, 3))
+
+
 def _pair(rng, kind_a, kind_b, spread=0.4, drop_edges=False, above=(math.inf,)):
     """``(lower, upper, coal's distance)`` of a random placed pair; with several ``above``: one (lower, upper) each."""
     A, B = _shape(rng, kind_a), _shape(rng, kind_b)
-    Ma, Mb = pin.SE3.Random(), pin.SE3.Random()
+    Ma, Mb = _placement(rng), _placement(rng)
     Ma.translation *= spread
     Mb.translation *= spread
     V, gs, g, ((sa, ca), (sb, cb)) = _tables([A[3], B[3]], drop_edges)
@@ -156,7 +164,7 @@ def test_sphere_box_against_the_formula():
     V, gs, g = np.zeros((1, 3)), np.zeros(2, dtype=np.int64), np.zeros(1, dtype=np.int64)
     checked = 0
     for _ in range(300):
-        M = pin.SE3.Random()
+        M = _placement(rng)
         h = rng.uniform(0.01, 0.3, 3)
         c = rng.uniform(-0.6, 0.6, 3)
         r = rng.uniform(0.01, 0.1)
@@ -180,7 +188,7 @@ def test_witness_points_lie_on_the_shapes_and_span_the_distance(kind_a, kind_b):
     checked = 0
     for _ in range(100):
         A, B = _shape(rng, kind_a), _shape(rng, kind_b)
-        Ma, Mb = pin.SE3.Random(), pin.SE3.Random()
+        Ma, Mb = _placement(rng), _placement(rng)
         Ma.translation *= 0.4
         Mb.translation *= 0.4
         V, gs, g, ((sa, ca), (sb, cb)) = _tables([A[3], B[3]])
