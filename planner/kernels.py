@@ -799,6 +799,47 @@ def _placed(frames: np.ndarray, k: int, points: np.ndarray, row: int) -> tuple[f
     )
 
 
+# (inlined in numba's IR: as an ordinary compiled call, carry_bounds measured 3 % slower)
+@numba.njit(cache=True, nogil=True, inline="always")
+def _segment_terms(J, dq):
+    """What the rates of every pair share over the segment Δq (n,), J (6, n) the spatial Jacobian at its start.
+
+    ``(twists (n + 1, 6), |Δq| (n,), before (n,), upto (n,))``: twists[k] = Σ_{j<k} J_j Δq_j, the
+    joints' accumulated twists [v; ω]; before_j = 2 |Δq_j| Σ_{i<j} |Δq_i|, upto_j = |Δq_j| Σ_{i≤j} |Δq_i|.
+    """
+    n = dq.size
+    twists = np.zeros((n + 1, 6))
+    for k in range(n):
+        for d in range(6):
+            twists[k + 1, d] = twists[k, d] + J[d, k] * dq[k]
+    adq = np.abs(dq)
+    before = np.empty(n)
+    upto = np.empty(n)
+    total = 0.0
+    for j in range(n):
+        before[j] = 2.0 * adq[j] * total
+        total += adq[j]
+        upto[j] = adq[j] * total
+    return twists, adq, before, upto
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _speed_bound(twists, frames, km, kf, mover_centre, mover_radius, i):
+    """Pair i's speed bound f [m]: ‖v‖ + ‖ω‖ ρ of its mover (joint km) relative to its frame (joint kf).
+
+    ω, v: the twist of joints kf+1..km (``_segment_terms``' twists[km] − twists[kf]), v taken at
+    the mover's centre (``mover_centre[i]`` in joint km's frame, placed by ``frames``), ρ its radius.
+    """
+    c0, c1, c2 = _placed(frames, km, mover_centre, i)
+    w0 = twists[km, 3] - twists[kf, 3]
+    w1 = twists[km, 4] - twists[kf, 4]
+    w2 = twists[km, 5] - twists[kf, 5]
+    v0 = twists[km, 0] - twists[kf, 0] + w1 * c2 - w2 * c1
+    v1 = twists[km, 1] - twists[kf, 1] + w2 * c0 - w0 * c2
+    v2 = twists[km, 2] - twists[kf, 2] + w0 * c1 - w1 * c0
+    return math.sqrt(v0 * v0 + v1 * v1 + v2 * v2) + math.sqrt(w0 * w0 + w1 * w1 + w2 * w2) * mover_radius[i]
+
+
 @numba.njit(
     "Tuple((f8[:], f8[:], f8[:]))"
     "(f8[:, ::1], f8[:, :, ::1], f8[::1], i8[::1], i8[::1], i8[::1], f8[:, ::1], f8[::1], f8[:, ::1], f8[:, ::1])",
@@ -819,33 +860,14 @@ def pair_rates(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``planner.bounds.pair_rates``: ``(B, f, M)`` (each (p,)) of the pairs ``pairs`` for the segment Δq."""
     n = dq.size
-    twists = np.zeros((n + 1, 6))
-    for k in range(n):
-        for d in range(6):
-            twists[k + 1, d] = twists[k, d] + J[d, k] * dq[k]
-    adq = np.abs(dq)
-    before = np.empty(n)  # 2 |Δq_j| Σ_{i<j} |Δq_i|
-    upto = np.empty(n)  # |Δq_j| Σ_{i≤j} |Δq_i|
-    total = 0.0
-    for j in range(n):
-        before[j] = 2.0 * adq[j] * total
-        total += adq[j]
-        upto[j] = adq[j] * total
+    twists, adq, before, upto = _segment_terms(J, dq)
     p = pairs.size
     B = np.empty(p)
     f = np.empty(p)
     M = np.empty(p)
     for row in range(p):
         i = pairs[row]
-        km, kf = mover_joint[i], frame_joint[i]
-        c0, c1, c2 = _placed(frames, km, mover_centre, i)
-        w0 = twists[km, 3] - twists[kf, 3]
-        w1 = twists[km, 4] - twists[kf, 4]
-        w2 = twists[km, 5] - twists[kf, 5]
-        v0 = twists[km, 0] - twists[kf, 0] + w1 * c2 - w2 * c1
-        v1 = twists[km, 1] - twists[kf, 1] + w2 * c0 - w0 * c2
-        v2 = twists[km, 2] - twists[kf, 2] + w0 * c1 - w1 * c0
-        f[row] = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2) + math.sqrt(w0 * w0 + w1 * w1 + w2 * w2) * mover_radius[i]
+        f[row] = _speed_bound(twists, frames, mover_joint[i], frame_joint[i], mover_centre, mover_radius, i)
         b = 0.0
         m = 0.0
         for j in range(n):
@@ -1224,22 +1246,11 @@ def carry_bounds(
     """``planner.bounds.carry_bounds``: every pair's bound carried over the segment, in place; what is left to check.
 
     One pass over the pairs: the static bound B of each, and the speed bound f and its change M
-    of :func:`pair_rates` (the same arithmetic) for those the static bound leaves within
+    of :func:`pair_rates` (the same helpers) for those the static bound leaves within
     ``tight_within`` of zero.
     """
     P, n = lower.size, dq.size
-    adq = np.abs(dq)
-    twists = np.zeros((n + 1, 6))  # (pair_rates': the joints' accumulated twists along Δq)
-    for k in range(n):
-        for d in range(6):
-            twists[k + 1, d] = twists[k, d] + J[d, k] * dq[k]
-    before = np.empty(n)  # 2 |Δq_j| Σ_{i<j} |Δq_i|
-    upto = np.empty(n)  # |Δq_j| Σ_{i≤j} |Δq_i|
-    total = 0.0
-    for j in range(n):
-        before[j] = 2.0 * adq[j] * total
-        total += adq[j]
-        upto[j] = adq[j] * total
+    twists, adq, before, upto = _segment_terms(J, dq)
     k = 0
     smallest = 0
     for i in range(P):
@@ -1249,15 +1260,7 @@ def carry_bounds(
         f = np.inf
         m = np.inf
         if lower[i] - b < tight_within:
-            km, kf = mover_joint[i], frame_joint[i]
-            c0, c1, c2 = _placed(frames, km, mover_centre, i)
-            w0 = twists[km, 3] - twists[kf, 3]
-            w1 = twists[km, 4] - twists[kf, 4]
-            w2 = twists[km, 5] - twists[kf, 5]
-            v0 = twists[km, 0] - twists[kf, 0] + w1 * c2 - w2 * c1
-            v1 = twists[km, 1] - twists[kf, 1] + w2 * c0 - w0 * c2
-            v2 = twists[km, 2] - twists[kf, 2] + w0 * c1 - w1 * c0
-            f = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2) + math.sqrt(w0 * w0 + w1 * w1 + w2 * w2) * mover_radius[i]
+            f = _speed_bound(twists, frames, mover_joint[i], frame_joint[i], mover_centre, mover_radius, i)
             m = 0.0
             for j in range(n):
                 m += reach_weights[i, j] * before[j] + weights[i, j] * upto[j]
