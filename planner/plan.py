@@ -29,6 +29,7 @@ algorithm for robot manipulators", MEC 529, 2020, Section 3.3; ``docs/method.md`
 
 from __future__ import annotations
 
+import collections
 import logging
 import math
 import time
@@ -575,6 +576,48 @@ class _Track:
         return self.steps[-1].sigma_min if self.steps else math.inf
 
 
+class _Deferred:
+    """Reconfiguration steps taken before their collision check (:meth:`_DefaultLoop._reconfigure`).
+
+    Step i goes from ``loop.path[first + i]`` to ``path[first + i + 1]`` (first: the path's
+    last index when the reconfiguration began); ``pending`` holds the unchecked steps in order,
+    each as ``(i, step, state)``: what the loop needs to take it again (the pose T and Jacobian
+    J at its start, the path parameter, the compiled step's q_next, finite, moved, left) and
+    the loop's state before it (best, best_at, frac, distance).
+    """
+
+    def __init__(self, loop: _DefaultLoop) -> None:
+        self.loop = loop
+        self.first = len(loop.path) - 1
+        self.pending: collections.deque = collections.deque()
+
+    def add(self, i: int, step: tuple, state: tuple) -> None:
+        self.pending.append((i, step, state))
+
+    def check(self, upto: int) -> tuple[int, tuple, tuple] | None:
+        """Check the pending steps i < ``upto`` in order, as the loop checks a step it takes.
+
+        (``_rows`` at its start, then the guard's first check of it.) None when each one is
+        clear as it was taken; else ``(i, state, (step, rows, check))`` for the first that is
+        not, the path and poses cut back to its start and nothing left pending: the loop takes
+        step i again from ``state``, with that check's outcome, then defers the next ones.
+        """
+        loop, pending = self.loop, self.pending
+        while pending and pending[0][0] < upto:
+            i, step, state = pending.popleft()
+            T, J, _, q_next, _, _, _ = step
+            q = loop.path[self.first + i]
+            rows, check = loop._rows(q, T, J, q_next, True)
+            if rows is None and check is None:  # (the first check, as _guarded would make it)
+                check = loop.avoidance.guard(q, q_next)
+            if rows is None and check.clear:
+                continue
+            del loop.path[self.first + i + 1 :], loop.poses[self.first + i + 1 :]
+            pending.clear()
+            return i, state, (step, rows, check)
+        return None
+
+
 class _DefaultLoop(_Loop):
     """Follow the screw path with bounded, limit-aware damped least-squares steps.
 
@@ -960,6 +1003,13 @@ class _DefaultLoop(_Loop):
         iterations without getting closer (the path then goes back to the closest
         configuration, dropping those steps) and by the iteration budget; what is left is
         closed by :meth:`_joint_line`. Returns the steps kept.
+
+        With the compiled steps and a collision check, a step is checked once it is sure to be
+        kept (:class:`_Deferred`): the steps before the closest configuration so far, which no
+        stall drops, and at the end whatever is kept. The steps a stall drops are never checked;
+        where a check changes a step (a distance row at its start, a guard that does not clear
+        it), the loop goes back to that step, takes it again with the check's outcome and goes on
+        deferring from the next (each going back is to a later step: bounded by the iterations).
         """
         opts = self.opts
         q = self.path[-1]
@@ -972,42 +1022,77 @@ class _DefaultLoop(_Loop):
         fused = self.ops.reconfigure_step
         fixed = (self.lower, self.upper, opts.max_joint_step, DAMPING_THRESHOLD, MAX_DAMPING)
         distance = max(map(abs, (q_to - q).tolist()))
-        for iteration in range(max(0, opts.max_iterations - self.iterations_used)):
-            if distance <= opts.max_joint_step or self.out_of_time(started):
+        deferred = _Deferred(self) if fused is not None and self.avoidance is not None else None
+        defer = deferred is not None  # (not right after a step with rows: the next one is likely to get rows too)
+        resumed = None  # (step, rows, check): a deferred step taken again, its check's outcome known
+        iteration, budget = 0, max(0, opts.max_iterations - self.iterations_used)
+        while True:  # (again after a check at the end sent the loop back to a deferred step)
+            while iteration < budget:
+                if resumed is not None:
+                    (T, J, s, q_next, finite, moved, left), rows, check = resumed
+                    resumed = None
+                else:
+                    if distance <= opts.max_joint_step or self.out_of_time(started):
+                        break
+                    if distance < best * (1.0 - opts.min_progress):
+                        best, best_at = distance, iteration
+                        back = deferred.check(best_at) if deferred is not None else None  # (steps before it are kept)
+                        if back is not None:
+                            iteration, (best, best_at, frac, distance), resumed = back
+                            taken, q = iteration, self.path[-1]
+                            continue
+                    elif iteration - best_at >= opts.patience:
+                        stalled = True
+                        break
+                    frac = max(frac, 1.0 - distance / d0)
+                    T, J = self.kinematics(q)
+                    if taken:
+                        self.poses.append(T)  # the pose of the configuration appended last round
+                    s = s_from + (s_to - s_from) * frac
+                    if fused is not None:  # (position_task, joint_step, the distances: one call; unused with rows)
+                        q_next, finite, moved, left = fused(
+                            T, J, curve, s, opts.max_position_step, q, q_to, distance, *fixed
+                        )
+                        if defer and finite and moved >= 1e-9:  # (taken now, checked once kept)
+                            deferred.add(
+                                iteration, (T, J, s, q_next, finite, moved, left), (best, best_at, frac, distance)
+                            )
+                            distance = left
+                            q = q_next
+                            self.path.append(q)
+                            taken += 1
+                            iteration += 1
+                            continue
+                    rows, check = self._rows(
+                        q, T, J, q_next if fused is not None else None, fused is not None and finite
+                    )
+                if fused is not None and rows is None:
+                    stop = "" if finite else "nan"
+                    if finite and self.avoidance is not None:
+                        guarded, stop = self._guarded(q, q_next, None, check)
+                        if guarded is not q_next:  # (halved, or refused)
+                            q_next = guarded
+                            moved = max(map(abs, (q_next - q).tolist()))
+                            left = max(map(abs, (q_to - q_next).tolist()))
+                else:
+                    error = position_task(T, curve, s, opts.max_position_step)
+                    pull = (q_to - q) * (opts.max_joint_step / distance)
+                    q_next, step, stop = self._step(q, T, J, J[:3], error, pull, rows)
+                    moved = max(map(abs, (q_next - q).tolist()))
+                    left = max(map(abs, (q_to - q_next).tolist()))
+                if stop or moved < 1e-9:  # a non-finite, refused or vanishing step: stop
+                    break
+                distance = left
+                q = q_next
+                self.path.append(q)
+                taken += 1
+                iteration += 1
+                defer = deferred is not None and rows is None
+            back = deferred.check(best_at if stalled else taken) if deferred is not None else None  # (what is kept)
+            if back is None:
                 break
-            if distance < best * (1.0 - opts.min_progress):
-                best, best_at = distance, iteration
-            elif iteration - best_at >= opts.patience:
-                stalled = True
-                break
-            frac = max(frac, 1.0 - distance / d0)
-            T, J = self.kinematics(q)
-            if taken:
-                self.poses.append(T)  # the pose of the configuration appended last round
-            s = s_from + (s_to - s_from) * frac
-            if fused is not None:  # (position_task, _step's joint_step, the distances: one call; unused with rows)
-                q_next, finite, moved, left = fused(T, J, curve, s, opts.max_position_step, q, q_to, distance, *fixed)
-            rows, check = self._rows(q, T, J, q_next if fused is not None else None, fused is not None and finite)
-            if fused is not None and rows is None:
-                stop = "" if finite else "nan"
-                if finite and self.avoidance is not None:
-                    guarded, stop = self._guarded(q, q_next, None, check)
-                    if guarded is not q_next:  # (halved, or refused)
-                        q_next = guarded
-                        moved = max(map(abs, (q_next - q).tolist()))
-                        left = max(map(abs, (q_to - q_next).tolist()))
-            else:
-                error = position_task(T, curve, s, opts.max_position_step)
-                pull = (q_to - q) * (opts.max_joint_step / distance)
-                q_next, step, stop = self._step(q, T, J, J[:3], error, pull, rows)
-                moved = max(map(abs, (q_next - q).tolist()))
-                left = max(map(abs, (q_to - q_next).tolist()))
-            if stop or moved < 1e-9:  # a non-finite, refused or vanishing step: stop
-                break
-            distance = left
-            q = q_next
-            self.path.append(q)
-            taken += 1
+            iteration, (best, best_at, frac, distance), resumed = back  # (a kept step changed: go on from it)
+            taken, q, stalled = iteration, self.path[-1], False
         if len(self.poses) < len(self.path):  # the loop ended before evaluating the last one
             self.poses.append(self.fk(q))
         self.iterations_used += taken

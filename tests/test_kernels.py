@@ -391,6 +391,37 @@ def test_collision_plans_with_constrained_steps_equal(baxter_left, monkeypatch):
     np.testing.assert_allclose(b.path, a.path, rtol=0, atol=1e-6)
 
 
+def test_a_stalled_reconfiguration_checks_only_the_steps_it_keeps(baxter_left):
+    """Benchmark case 15 of ``scripts/benchmark_collision.py``: its reconfiguration stalls and drops steps.
+
+    The compiled loop checks a reconfiguration step once it is sure to be kept
+    (``planner.plan._Deferred``), numpy's each step as it takes it: the same path, and the
+    compiled plan makes exactly one guard check fewer for each step the stall dropped. Coal, at
+    most 0.01 rad apart between the path's configurations, finds the margin kept.
+    """
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from benchmark import make_cases
+
+    scene = Scene.load(ROOT / "scripts" / "scenes" / "baxter_tabletop.json")
+    clear = lambda q: not baxter_left.collisions(q, scene, margin=0.01)  # noqa: E731 (the benchmark's filter)
+    case = make_cases(baxter_left, "baxter", 16, 0, accept=clear)[15]
+    a, b = _both(baxter_left, case.q_start, case.goal, scene=scene, collision_margin=0.01)
+    assert a.converged and b.converged, (a.message, b.message)
+    dropped = a.extra["reconfiguration_iterations"] - a.extra["reconfiguration_steps"]
+    assert dropped >= 20  # (the stall: patience = 40 steps without getting closer)
+    assert (b.extra["reconfiguration_iterations"], b.extra["reconfiguration_steps"]) == (
+        a.extra["reconfiguration_iterations"],
+        a.extra["reconfiguration_steps"],
+    )
+    assert a.path.shape == b.path.shape
+    np.testing.assert_allclose(b.path, a.path, rtol=0, atol=1e-9)
+    assert a.extra["collision"]["guards"] - b.extra["collision"]["guards"] == dropped
+    for q0, q1 in zip(b.path[:-1], b.path[1:]):
+        k = max(1, int(np.ceil(np.max(np.abs(q1 - q0)) / 0.01)))
+        for t in np.arange(k + 1) / k:
+            assert baxter_left.clearance(q0 + t * (q1 - q0), scene)[0] >= 0.01 - 1e-6
+
+
 def test_kernel_choice_errors(monkeypatch):
     with pytest.raises(InvalidOptionError, match="'fortran'"):
         accel.use("fortran")
