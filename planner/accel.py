@@ -108,6 +108,8 @@ class Ops:
         rows_or_carry: ``collision_rows`` and, for a step without rows, the guard's
             ``carry_bounds``, in one call (:func:`planner.distance_kernels.rows_or_carry`);
             None: the two calls.
+        verify_steps: ``rows_or_carry`` over a run of steps already taken, while each one is
+            plain (:func:`planner.distance_kernels.verify_steps`); None: one call a step.
     """
 
     name: str
@@ -133,6 +135,7 @@ class Ops:
     clearance_candidates: Callable[..., tuple] | None = None
     collision_rows: Callable[..., tuple] | None = None
     rows_or_carry: Callable[..., tuple] | None = None
+    verify_steps: Callable[..., tuple] | None = None
 
 
 NUMPY = Ops(
@@ -365,4 +368,5 @@ def _kernel_ops(kernels, distance_kernels) -> Ops:
         clearance_candidates=distance_kernels.clearance_candidates,
         collision_rows=distance_kernels.collision_rows,
         rows_or_carry=distance_kernels.rows_or_carry,
+        verify_steps=distance_kernels.verify_steps,
     )

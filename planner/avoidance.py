@@ -33,7 +33,7 @@ import time
 
 import numpy as np
 
-from planner.collision import DISTANCE_SLACK, CollisionChecker, MotionCheck, certified
+from planner.collision import DISTANCE_SLACK, CollisionChecker, MotionCheck, RowsOrCheck, certified
 from planner.errors import CollisionError, InvalidConfigurationError, InvalidOptionError
 
 logger = logging.getLogger(__name__)
@@ -124,6 +124,45 @@ class CollisionAvoidance:
         )
         if found is None:
             return self.rows(q, T, J), None
+        return self._found(q, T, J, found, started)
+
+    def verify(
+        self, configs: list[np.ndarray], poses: list[np.ndarray], jacobians: list[np.ndarray]
+    ) -> tuple[int, tuple[tuple[np.ndarray, np.ndarray, np.ndarray] | None, MotionCheck | None] | None] | None:
+        """Check steps already taken, configs[s] → configs[s + 1], as :meth:`rows_and_guard` does one by one.
+
+        One compiled call (:meth:`CollisionChecker._verify_steps`) over the steps while each is
+        plain: no rows at its start, certified whole by the carried bounds. ``poses`` and
+        ``jacobians`` (m,): the tip pose (4, 4) and tip-point Jacobian (6, n) at each step's start.
+        Returns ``(s, outcome)``: the first s steps are plain, ``outcome`` is what
+        :meth:`rows_and_guard` gives for step s, ``(rows, check)`` (None when s = m); None where
+        the compiled call does not apply at configs[0] (the caller checks step by step).
+        """
+        started = time.perf_counter()
+        out = self.checker._verify_steps(
+            np.array(configs),
+            np.array(jacobians),
+            np.array([T[:3, 3] for T in poses]),
+            (self.reach, self.gain, self.safe, PUSH_LIMIT),
+            self.margin,
+        )
+        if out is None:
+            return None
+        s, lowest, measured, found = out
+        self.queries += int(measured.sum())
+        self.guards += s
+        for q, low in zip(configs, lowest.tolist()):
+            self._nearest[q.tobytes()] = (math.inf, -1, low)
+        self._row_pairs = self.checker._every_pair[:0]
+        if found is None:
+            self.seconds += time.perf_counter() - started
+            return s, None
+        return s, self._found(configs[s], poses[s], jacobians[s], found, started)
+
+    def _found(
+        self, q: np.ndarray, T: np.ndarray, J: np.ndarray, found: RowsOrCheck, started: float
+    ) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray] | None, MotionCheck | None]:
+        """:meth:`rows_and_guard`'s ``(rows, check)`` from what the checker found at q (``started``: perf_counter)."""
         if found.touching:  # (as rows: coal measures them, GJK's work not counted)
             return self._coal_rows(q, T, J, started), None
         self.queries += found.measured

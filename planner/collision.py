@@ -1513,13 +1513,7 @@ class CollisionChecker:
         key = q.tobytes()
         if kernel is None or not self._measurable or self._bounds.has_prismatic or self._anchor_key != key:
             return None
-        if self._step_buffers is None:
-            P, n = self.n_pairs, self.robot.n
-            self._step_buffers = (np.zeros((n + 1, 4, 4)), np.zeros((6, n)))
-            self._row_buffers = (np.zeros(P, dtype=np.int64), np.zeros((P, n)), np.zeros(P), np.zeros(n))
-            self._chain = (self._chain_placements, self._chain_axes, self._chain_prismatic)
-            self._movers = (self._mover_joint, self._frame_joint, self._mover_centre, self._mover_radius)
-        frames, jacobian = self._step_buffers
+        frames, jacobian = self._step_buffers_made()
         reach, gain, safe, push_limit = rows_args
         outcome, m, measured, lowest, count, k = kernel(
             q if q.flags.writeable else q.copy(),  # (one compiled type: writable arrays, as warm() gives)
@@ -1541,6 +1535,85 @@ class CollisionChecker:
             self._row_buffers,
         )
         self._frames, self._jacobian, self._frames_key = frames, jacobian, key
+        return self._rows_or_check(q, q_next, margin, outcome, m, measured, lowest, count, k)
+
+    def _verify_steps(
+        self,
+        configs: np.ndarray,
+        jacobians: np.ndarray,
+        tips: np.ndarray,
+        rows_args: tuple[float, float, float, float],
+        margin: float,
+    ) -> tuple[int, np.ndarray, np.ndarray, RowsOrCheck | None] | None:
+        """:meth:`_rows_or_carry` over steps already taken, configs[s] → configs[s + 1], one call while each is plain.
+
+        :func:`planner.distance_kernels.verify_steps`. configs (m + 1, n), jacobians (m, 6, n) and
+        tips (m, 3): the tip-point Jacobian and point at each step's start (C-contiguous, writable).
+        Returns ``(s, lowest (s,), measured (s,), found)``: the first s steps are plain (no rows at
+        their start, certified whole by the carried bounds, which are then at configs[s]; lowest
+        and measured as :class:`RowsOrCheck`'s), ``found`` what :meth:`_rows_or_carry` finds for
+        step s (None when s = m). None where :meth:`_rows_or_carry` would not apply at configs[0].
+        """
+        kernel = getattr(self._kernels, "verify_steps", None)
+        if kernel is None or not self._measurable or self._bounds.has_prismatic:
+            return None
+        if self._anchor_key != configs[0].tobytes():
+            return None
+        frames, jacobian = self._step_buffers_made()
+        reach, gain, safe, push_limit = rows_args
+        m = configs.shape[0] - 1
+        lowest, measured = np.empty(m), np.empty(m, dtype=np.int64)
+        s, outcome, rows, found, low, count, k = kernel(
+            configs,
+            jacobians,
+            tips,
+            self._chain,
+            frames,
+            jacobian,
+            self._anchor_d,
+            self._anchor_exact,
+            reach,
+            margin,
+            TIGHT_WITHIN,
+            *self._rows_inputs(gain, safe, push_limit),
+            (*self._movers, self._reach_weights, self._weights),
+            self._carried,
+            self._row_buffers,
+            lowest,
+            measured,
+        )
+        last = configs[min(s, m - 1)]  # (the frames computed last)
+        self._frames, self._jacobian, self._frames_key = frames, jacobian, last.tobytes()
+        if s:
+            self._anchors_carried_to(configs[s])
+        if s == m:
+            return s, lowest, measured, None
+        q, q_next = configs[s], configs[s + 1]
+        return s, lowest[:s], measured[:s], self._rows_or_check(q, q_next, margin, outcome, rows, found, low, count, k)
+
+    def _step_buffers_made(self) -> tuple[np.ndarray, np.ndarray]:
+        """(frames (n + 1, 4, 4), jacobian (6, n)): the compiled step calls' buffers (their others made with them)."""
+        if self._step_buffers is None:
+            P, n = self.n_pairs, self.robot.n
+            self._step_buffers = (np.zeros((n + 1, 4, 4)), np.zeros((6, n)))
+            self._row_buffers = (np.zeros(P, dtype=np.int64), np.zeros((P, n)), np.zeros(P), np.zeros(n))
+            self._chain = (self._chain_placements, self._chain_axes, self._chain_prismatic)
+            self._movers = (self._mover_joint, self._frame_joint, self._mover_centre, self._mover_radius)
+        return self._step_buffers
+
+    def _rows_or_check(
+        self,
+        q: np.ndarray,
+        q_next: np.ndarray,
+        margin: float,
+        outcome: int,
+        m: int,
+        measured: int,
+        lowest: float,
+        count: int,
+        k: int,
+    ) -> RowsOrCheck:
+        """The :class:`RowsOrCheck` of ``rows_or_carry``'s results for the step q → q_next (its guard's check made)."""
         if outcome == _TOUCHING:
             return RowsOrCheck(True, self._every_pair[:0], None, measured, lowest, None)
         if m:

@@ -56,6 +56,7 @@ __all__ = [
     "clearance_candidates",
     "collision_rows",
     "rows_or_carry",
+    "verify_steps",
 ]
 
 #: :func:`advance`'s statuses: certified; not certified here (coal decides); a shape gjk does not measure.
@@ -432,6 +433,36 @@ def rows_or_carry(q, chain, frames, Js, J, p_tip, dq, lower, exact, reach, margi
 
 
 @_jit
+def verify_steps(configs, Js, p_tips, chain, frames, jacobian, lower, exact, reach, margin, tight_within, proxies,
+                 shapes, pair_joints, base, exact_gap, rows_args, movers, carried, rows_out, lowest, measured):  # fmt: skip
+    """:func:`rows_or_carry` over the steps configs[s] → configs[s + 1] (s = 0, 1, …) while each one is plain.
+
+    A step is plain when it gets no rows at its start and the carried bounds certify it whole
+    (CARRIED, no pair left to check): the planner then takes it as it is. configs (m + 1, n);
+    Js (m, 6, n) and p_tips (m, 3): the tip-point Jacobian and point at each step's start; the
+    other arguments as rows_or_carry's (``carry`` True), the same calls on the same arrays as
+    the checker makes them one step at a time. Returns ``(s, outcome, rows, found, low, count,
+    smallest)``: s the first step that is not plain (m when all are) and rows_or_carry's
+    results for it, every array as that call left it; ``lowest[:s]``, ``measured[:s]``: the
+    plain steps' ``lowest`` and ``measured``. (Scalars only: numba returns each array through a
+    Python call.)
+    """
+    steps = configs.shape[0] - 1
+    for s in range(steps):
+        q = configs[s]
+        dq = configs[s + 1] - q
+        outcome, m, found, low, count, smallest = rows_or_carry(q, chain, frames, jacobian, Js[s], p_tips[s], dq, lower,
+                                                                exact, reach, margin, tight_within, True, proxies,
+                                                                shapes, pair_joints, base, exact_gap, rows_args,
+                                                                movers, carried, rows_out)  # fmt: skip
+        if outcome != CARRIED or count > 0:
+            return s, outcome, m, found, low, count, smallest
+        lowest[s] = low
+        measured[s] = found
+    return steps, CARRIED, 0, 0, 0.0, 0, 0
+
+
+@_jit
 def _grown(a, size):
     """A copy of the 1-d array a, ``size`` long (its first a.size entries those of a)."""
     out = np.empty(size, dtype=a.dtype)
@@ -509,6 +540,11 @@ def warm() -> None:
                   np.full(1, 0.1), np.zeros(1), np.zeros(1, dtype=np.bool_), 0.5, 0.01, 0.15, True, proxies, shapes,
                   np.array([[1, 0]], dtype=i8), (np.eye(3), np.zeros(3)), (1e-6, 3e-6), (1.0, 0.012, 0.2), rates,
                   carried, rows_out)  # fmt: skip
+    configs = np.stack([qa, qa + 0.01])
+    verify_steps(configs, np.zeros((1, 6, 1)), np.zeros((1, 3)), chain, np.zeros((2, 4, 4)), np.zeros((6, 1)),
+                 np.full(1, 0.1), np.zeros(1, dtype=np.bool_), 0.5, 0.01, 0.15, proxies, shapes,
+                 np.array([[1, 0]], dtype=i8), (np.eye(3), np.zeros(3)), (1e-6, 3e-6), (1.0, 0.012, 0.2), rates,
+                 carried, rows_out, np.zeros(1), np.zeros(1, dtype=i8))  # fmt: skip
 
 
 @_jit

@@ -33,6 +33,7 @@ import collections
 import logging
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -68,6 +69,8 @@ DAMPING_THRESHOLD = 0.04
 MAX_DAMPING = 0.04
 #: How many times a step the collision guard refuses is halved before the pass stops.
 GUARD_HALVINGS = 3
+#: Deferred reconfiguration steps (:class:`_Deferred`) checked at once, in one compiled call, once kept.
+DEFER_RUN = 8
 
 
 class Kinematics(Protocol):
@@ -577,18 +580,21 @@ class _Track:
 
 
 class _Deferred:
-    """Reconfiguration steps taken before their collision check (:meth:`_DefaultLoop._reconfigure`).
+    """Steps a loop took before their collision check (:meth:`_DefaultLoop._reconfigure`, :meth:`_DefaultLoop._track`).
 
-    Step i goes from ``loop.path[first + i]`` to ``path[first + i + 1]`` (first: the path's
-    last index when the reconfiguration began); ``pending`` holds the unchecked steps in order,
-    each as ``(i, step, state)``: what the loop needs to take it again (the pose T and Jacobian
-    J at its start, the path parameter, the compiled step's q_next, finite, moved, left) and
-    the loop's state before it (best, best_at, frac, distance).
+    Step i goes from ``configs[first + i]`` to ``configs[first + i + 1]`` (configs: the list the
+    loop appends its configurations to, the plan's path or a pass's); ``pending`` holds the
+    unchecked steps in order, each as ``(i, step, state)``: what the loop needs to take it
+    again, beginning with the pose T (4, 4) and tip-point Jacobian J (6, n) at its start and the
+    compiled step's end q_next, and the loop's state before it. ``cut(i)`` cuts the loop's lists
+    back to step i's start.
     """
 
-    def __init__(self, loop: _DefaultLoop) -> None:
+    def __init__(self, loop: _DefaultLoop, configs: list[np.ndarray], cut: Callable[[int], None]) -> None:
         self.loop = loop
-        self.first = len(loop.path) - 1
+        self.configs = configs
+        self.first = len(configs) - 1
+        self.cut = cut
         self.pending: collections.deque = collections.deque()
 
     def add(self, i: int, step: tuple, state: tuple) -> None:
@@ -597,22 +603,35 @@ class _Deferred:
     def check(self, upto: int) -> tuple[int, tuple, tuple] | None:
         """Check the pending steps i < ``upto`` in order, as the loop checks a step it takes.
 
-        (``_rows`` at its start, then the guard's first check of it.) None when each one is
+        (``_rows`` at its start, then the guard's first check of it; a run of steps in one compiled
+        call, :meth:`CollisionAvoidance.verify`, while each is plain.) None when each one is
         clear as it was taken; else ``(i, state, (step, rows, check))`` for the first that is
         not, the path and poses cut back to its start and nothing left pending: the loop takes
         step i again from ``state``, with that check's outcome, then defers the next ones.
         """
-        loop, pending = self.loop, self.pending
+        loop, pending, avoidance, configs = self.loop, self.pending, self.loop.avoidance, self.configs
         while pending and pending[0][0] < upto:
+            run = [entry for entry in pending if entry[0] < upto]  # (steps i, i + 1, …: configs[first + i] on)
+            start = self.first + run[0][0]
+            verified = avoidance.verify(
+                configs[start : start + len(run) + 1], [e[1][0] for e in run], [e[1][1] for e in run]
+            )
+            if verified is None:  # (the bounds are elsewhere: the first step alone, as the loop checks it)
+                T, J, q_next = run[0][1][:3]
+                verified = 0, loop._rows(configs[start], T, J, q_next, True)
+            plain, outcome = verified
+            for _ in range(plain):
+                pending.popleft()
+            if outcome is None:
+                continue
             i, step, state = pending.popleft()
-            T, J, _, q_next, _, _, _ = step
-            q = loop.path[self.first + i]
-            rows, check = loop._rows(q, T, J, q_next, True)
+            rows, check = outcome
+            q, q_next = configs[self.first + i], step[2]
             if rows is None and check is None:  # (the first check, as _guarded would make it)
-                check = loop.avoidance.guard(q, q_next)
+                check = avoidance.guard(q, q_next)
             if rows is None and check.clear:
                 continue
-            del loop.path[self.first + i + 1 :], loop.poses[self.first + i + 1 :]
+            self.cut(i)
             pending.clear()
             return i, state, (step, rows, check)
         return None
@@ -820,49 +839,83 @@ class _DefaultLoop(_Loop):
             n, empty, err = len(q), np.empty, np.empty(6)
         last = opts.max_iterations - self.iterations_used  # (the loop's constants, looked up once)
         keep, patience, max_time, clock = 1.0 - opts.min_progress, opts.patience, opts.max_time, time.perf_counter
-        for iteration in range(last + 1):
-            T, J = kinematics(q)
-            track.poses.append(T)
-            if off_path < math.inf and len(track.poses) - checked >= OFF_PATH_CHECK:
-                if self._first_off_path(track, checked, off_path, curve):
-                    break
-                checked = len(track.poses)
-            if fused is not None:  # (the step's arrays: written by the kernel, fresh each iteration but err)
-                q_next, dq, saturated = empty(n), empty(n), empty(n, dtype=bool)
-                k, ratio, more, finite, sigma_min, scale = fused(
-                    T, J, window, k0, k, segments, step_limit, q, *fixed, err, q_next, dq, saturated
-                )
-                while more:  # the advance reached the last target of the window
-                    window, k0 = targets.window(k), k
+        # With a collision check, the compiled steps without rows are taken first and checked in runs
+        # (_Deferred); a check that changes one sends the loop back to it (``back``).
+        deferred = back = resumed = None
+        if fused is not None and self.avoidance is not None:
+
+            def cut(i: int) -> None:
+                del track.configs[i + 1 :], track.poses[i + 1 :], track.s[i + 1 :], track.steps[i:]
+
+            deferred = _Deferred(self, track.configs, cut)
+        defer = deferred is not None
+        iteration = 0
+        while back is not None or iteration <= last:
+            if back is not None:  # (a deferred step again, with its check's outcome)
+                iteration, (k, k0, window, best, best_at, checked, steps), resumed = back
+                (T, J, q_next, dq, saturated, sigma_min, scale, ratio, err), rows, check = resumed
+                q, back, finite = track.configs[-1], None, True
+            else:
+                T, J = kinematics(q)
+                track.poses.append(T)
+                if off_path < math.inf and len(track.poses) - checked >= OFF_PATH_CHECK:
+                    back = deferred.check(iteration) if deferred is not None else None  # (what it may cut: checked)
+                    if back is not None:
+                        continue
+                    if self._first_off_path(track, checked, off_path, curve):
+                        break
+                    checked = len(track.poses)
+                if fused is not None:  # (the step's arrays: written by the kernel, fresh each iteration but err)
+                    q_next, dq, saturated = empty(n), empty(n), empty(n, dtype=bool)
                     k, ratio, more, finite, sigma_min, scale = fused(
                         T, J, window, k0, k, segments, step_limit, q, *fixed, err, q_next, dq, saturated
                     )
-            else:
-                k, err, ratio, more = advance(T, window, k0, k, segments, step_limit)
-                while more:  # the advance reached the last target of the window
-                    window, k0 = targets.window(k), k
+                    while more:  # the advance reached the last target of the window
+                        window, k0 = targets.window(k), k
+                        k, ratio, more, finite, sigma_min, scale = fused(
+                            T, J, window, k0, k, segments, step_limit, q, *fixed, err, q_next, dq, saturated
+                        )
+                else:
                     k, err, ratio, more = advance(T, window, k0, k, segments, step_limit)
-            track.s[-1] = k / segments
-            if k == segments and self._within(err):  # (err is to the pass's end pose)
-                track.reached, track.reason = True, "reached"
-                break
-            if stop_s < 1.0 and k / segments >= stop_s:
-                track.reason = "stop_s"
-                break
-            remaining = (segments - k) + ratio  # in pose steps
-            if remaining < best * keep:
-                best, best_at = remaining, iteration
-            elif iteration - best_at >= patience:
-                track.reason = "blocked"
-                break
-            if iteration == last:
-                track.reason = "budget"
-                break
-            if clock() - started > max_time:  # (out_of_time, inline)
-                track.reason = "time"
-                break
-            finite = fused is not None and finite
-            rows, check = self._rows(q, T, J, q_next if fused is not None else None, finite)
+                    while more:  # the advance reached the last target of the window
+                        window, k0 = targets.window(k), k
+                        k, err, ratio, more = advance(T, window, k0, k, segments, step_limit)
+                track.s[-1] = k / segments
+                end = ""
+                if k == segments and self._within(err):  # (err is to the pass's end pose)
+                    end = "reached"
+                elif stop_s < 1.0 and k / segments >= stop_s:
+                    end = "stop_s"
+                else:
+                    remaining = (segments - k) + ratio  # in pose steps
+                    if remaining < best * keep:
+                        best, best_at = remaining, iteration
+                    elif iteration - best_at >= patience:
+                        end = "blocked"
+                    if not end and iteration == last:
+                        end = "budget"
+                    if not end and clock() - started > max_time:  # (out_of_time, inline)
+                        end = "time"
+                finite = fused is not None and finite
+                if deferred is not None and (end or not (defer and finite) or len(deferred.pending) >= DEFER_RUN):
+                    back = deferred.check(iteration)  # (the pass ends, or a step checked now: none left before it)
+                    if back is not None:
+                        continue
+                if end:
+                    track.reason, track.reached = end, end == "reached"
+                    break
+                if defer and finite:  # (taken now, as it is without rows; checked with the next run)
+                    state = (k, k0, window, best, best_at, checked, steps)
+                    deferred.add(iteration, (T, J, q_next, dq, saturated, sigma_min, scale, ratio, err.copy()), state)
+                    track.avoiding = ()
+                    q = q_next
+                    track.configs.append(q)
+                    track.s.append(k / segments)
+                    track.steps.append(StepResult(dq, saturated, sigma_min, scale))
+                    steps += 1
+                    iteration += 1
+                    continue
+                rows, check = self._rows(q, T, J, q_next if fused is not None else None, finite)
             if fused is not None and rows is None:  # (the step toward err / max(1, ratio): joint_step's, as _step's)
                 step = StepResult(dq, saturated, sigma_min, scale)
                 stop = "" if finite else "nan"
@@ -881,6 +934,8 @@ class _DefaultLoop(_Loop):
             track.s.append(k / segments)
             track.steps.append(step)
             steps += 1
+            iteration += 1
+            defer = deferred is not None and rows is None
         self.iterations_used += steps  # (an off-path tail cut from the pass was work too)
         if track.reason in ("blocked", "reached") and off_path < math.inf and checked < len(track.poses):
             if self._first_off_path(track, checked, off_path, curve):  # did it stray since the last check?
@@ -1022,21 +1077,29 @@ class _DefaultLoop(_Loop):
         fused = self.ops.reconfigure_step
         fixed = (self.lower, self.upper, opts.max_joint_step, DAMPING_THRESHOLD, MAX_DAMPING)
         distance = max(map(abs, (q_to - q).tolist()))
-        deferred = _Deferred(self) if fused is not None and self.avoidance is not None else None
+        deferred = None
+        if fused is not None and self.avoidance is not None:
+
+            def cut(i: int) -> None:
+                del self.path[first + i + 1 :], self.poses[first + i + 1 :]
+
+            deferred = _Deferred(self, self.path, cut)
         defer = deferred is not None  # (not right after a step with rows: the next one is likely to get rows too)
         resumed = None  # (step, rows, check): a deferred step taken again, its check's outcome known
         iteration, budget = 0, max(0, opts.max_iterations - self.iterations_used)
         while True:  # (again after a check at the end sent the loop back to a deferred step)
             while iteration < budget:
                 if resumed is not None:
-                    (T, J, s, q_next, finite, moved, left), rows, check = resumed
+                    (T, J, q_next, s, finite, moved, left), rows, check = resumed
                     resumed = None
                 else:
                     if distance <= opts.max_joint_step or self.out_of_time(started):
                         break
                     if distance < best * (1.0 - opts.min_progress):
                         best, best_at = distance, iteration
-                        back = deferred.check(best_at) if deferred is not None else None  # (steps before it are kept)
+                        back = None  # (the steps before best_at are kept: checked in runs of DEFER_RUN)
+                        if deferred is not None and len(deferred.pending) >= DEFER_RUN:
+                            back = deferred.check(best_at)
                         if back is not None:
                             iteration, (best, best_at, frac, distance), resumed = back
                             taken, q = iteration, self.path[-1]
@@ -1055,7 +1118,7 @@ class _DefaultLoop(_Loop):
                         )
                         if defer and finite and moved >= 1e-9:  # (taken now, checked once kept)
                             deferred.add(
-                                iteration, (T, J, s, q_next, finite, moved, left), (best, best_at, frac, distance)
+                                iteration, (T, J, q_next, s, finite, moved, left), (best, best_at, frac, distance)
                             )
                             distance = left
                             q = q_next
@@ -1063,6 +1126,11 @@ class _DefaultLoop(_Loop):
                             taken += 1
                             iteration += 1
                             continue
+                    back = deferred.check(iteration) if deferred is not None else None  # (none left before it)
+                    if back is not None:
+                        iteration, (best, best_at, frac, distance), resumed = back
+                        taken, q = iteration, self.path[-1]
+                        continue
                     rows, check = self._rows(
                         q, T, J, q_next if fused is not None else None, fused is not None and finite
                     )

@@ -152,7 +152,11 @@ def _planned_with(ops, robot, case, scene):
 
 
 def test_rows_and_guard_in_one_call_are_the_two_calls(baxter_left, compiled):
-    """rows_or_carry against the compiled rows and guard called apart: the same plans, clearances and queries."""
+    """rows_or_carry, and verify_steps over runs of steps, against the compiled rows and guard called apart.
+
+    The same plans, clearances, queries and guard checks: one call a step (verify_steps None), and
+    the rows and the guard's carry apart (rows_or_carry None too).
+    """
     from planner import collision, distance_kernels
 
     assert (collision._CARRIED, collision._TOUCHING) == (distance_kernels.CARRIED, distance_kernels.TOUCHING)
@@ -164,20 +168,30 @@ def test_rows_and_guard_in_one_call_are_the_two_calls(baxter_left, compiled):
         calls[int(out[0])] += 1
         return out
 
-    fused, apart = dataclasses.replace(ops, rows_or_carry=counted), dataclasses.replace(ops, rows_or_carry=None)
+    def runs(*args):
+        out = ops.verify_steps(*args)
+        calls["plain"] += int(out[0])  # (steps found plain in one call)
+        return out
+
+    variants = (
+        dataclasses.replace(ops, rows_or_carry=counted, verify_steps=runs),
+        dataclasses.replace(ops, verify_steps=None),
+        dataclasses.replace(ops, rows_or_carry=None, verify_steps=None),
+    )
     sys.path.insert(0, str(ROOT / "scripts"))
     from benchmark import make_cases
 
     scene = Scene.load(ROOT / "scripts" / "scenes" / "baxter_tabletop.json")
     cases = make_cases(baxter_left, "baxter", 6, 0, accept=lambda q: not baxter_left.collisions(q, scene, margin=0.01))
     for case in cases:
-        a, b = (_planned_with(o, baxter_left, case, scene) for o in (fused, apart))
-        assert a.status == b.status and np.array_equal(a.path, b.path)
-        assert (a.min_clearance, a.closest_pair) == (b.min_clearance, b.closest_pair)
-        assert {k: v for k, v in a.extra["collision"].items() if k != "seconds"} == {
-            k: v for k, v in b.extra["collision"].items() if k != "seconds"
-        }
-    assert calls[distance_kernels.CARRIED] > 50 and calls[distance_kernels.ROWS] > 0  # (both outcomes taken)
+        a, *others = (_planned_with(o, baxter_left, case, scene) for o in variants)
+        for b in others:
+            assert a.status == b.status and np.array_equal(a.path, b.path)
+            assert (a.min_clearance, a.closest_pair) == (b.min_clearance, b.closest_pair)
+            assert {k: v for k, v in a.extra["collision"].items() if k != "seconds"} == {
+                k: v for k, v in b.extra["collision"].items() if k != "seconds"
+            }
+    assert calls["plain"] > 50 and calls[distance_kernels.ROWS] > 0  # (both outcomes taken)
 
 
 def test_path_travel_bounds_the_change_of_every_pair_distance(baxter_left):
