@@ -70,7 +70,7 @@ MAX_DAMPING = 0.04
 #: How many times a step the collision guard refuses is halved before the pass stops.
 GUARD_HALVINGS = 3
 #: Deferred reconfiguration steps (:class:`_Deferred`) checked at once, in one compiled call, once kept.
-DEFER_RUN = 8
+DEFER_RUN = 16
 
 
 class Kinematics(Protocol):
