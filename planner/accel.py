@@ -110,6 +110,9 @@ class Ops:
             None: the two calls.
         verify_steps: ``rows_or_carry`` over a run of steps already taken, while each one is
             plain (:func:`planner.distance_kernels.verify_steps`); None: one call a step.
+        guard_steps: the guard of each step of a polyline in one call, while the compiled
+            bisection certifies it (:func:`planner.distance_kernels.guard_steps`); None: one
+            guard a step.
     """
 
     name: str
@@ -136,6 +139,7 @@ class Ops:
     collision_rows: Callable[..., tuple] | None = None
     rows_or_carry: Callable[..., tuple] | None = None
     verify_steps: Callable[..., tuple] | None = None
+    guard_steps: Callable[..., tuple] | None = None
 
 
 NUMPY = Ops(
@@ -369,4 +373,5 @@ def _kernel_ops(kernels, distance_kernels) -> Ops:
         collision_rows=distance_kernels.collision_rows,
         rows_or_carry=distance_kernels.rows_or_carry,
         verify_steps=distance_kernels.verify_steps,
+        guard_steps=distance_kernels.guard_steps,
     )

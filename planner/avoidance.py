@@ -252,6 +252,15 @@ class CollisionAvoidance:
         self.seconds += time.perf_counter() - started
         return check
 
+    def guard_steps(self, configs: np.ndarray) -> MotionCheck:
+        """Certify the joint-space polyline configs (m + 1, n) keeps the margin, step by step (m ≥ 1)."""
+        started = time.perf_counter()
+        check = self.checker._motion_steps(configs, self.margin)
+        self.queries += check.queries
+        self.guards += configs.shape[0] - 1
+        self.seconds += time.perf_counter() - started
+        return check
+
     def clear_at(self, q: np.ndarray) -> tuple[float, tuple[str, str]]:
         """The exact clearance at q (all pairs): ``(distance m, pair names)``."""
         started = time.perf_counter()

@@ -1480,6 +1480,58 @@ class CollisionChecker:
         d0, d0_exact, B, f, M = d0[todo], d0_exact[todo], B[todo], f[todo], M[todo]
         return self._advance(qa, qb, margin, resolution, max_queries, lower, todo, d0, d0_exact, B, f, M)
 
+    def _motion_steps(self, configs: np.ndarray, margin: float) -> MotionCheck:
+        """:meth:`_motion` of each step configs[s] → configs[s + 1] in turn: the polyline (m + 1, n) keeps the margin.
+
+        With the compiled kernels and every bound at a step's start, one call
+        (:func:`planner.distance_kernels.guard_steps`) for the steps it certifies; a step it
+        leaves to coal, and each step otherwise, is :meth:`_motion`'s. Returns the first step's
+        check that is not clear (``at``: the fraction of the polyline's steps), or a clear check
+        whose min_distance is the least bound certified over the steps; ``queries``: them all.
+        """
+        kernel = getattr(self._kernels, "guard_steps", None)
+        compiled = kernel is not None and self._measurable and not self._bounds.has_prismatic
+        smallest, pair, queries = math.inf, -1, 0
+        done, m = 0, configs.shape[0] - 1
+        while done < m:
+            if compiled and self._anchor_key == configs[done].tobytes():
+                s, status, count, k, low, p, used = kernel(
+                    configs[done:],
+                    (self._chain_placements, self._chain_axes, self._chain_prismatic),
+                    self._anchor_d,
+                    self._anchor_exact,
+                    margin,
+                    TIGHT_WITHIN,
+                    (self._mover_joint, self._frame_joint, self._mover_centre, self._mover_radius)
+                    + (self._reach_weights, self._weights),
+                    self._carried,
+                    GUARD_RESOLUTION,
+                    GUARD_MAX_QUERIES,
+                    (DISTANCE_SLACK, RELATIVE_SLACK),
+                    self._kernel_shapes,
+                )
+                queries += used
+                if low < smallest:
+                    smallest, pair = low, p
+                done += s
+                if done == m:
+                    self._anchors_carried_to(configs[m])
+                    break
+                # (step ``done``'s bounds carried, its pairs left in self._carried: coal decides them)
+                check = self._carried_check(
+                    configs[done], configs[done + 1], margin, GUARD_RESOLUTION, GUARD_MAX_QUERIES, count, k
+                )
+            else:
+                check = self._motion(configs[done], configs[done + 1], margin)
+            queries += check.queries
+            if not check.clear:
+                at = (done + (check.at or 0.0)) / m
+                return check._replace(at=at, queries=queries)
+            if check.min_distance < smallest:
+                smallest, pair = check.min_distance, check.pair_index
+            done += 1
+        return MotionCheck(True, float(smallest), self.pair_names[pair], pair, None, queries, "clear")
+
     def _carried_check(
         self, qa: np.ndarray, qb: np.ndarray, margin: float, resolution: float, max_queries: int, count: int, k: int
     ) -> MotionCheck:

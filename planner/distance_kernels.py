@@ -55,6 +55,7 @@ __all__ = [
     "advance",
     "clearance_candidates",
     "collision_rows",
+    "guard_steps",
     "rows_or_carry",
     "verify_steps",
 ]
@@ -433,8 +434,9 @@ def rows_or_carry(q, chain, frames, Js, J, p_tip, dq, lower, exact, reach, margi
 
 
 @_jit
-def verify_steps(configs, Js, p_tips, chain, frames, jacobian, lower, exact, reach, margin, tight_within, proxies,
-                 shapes, pair_joints, base, exact_gap, rows_args, movers, carried, rows_out, lowest, measured):  # fmt: skip
+def verify_steps(configs, Js, p_tips, chain, frames, jacobian, lower, exact, reach, margin, tight_within,
+                 proxies, shapes, pair_joints, base, exact_gap, rows_args, movers, carried, rows_out, lowest,
+                 measured):  # fmt: skip
     """:func:`rows_or_carry` over the steps configs[s] → configs[s + 1] (s = 0, 1, …) while each one is plain.
 
     A step is plain when it gets no rows at its start and the carried bounds certify it whole
@@ -460,6 +462,58 @@ def verify_steps(configs, Js, p_tips, chain, frames, jacobian, lower, exact, rea
         lowest[s] = low
         measured[s] = found
     return steps, CARRIED, 0, 0, 0.0, 0, 0
+
+
+@_jit
+def guard_steps(configs, chain, lower, exact, margin, tight_within, movers, carried, resolution, max_queries,
+                exact_gap, shapes):  # fmt: skip
+    """The guard of each step configs[s] → configs[s + 1] in order (s = 0, 1, …), while :func:`advance` certifies it.
+
+    Each step as the checker guards a step whose every bound is at its start: the joints'
+    frames there (:func:`planner.kernels.chain_frames`, chain = (placements, axes, prismatic)),
+    :func:`planner.kernels.carry_bounds` over it (``lower``, ``exact`` (P,) carried in place to
+    its end, ``movers`` = (mover_joint, frame_joint, mover_centre, mover_radius, reach_weights,
+    weights), ``carried`` its six output arrays), then :func:`advance` for the pairs left, whose
+    bounds at the end it writes back. Returns ``(s, status, count, k, smallest, pair, queries)``:
+    s the steps certified (configs.shape[0] − 1: all); ``smallest`` [m] the least bound certified
+    over them and its pair (inf, −1 when none); ``queries`` advance's distances for them. When s is not
+    all, step s's bounds are carried and ``carried`` holds its pairs left (``count``, ``k``:
+    carry_bounds'), advance's ``status`` not CLEAR: the caller decides that step (coal).
+    """
+    placements, axes, prismatic = chain
+    mover_joint, frame_joint, mover_centre, mover_radius, reach_weights, weights = movers
+    todo, d0, d0_exact, B, f, M = carried
+    left = np.zeros(lower.size, dtype=np.bool_)  # (the pairs advance decides, a step at a time)
+    smallest, pair, queries = math.inf, -1, 0
+    steps = configs.shape[0] - 1
+    for s in range(steps):
+        q, q_next = configs[s], configs[s + 1]
+        frames, J = chain_frames(q, placements, axes, prismatic)
+        count, k = carry_bounds(J, frames, q_next - q, lower, exact, margin, tight_within, mover_joint, frame_joint,
+                                mover_centre, mover_radius, reach_weights, weights, todo, d0, d0_exact, B, f,
+                                M)  # fmt: skip
+        if count == 0:
+            if lower[k] < smallest:
+                smallest, pair = lower[k], k
+            continue
+        status, bound, row, used, e1, e1_exact = advance(q, q_next, margin, resolution, max_queries, todo[:count],
+                                                         d0[:count], d0_exact[:count], B[:count], M[:count],
+                                                         f[:count], exact_gap, chain, shapes, movers)  # fmt: skip
+        if status != CLEAR:  # (its distances not counted: the caller's check makes them again)
+            return s, status, count, k, smallest, pair, queries
+        queries += used
+        for i in range(count):
+            left[todo[i]] = True
+        for i in range(lower.size):  # (the carried bounds of the others, as the checker's check reads them)
+            if not left[i] and lower[i] < smallest:
+                smallest, pair = lower[i], i
+        if bound < smallest:
+            smallest, pair = bound, todo[row]
+        for i in range(count):
+            lower[todo[i]] = e1[i]
+            exact[todo[i]] = e1_exact[i]
+            left[todo[i]] = False
+    return steps, CLEAR, 0, 0, smallest, pair, queries
 
 
 @_jit
@@ -545,6 +599,8 @@ def warm() -> None:
                  np.full(1, 0.1), np.zeros(1, dtype=np.bool_), 0.5, 0.01, 0.15, proxies, shapes,
                  np.array([[1, 0]], dtype=i8), (np.eye(3), np.zeros(3)), (1e-6, 3e-6), (1.0, 0.012, 0.2), rates,
                  carried, rows_out, np.zeros(1), np.zeros(1, dtype=i8))  # fmt: skip
+    guard_steps(configs, chain, np.full(1, 0.1), np.zeros(1, dtype=np.bool_), 0.01, 0.15, rates, carried, 1e-4, 100,
+                (1e-6, 3e-6), shapes)  # fmt: skip
 
 
 @_jit

@@ -1186,14 +1186,14 @@ class _DefaultLoop(_Loop):
         steps = max(1, math.ceil(float(np.max(np.abs(delta))) / self.opts.max_joint_step))
         if self.iterations + steps > self.opts.max_iterations:
             return False
-        if self.avoidance is not None:
-            check = self.avoidance.guard(q_from, q_to)
+        line = [q_to if t == steps else q_from + delta * (t / steps) for t in range(1, steps + 1)]
+        if self.avoidance is not None:  # (step by step: a long segment's one bound is loose, it costs more queries)
+            check = self.avoidance.guard_steps(np.array([q_from, *line]))
             if not check.clear:
                 self.extra["join_collision"] = {"pair": list(check.pair), "distance_m": check.min_distance}
                 return self._detour(q_from, q_to, started)
         first = len(self.path)
-        for t in range(1, steps + 1):
-            q = q_to if t == steps else q_from + delta * (t / steps)
+        for t, q in enumerate(line, start=1):
             self.path.append(q)
             self.poses.append(self.fk(q))
             if t % 64 == 0 and self.out_of_time(started):

@@ -59,6 +59,10 @@ of the *clean* cases (the planner without collision checking converges and its p
 nothing) that the collision-aware planner solves (target ≥ 90 %); and the median plan time with
 collision checking over the same planner without it, on the same cases (target ≤ 3×).
 
+The planner's compiled kernels (``pip install ".[fast]"``) are loaded before the first case
+(``planner.accel.warmup``), so every plan of both planner methods runs the same implementation,
+that of a long-lived process after its first second of planning (``PLANNER_KERNELS=auto``;
+``PLANNER_KERNELS=numpy`` benchmarks the numpy path); the script prints which one planned.
 Times are wall time (``time.perf_counter``) and CPU time of the thread (``time.thread_time``)
 around each planning call; the machine is shared, so absolute times are noisy and the same-run
 ratios are the comparable figures. Run ``python scripts/benchmark_collision.py --help``.
@@ -96,7 +100,7 @@ from benchmark import (
 from collision_audit import MARGIN, CollisionAudit, PathAudit
 
 from planner import accel
-from planner.errors import PlannerError
+from planner.errors import MissingExtraError, PlannerError
 from planner.plan import plan
 from planner.robot import Robot
 from planner.scene import Scene
@@ -674,6 +678,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not args.quiet and (done == total or done % max(1, total // 10) == 0):
             print(f"[{time.strftime('%H:%M:%S')}] {arm}: {done}/{total} cases", file=sys.stderr, flush=True)
 
+    if accel.choice() != "numpy":  # (the steady state of a long-lived process: see the module docstring)
+        try:
+            accel.warmup()
+        except MissingExtraError:
+            pass
     started = time.perf_counter()
     machine = machine_line()
     runs = []

@@ -61,6 +61,39 @@ def test_guard_certifies_only_what_dense_coal_sampling_confirms(baxter_left, com
     assert agree >= 38  # (the same decisions but where the two bisections' bounds differ near the margin)
 
 
+def test_polyline_guard_in_one_call_is_the_guard_of_each_step(baxter_left, compiled):
+    """guard_steps over a joint-space line cut in steps: what the per-step guard decides, and what coal confirms.
+
+    The same check (clear or not, bound, pair, where) as the compiled guard called step by step
+    (guard_steps None); a clear line is clear in coal's distances sampled densely along it, and
+    its bound is below them.
+    """
+    ops, _ = compiled
+    scene = _scene()
+    checkers = [baxter_left.collision_model.checker(scene) for _ in range(2)]
+    checkers[0].use_kernels(ops)
+    checkers[1].use_kernels(dataclasses.replace(ops, guard_steps=None))
+    slow = baxter_left.collision_model.checker(scene)  # numpy and coal throughout
+    rng = np.random.default_rng(11)
+    margin, outcomes = 0.01, collections.Counter()
+    for _ in range(30):
+        qa = baxter_left.random_configuration(rng, 0.05)
+        qb = np.clip(qa + rng.uniform(-0.6, 0.6, baxter_left.n), baxter_left.lower, baxter_left.upper)
+        steps = int(np.ceil(np.max(np.abs(qb - qa)) / 0.05))
+        line = qa + np.linspace(0.0, 1.0, steps + 1)[:, None] * (qb - qa)
+        one, each = [], []
+        for checker, out in zip(checkers, (one, each)):
+            checker.motion_clearance(qa, qa, margin=margin)  # (every bound at qa: the planner's state)
+            out.append(checker._motion_steps(line, margin))
+        a, b = one[0], each[0]
+        assert (a.clear, a.min_distance, a.pair, a.at, a.reason) == (b.clear, b.min_distance, b.pair, b.at, b.reason)
+        outcomes[a.clear] += 1
+        if a.clear:
+            dense = min(slow.clearance(qa + t * (qb - qa))[0] for t in np.linspace(0, 1, 8 * steps + 1))
+            assert a.min_distance >= margin and a.min_distance <= dense + 1e-9
+    assert outcomes[True] >= 5 and outcomes[False] >= 5  # (both decisions taken)
+
+
 def test_guard_hands_a_thin_obstacle_to_coal(baxter_left, compiled):
     """A sheet crossed between two clear configurations: refused, in coal's numbers (test_collision's case)."""
     ops, _ = compiled
