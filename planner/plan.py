@@ -69,7 +69,7 @@ DAMPING_THRESHOLD = 0.04
 MAX_DAMPING = 0.04
 #: How many times a step the collision guard refuses is halved before the pass stops.
 GUARD_HALVINGS = 3
-#: Deferred reconfiguration steps (:class:`_Deferred`) checked at once, in one compiled call, once kept.
+#: At most this many deferred steps (:class:`_Deferred`) wait for their collision check, made in one compiled call.
 DEFER_RUN = 16
 
 
@@ -806,6 +806,12 @@ class _DefaultLoop(_Loop):
         configuration that far off, reason "off_path"). ``curve``: the path's tip positions
         (samples, 3) in the pass's direction (default ``self.curve``; reversed for a backward
         pass).
+
+        With the compiled steps and a collision check, a step without rows is taken at once and
+        checked with the next ones, up to DEFER_RUN of them in one compiled call
+        (:class:`_Deferred`), and before the pass ends or checks its tip's distance to the path;
+        the first a check changes (a distance row at its start, a guard that does not clear it)
+        sends the loop back to it: the same pass as checking each step when it is taken.
         """
         opts = self.opts
         curve = self.curve if curve is None else curve
@@ -1061,10 +1067,11 @@ class _DefaultLoop(_Loop):
 
         With the compiled steps and a collision check, a step is checked once it is sure to be
         kept (:class:`_Deferred`): the steps before the closest configuration so far, which no
-        stall drops, and at the end whatever is kept. The steps a stall drops are never checked;
-        where a check changes a step (a distance row at its start, a guard that does not clear
-        it), the loop goes back to that step, takes it again with the check's outcome and goes on
-        deferring from the next (each going back is to a later step: bounded by the iterations).
+        stall drops (in one compiled call, once DEFER_RUN wait), and at the end whatever is kept.
+        The steps a stall drops are never checked; where a check changes a step (a distance row
+        at its start, a guard that does not clear it), the loop goes back to that step, takes it
+        again with the check's outcome and goes on deferring from the next (each going back is to
+        a later step: bounded by the iterations).
         """
         opts = self.opts
         q = self.path[-1]
