@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["candidates_at", "carry_bounds", "near_candidates", "pair_rates", "proxy_bounds"]
+__all__ = ["candidates_at", "carry_bounds", "near_candidates", "pair_rates", "proxy_bounds", "rate_groups"]
 
 
 def pair_rates(
@@ -151,6 +151,8 @@ def carry_bounds(
     B_todo: np.ndarray,
     f_todo: np.ndarray,
     M_todo: np.ndarray,
+    group: np.ndarray | None = None,
+    group_pair: np.ndarray | None = None,
 ) -> tuple[int, int]:
     """Carry every pair's lower bound at q_a over the segment q_a → q_a + Δq, in place; what is left to check.
 
@@ -163,7 +165,9 @@ def carry_bounds(
     ``d0`` and ``d0_exact`` (their bounds at q_a before, and whether those were exact),
     ``B_todo``, ``f_todo``, ``M_todo`` (their rates); k is the pair with the smallest carried
     bound. (Buffers, not new arrays: the compiled twin's returned arrays cost ~0.5 µs each to
-    hand back to Python, and most steps leave nothing to check.)
+    hand back to Python, and most steps leave nothing to check.) ``group``, ``group_pair``
+    (:func:`rate_groups`): which pairs' rates are the same computation, for the compiled twin,
+    which makes each once; here every pair's is computed (the same numbers).
     """
     B = weights @ np.abs(dq)
     before, was_exact = lower.copy(), exact.copy()
@@ -181,6 +185,22 @@ def carry_bounds(
     todo[:m], d0[:m], d0_exact[:m] = rows, before[rows], was_exact[rows]
     B_todo[:m], f_todo[:m], M_todo[:m] = B[rows], f[rows], M[rows]
     return m, int(np.argmin(lower))
+
+
+def rate_groups(*rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(group (P,), group_pair (G,))``: the pairs whose rows are equal in every array of ``rows``, grouped.
+
+    Each array has P rows (1-d arrays: one value a pair); pairs i and k are in one group when all
+    their rows are equal, and ``group_pair[group[i]]`` is a pair of i's group. For
+    :func:`carry_bounds`, given the rates' inputs (weights, reach weights, mover and frame joints,
+    mover centre and radius): pairs of one group have the same rates, to the bit.
+    """
+    P = len(rows[0]) if rows else 0
+    if P == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    keys = np.hstack([np.asarray(r, dtype=float).reshape(P, -1) for r in rows])
+    _, first, group = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    return np.ascontiguousarray(group.reshape(-1), dtype=np.int64), np.ascontiguousarray(first, dtype=np.int64)
 
 
 def near_candidates(

@@ -853,6 +853,19 @@ class CollisionChecker:
         self._anchor_pending = False  # whether _anchor_q still has to be set to it (_anchors)
         # carry_bounds' outputs (the pairs left to check, their bounds and rates), reused step to step
         self._carried = (np.empty(P, np.int64), np.empty(P), np.empty(P, bool), np.empty(P), np.empty(P), np.empty(P))
+        # the pairs whose rates are one computation (carry_bounds makes it once); none shared where a
+        # prismatic joint makes the weights depend on the segment
+        if self._bounds.has_prismatic:
+            self._groups = (np.arange(P, dtype=np.int64), np.arange(P, dtype=np.int64))
+        else:
+            self._groups = bounds_numpy.rate_groups(
+                self._weights,
+                self._reach_weights,
+                self._mover_joint,
+                self._frame_joint,
+                self._mover_centre,
+                self._mover_radius,
+            )
         # _rows_or_carry's frames and Jacobian, its rows' buffers and its static arguments (made on first use)
         self._step_buffers: tuple | None = None
         self._row_buffers: tuple = ()
@@ -1457,6 +1470,7 @@ class CollisionChecker:
                 R,
                 r,
                 *self._carried,
+                *self._groups,
             )
             return self._carried_check(qa, qb, margin, resolution, max_queries, count, k)
         # Bounds cached at other configurations (after a jump: another pass, an IK solution, a detour).
@@ -1505,6 +1519,7 @@ class CollisionChecker:
                     (self._mover_joint, self._frame_joint, self._mover_centre, self._mover_radius)
                     + (self._reach_weights, self._weights),
                     self._carried,
+                    self._groups,
                     GUARD_RESOLUTION,
                     GUARD_MAX_QUERIES,
                     (DISTANCE_SLACK, RELATIVE_SLACK),
@@ -1584,6 +1599,7 @@ class CollisionChecker:
             *self._rows_inputs(gain, safe, push_limit),
             (*self._movers, self._reach_weights, self._weights),
             self._carried,
+            self._groups,
             self._row_buffers,
         )
         self._frames, self._jacobian, self._frames_key = frames, jacobian, key
@@ -1630,6 +1646,7 @@ class CollisionChecker:
             *self._rows_inputs(gain, safe, push_limit),
             (*self._movers, self._reach_weights, self._weights),
             self._carried,
+            self._groups,
             self._row_buffers,
             lowest,
             measured,

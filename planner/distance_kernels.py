@@ -389,7 +389,7 @@ def _moved(centres_at, rotations_at, geometry_joint, radius, g, c0, c1):
 
 @_jit
 def rows_or_carry(q, chain, frames, Js, J, p_tip, dq, lower, exact, reach, margin, tight_within, carry, proxies, shapes,
-                  pair_joints, base, exact_gap, rows_args, movers, carried, rows_out):  # fmt: skip
+                  pair_joints, base, exact_gap, rows_args, movers, carried, groups, rows_out):  # fmt: skip
     """A step's frames, its rows at q and, when it has none, its guard's first check: one call where three were.
 
     The joints' placements and spatial Jacobian at q (:func:`planner.kernels.chain_frames` with
@@ -399,12 +399,12 @@ def rows_or_carry(q, chain, frames, Js, J, p_tip, dq, lower, exact, reach, margi
     h (P,), push (n,)), the first m entries; when no pair is within ``reach`` and ``carry`` (the
     step q → q + Δq without rows is finite), :func:`planner.kernels.carry_bounds` over Δq (n,)
     with ``movers`` = (mover_joint, frame_joint, mover_centre, mover_radius, reach_weights,
-    weights) and its six output arrays ``carried``: the same calls, in the same order, on the
-    same arrays as the checker makes them one by one. Returns ``(outcome, m, measured, lowest,
-    count, smallest)``: ``outcome`` one of ROWS, CARRIED, NOT_CARRIED, TOUCHING; ``lowest`` =
-    min(lower) after the rows (a bound on every pair's distance at q); ``count``, ``smallest``:
-    carry_bounds' (pairs left to check, the pair with the smallest carried bound), 0 unless
-    CARRIED. (Scalars only: numba returns each array through a Python call.)
+    weights), its six output arrays ``carried`` and ``groups`` = (group, group_pair): the same
+    calls, in the same order, on the same arrays as the checker makes them one by one. Returns
+    ``(outcome, m, measured, lowest, count, smallest)``: ``outcome`` one of ROWS, CARRIED,
+    NOT_CARRIED, TOUCHING; ``lowest`` = min(lower) after the rows (a bound on every pair's
+    distance at q); ``count``, ``smallest``: carry_bounds' (pairs left to check, the pair with
+    the smallest carried bound), 0 unless CARRIED. (Scalars only: numba returns each array through a Python call.)
     """
     placements, axes, prismatic = chain
     at_q, jacobian = chain_frames(q, placements, axes, prismatic)
@@ -429,13 +429,13 @@ def rows_or_carry(q, chain, frames, Js, J, p_tip, dq, lower, exact, reach, margi
     todo, d0, d0_exact, B, f, M = carried
     count, smallest = carry_bounds(Js, frames, dq, lower, exact, margin, tight_within, mover_joint, frame_joint,
                                    mover_centre, mover_radius, reach_weights, weights, todo, d0, d0_exact, B, f,
-                                   M)  # fmt: skip
+                                   M, groups[0], groups[1])  # fmt: skip
     return CARRIED, 0, measured, lowest, count, smallest
 
 
 @_jit
 def verify_steps(configs, Js, p_tips, chain, frames, jacobian, lower, exact, reach, margin, tight_within,
-                 proxies, shapes, pair_joints, base, exact_gap, rows_args, movers, carried, rows_out, lowest,
+                 proxies, shapes, pair_joints, base, exact_gap, rows_args, movers, carried, groups, rows_out, lowest,
                  measured):  # fmt: skip
     """:func:`rows_or_carry` over the steps configs[s] → configs[s + 1] (s = 0, 1, …) while each one is plain.
 
@@ -456,7 +456,7 @@ def verify_steps(configs, Js, p_tips, chain, frames, jacobian, lower, exact, rea
         outcome, m, found, low, count, smallest = rows_or_carry(q, chain, frames, jacobian, Js[s], p_tips[s], dq, lower,
                                                                 exact, reach, margin, tight_within, True, proxies,
                                                                 shapes, pair_joints, base, exact_gap, rows_args,
-                                                                movers, carried, rows_out)  # fmt: skip
+                                                                movers, carried, groups, rows_out)  # fmt: skip
         if outcome != CARRIED or count > 0:
             return s, outcome, m, found, low, count, smallest
         lowest[s] = low
@@ -465,15 +465,16 @@ def verify_steps(configs, Js, p_tips, chain, frames, jacobian, lower, exact, rea
 
 
 @_jit
-def guard_steps(configs, chain, lower, exact, margin, tight_within, movers, carried, resolution, max_queries,
-                exact_gap, shapes):  # fmt: skip
+def guard_steps(configs, chain, lower, exact, margin, tight_within, movers, carried, groups, resolution,
+                max_queries, exact_gap, shapes):  # fmt: skip
     """The guard of each step configs[s] → configs[s + 1] in order (s = 0, 1, …), while :func:`advance` certifies it.
 
     Each step as the checker guards a step whose every bound is at its start: the joints'
     frames there (:func:`planner.kernels.chain_frames`, chain = (placements, axes, prismatic)),
     :func:`planner.kernels.carry_bounds` over it (``lower``, ``exact`` (P,) carried in place to
     its end, ``movers`` = (mover_joint, frame_joint, mover_centre, mover_radius, reach_weights,
-    weights), ``carried`` its six output arrays), then :func:`advance` for the pairs left, whose
+    weights), ``carried`` its six output arrays, ``groups`` its rate groups), then :func:`advance`
+    for the pairs left, whose
     bounds at the end it writes back. Returns ``(s, status, count, k, smallest, pair, queries)``:
     s the steps certified (configs.shape[0] − 1: all); ``smallest`` [m] the least bound certified
     over them and its pair (inf, −1 when none); ``queries`` advance's distances for them. When s is not
@@ -491,7 +492,7 @@ def guard_steps(configs, chain, lower, exact, margin, tight_within, movers, carr
         frames, J = chain_frames(q, placements, axes, prismatic)
         count, k = carry_bounds(J, frames, q_next - q, lower, exact, margin, tight_within, mover_joint, frame_joint,
                                 mover_centre, mover_radius, reach_weights, weights, todo, d0, d0_exact, B, f,
-                                M)  # fmt: skip
+                                M, groups[0], groups[1])  # fmt: skip
         if count == 0:
             if lower[k] < smallest:
                 smallest, pair = lower[k], k
@@ -590,17 +591,18 @@ def warm() -> None:
                    (1.0, 0.012, 0.2))  # fmt: skip
     carried = (np.zeros(1, dtype=i8), np.zeros(1), np.zeros(1, dtype=np.bool_), np.zeros(1), np.zeros(1), np.zeros(1))
     rows_out = (np.zeros(1, dtype=i8), np.zeros((1, 1)), np.zeros(1), np.zeros(1))
+    groups = (np.zeros(1, dtype=i8), np.zeros(1, dtype=i8))
     rows_or_carry(qa, chain, np.zeros((2, 4, 4)), np.zeros((6, 1)), np.ascontiguousarray(J), np.zeros(3),
                   np.full(1, 0.1), np.zeros(1), np.zeros(1, dtype=np.bool_), 0.5, 0.01, 0.15, True, proxies, shapes,
                   np.array([[1, 0]], dtype=i8), (np.eye(3), np.zeros(3)), (1e-6, 3e-6), (1.0, 0.012, 0.2), rates,
-                  carried, rows_out)  # fmt: skip
+                  carried, groups, rows_out)  # fmt: skip
     configs = np.stack([qa, qa + 0.01])
     verify_steps(configs, np.zeros((1, 6, 1)), np.zeros((1, 3)), chain, np.zeros((2, 4, 4)), np.zeros((6, 1)),
                  np.full(1, 0.1), np.zeros(1, dtype=np.bool_), 0.5, 0.01, 0.15, proxies, shapes,
                  np.array([[1, 0]], dtype=i8), (np.eye(3), np.zeros(3)), (1e-6, 3e-6), (1.0, 0.012, 0.2), rates,
-                 carried, rows_out, np.zeros(1), np.zeros(1, dtype=i8))  # fmt: skip
-    guard_steps(configs, chain, np.full(1, 0.1), np.zeros(1, dtype=np.bool_), 0.01, 0.15, rates, carried, 1e-4, 100,
-                (1e-6, 3e-6), shapes)  # fmt: skip
+                 carried, groups, rows_out, np.zeros(1), np.zeros(1, dtype=i8))  # fmt: skip
+    guard_steps(configs, chain, np.full(1, 0.1), np.zeros(1, dtype=np.bool_), 0.01, 0.15, rates, carried, groups,
+                1e-4, 100, (1e-6, 3e-6), shapes)  # fmt: skip
 
 
 @_jit

@@ -1218,7 +1218,8 @@ def candidates_at(
 @numba.njit(
     "Tuple((i8, i8))"
     "(f8[:, ::1], f8[:, :, ::1], f8[::1], f8[::1], b1[::1], f8, f8, i8[::1], i8[::1],"
-    " f8[:, ::1], f8[::1], f8[:, ::1], f8[:, ::1], i8[::1], f8[::1], b1[::1], f8[::1], f8[::1], f8[::1])",
+    " f8[:, ::1], f8[::1], f8[:, ::1], f8[:, ::1], i8[::1], f8[::1], b1[::1], f8[::1], f8[::1], f8[::1],"
+    " i8[::1], i8[::1])",
     cache=True,
     nogil=True,
 )
@@ -1242,28 +1243,47 @@ def carry_bounds(
     B_todo,
     f_todo,
     M_todo,
+    group,
+    group_pair,
 ):
     """``planner.bounds.carry_bounds``: every pair's bound carried over the segment, in place; what is left to check.
 
     One pass over the pairs: the static bound B of each, and the speed bound f and its change M
     of :func:`pair_rates` (the same helpers) for those the static bound leaves within
-    ``tight_within`` of zero.
+    ``tight_within`` of zero. Pairs whose rates are the same computation (the same weights,
+    mover and frame joints, mover sphere) share it: pair i's are those of ``group_pair[group[i]]``
+    (``planner.bounds.rate_groups``; on Baxter 439 pairs, 63 groups: a body against each fixed
+    one), the static bound made once a group, the speed bound once a group that needs it.
     """
     P, n = lower.size, dq.size
     twists, adq, before, upto = _segment_terms(J, dq)
+    G = group_pair.size
+    group_b = np.empty(G)
+    for g in range(G):
+        r = group_pair[g]
+        b = 0.0
+        for j in range(n):
+            b += weights[r, j] * adq[j]
+        group_b[g] = b
+    group_f = np.full(G, -1.0)  # (−1: not computed yet; a speed bound is ≥ 0, or nan)
+    group_m = np.empty(G)
     k = 0
     smallest = 0
     for i in range(P):
-        b = 0.0
-        for j in range(n):
-            b += weights[i, j] * adq[j]
+        g = group[i]
+        b = group_b[g]
         f = np.inf
         m = np.inf
         if lower[i] - b < tight_within:
-            f = _speed_bound(twists, frames, mover_joint[i], frame_joint[i], mover_centre, mover_radius, i)
-            m = 0.0
-            for j in range(n):
-                m += reach_weights[i, j] * before[j] + weights[i, j] * upto[j]
+            if group_f[g] < 0.0:
+                r = group_pair[g]
+                group_f[g] = _speed_bound(twists, frames, mover_joint[r], frame_joint[r], mover_centre, mover_radius, r)
+                change = 0.0
+                for j in range(n):
+                    change += reach_weights[r, j] * before[j] + weights[r, j] * upto[j]
+                group_m[g] = change
+            f = group_f[g]
+            m = group_m[g]
         previous = lower[i]
         lower[i] = previous - min(b, f + 0.5 * m)
         if lower[i] < margin:

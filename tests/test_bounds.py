@@ -626,8 +626,13 @@ def test_compiled_carry_equals_numpy(name, request, compiled):
             checker._frames_key = None
             J = checker._jacobian_at(qa)
             R, r = checker._segment_weights(qa, qa + dq)
+            each = (np.arange(P, dtype=np.int64),) * 2  # (every pair its own rates: no group shared)
             results = []
-            for carry in (bounds.carry_bounds, compiled.carry_bounds):
+            for carry, groups in (
+                (bounds.carry_bounds, each),
+                (compiled.carry_bounds, each),
+                (compiled.carry_bounds, checker._groups),
+            ):
                 lower, exact = exact_a.copy(), np.ones(P, dtype=bool)
                 out = (np.empty(P, np.int64), np.empty(P), np.empty(P, bool), np.empty(P), np.empty(P), np.empty(P))
                 m, k = carry(
@@ -645,14 +650,32 @@ def test_compiled_carry_equals_numpy(name, request, compiled):
                     R,
                     r,
                     *out,
+                    *groups,
                 )
                 assert not exact.any() and lower[k] == lower.min()
                 assert np.all(lower <= exact_b + TOLERANCE)
                 results.append((lower, *(a[:m] for a in out)))
             left += results[0][1].size
-            for a, b in zip(*results):
+            for a, b in zip(results[0], results[1]):
                 np.testing.assert_allclose(b, a, rtol=0, atol=1e-12)
+            for a, b in zip(results[1], results[2]):  # (a group's rates made once: the same numbers, to the bit)
+                np.testing.assert_array_equal(b, a)
     assert left > 0
+    if name != "prismatic":  # (its weights depend on the segment: no group shared)
+        assert len(checker._groups[1]) < P
+
+
+def test_rate_groups_gather_equal_rows_only():
+    """rate_groups: pairs share a group exactly when every row is equal (checked against a Python dict)."""
+    rng = np.random.default_rng(3)
+    weights = rng.integers(0, 3, size=(60, 4)).astype(float)
+    joints = rng.integers(0, 2, size=60)
+    group, first = bounds.rate_groups(weights, joints)
+    keys = [(*w.tolist(), int(j)) for w, j in zip(weights, joints)]
+    for i in range(60):
+        assert keys[first[group[i]]] == keys[i]
+        assert all((keys[k] == keys[i]) == (group[k] == group[i]) for k in range(60))
+    assert len(first) == len(set(keys))
 
 
 @pytest.mark.parametrize("which", ["numpy", "numba"])
