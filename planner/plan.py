@@ -1092,25 +1092,23 @@ class _DefaultLoop(_Loop):
 
             deferred = _Deferred(self, self.path, cut)
         defer = deferred is not None  # (not right after a step with rows: the next one is likely to get rows too)
-        resumed = None  # (step, rows, check): a deferred step taken again, its check's outcome known
+        back = None  # (a check sent the loop back: (step index, state, (step, rows, check)))
         iteration, budget = 0, max(0, opts.max_iterations - self.iterations_used)
         while True:  # (again after a check at the end sent the loop back to a deferred step)
-            while iteration < budget:
-                if resumed is not None:
+            while back is not None or iteration < budget:
+                if back is not None:  # (a deferred step again, with its check's outcome)
+                    iteration, (best, best_at, frac, distance), resumed = back
                     (T, J, q_next, s, finite, moved, left), rows, check = resumed
-                    resumed = None
+                    taken, q, back = iteration, self.path[-1], None
                 else:
                     if distance <= opts.max_joint_step or self.out_of_time(started):
                         break
                     if distance < best * (1.0 - opts.min_progress):
                         best, best_at = distance, iteration
-                        back = None  # (the steps before best_at are kept: checked in runs of DEFER_RUN)
                         if deferred is not None and len(deferred.pending) >= DEFER_RUN:
-                            back = deferred.check(best_at)
-                        if back is not None:
-                            iteration, (best, best_at, frac, distance), resumed = back
-                            taken, q = iteration, self.path[-1]
-                            continue
+                            back = deferred.check(best_at)  # (the steps before best_at are kept)
+                            if back is not None:
+                                continue
                     elif iteration - best_at >= opts.patience:
                         stalled = True
                         break
@@ -1135,8 +1133,6 @@ class _DefaultLoop(_Loop):
                             continue
                     back = deferred.check(iteration) if deferred is not None else None  # (none left before it)
                     if back is not None:
-                        iteration, (best, best_at, frac, distance), resumed = back
-                        taken, q = iteration, self.path[-1]
                         continue
                     rows, check = self._rows(
                         q, T, J, q_next if fused is not None else None, fused is not None and finite
@@ -1166,8 +1162,7 @@ class _DefaultLoop(_Loop):
             back = deferred.check(best_at if stalled else taken) if deferred is not None else None  # (what is kept)
             if back is None:
                 break
-            iteration, (best, best_at, frac, distance), resumed = back  # (a kept step changed: go on from it)
-            taken, q, stalled = iteration, self.path[-1], False
+            stalled = False  # (a kept step changed: go on from it)
         if len(self.poses) < len(self.path):  # the loop ended before evaluating the last one
             self.poses.append(self.fk(q))
         self.iterations_used += taken
