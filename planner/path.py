@@ -239,15 +239,24 @@ def path_deviation(positions: np.ndarray, start: np.ndarray, goal: np.ndarray, s
 
 
 def curve_distance(positions: np.ndarray, curve: np.ndarray) -> np.ndarray:
-    """Distance from each position (k, 3) to the polyline through ``curve`` (samples, 3), m, shape (k,)."""
+    """Distance from each position (k, 3) to the polyline through ``curve`` (samples, 3), m, shape (k,).
+
+    Exact (the nearest of all segments), pruned: every point of a segment is within half the
+    longest segment's length of one of its ends, so a segment whose both ends are farther
+    from a position than the nearest sample is, plus that half length, cannot be nearer than
+    that sample; the others (the two beside the nearest sample and a few more) are measured.
+    """
     points = np.asarray(positions, dtype=float).reshape(-1, 3)
-    # The nearest samples by |p|² − 2 p·c + |c|² (one matrix product), then the exact distance
-    # to the segments on either side of each: the nearest point of the polyline lies on a
-    # segment next to one of the nearest samples (checked against all segments in the tests).
-    d2 = _squared_sample_distances(points, curve)
-    near = np.argpartition(d2, min(3, len(curve) - 1), axis=1)[:, :4]
-    starts = np.clip(np.concatenate((near - 1, near), axis=1), 0, len(curve) - 2)  # (k, 8)
-    return _segment_distances(points, curve, starts).min(axis=1)
+    if len(curve) == 1:
+        return np.sqrt(((points - curve[0]) ** 2).sum(axis=1))
+    d2 = _squared_sample_distances(points, curve)  # (k, samples)
+    reach = np.sqrt(np.maximum(d2.min(axis=1), 0.0) + 1e-12)  # (≥ the nearest sample: d2 rounds)
+    half = 0.5 * float(np.sqrt((np.diff(curve, axis=0) ** 2).sum(axis=1).max()))  # (the longest segment's)
+    near = d2 <= ((reach + half) ** 2)[:, None]  # (k, samples): the ends of the segments that may be nearest
+    rows, segments = np.nonzero(near[:, :-1] | near[:, 1:])
+    out = np.full(len(points), np.inf)
+    np.minimum.at(out, rows, _segment_distances(points[rows], curve, segments[:, None])[:, 0])
+    return out
 
 
 def beyond_curve(
@@ -255,31 +264,28 @@ def beyond_curve(
 ) -> np.ndarray:
     """Whether each position (k, 3) is farther than ``limit`` (m) from the polyline through ``curve``, bool (k,).
 
-    Cheap when all are near: the distance to the two segments next to a position's nearest
-    sample bounds its distance to the whole polyline from above, so only positions that test
-    fails for get :func:`curve_distance`. ``near``, a range (first, last) of sample indices
-    the positions are expected near, is where that nearest sample is looked for first (fewer
-    samples); it does not change the answer.
+    Cheap when all are near: ``near``, a range (first, last) of sample indices the positions
+    are expected near, is searched first: a position within ``limit`` of one of its samples, or
+    of the two segments next to the nearest of them, is within it of the curve. Only the
+    others get :func:`curve_distance`. The window does not change the answer.
     """
     points = np.asarray(positions, dtype=float).reshape(-1, 3)
     maybe = np.ones(len(points), dtype=bool)
     if near is not None:
         first, last = max(0, near[0]), min(len(curve) - 1, near[1])
         if first <= last:  # (a window with no sample in it gives no hint)
-            maybe = _near_segments_distance(points, curve, first, last) > limit
-    if maybe.any():
-        maybe[maybe] = _near_segments_distance(points[maybe], curve, 0, len(curve) - 1) > limit
+            d2 = _squared_sample_distances(points, curve[first : last + 1])
+            nearest = d2.argmin(axis=1)
+            # (the slack covers the rounding of |p|² − 2 p·c + |c|²)
+            maybe = d2[np.arange(len(points)), nearest] >= limit * limit - 1e-12
+            if maybe.any():
+                at = first + nearest[maybe]
+                starts = np.minimum(np.stack((np.maximum(at - 1, 0), at), axis=1), len(curve) - 2)
+                maybe[maybe] = _segment_distances(points[maybe], curve, starts).min(axis=1) > limit
     out = np.zeros(len(points), dtype=bool)
     if maybe.any():
         out[maybe] = curve_distance(points[maybe], curve) > limit
     return out
-
-
-def _near_segments_distance(points: np.ndarray, curve: np.ndarray, first: int, last: int) -> np.ndarray:
-    """Distance (k,) from each point to the two segments next to its nearest sample among ``curve[first:last + 1]``."""
-    nearest = first + _squared_sample_distances(points, curve[first : last + 1]).argmin(axis=1)
-    starts = np.clip(np.stack((nearest - 1, nearest), axis=1), 0, len(curve) - 2)
-    return _segment_distances(points, curve, starts).min(axis=1)
 
 
 def _segment_distances(points: np.ndarray, curve: np.ndarray, starts: np.ndarray) -> np.ndarray:
@@ -288,7 +294,7 @@ def _segment_distances(points: np.ndarray, curve: np.ndarray, starts: np.ndarray
     ab = curve[starts + 1] - a
     rel = points[:, None, :] - a
     length2 = (ab * ab).sum(axis=2)
-    t = np.clip((rel * ab).sum(axis=2) / np.where(length2 > 0.0, length2, 1.0), 0.0, 1.0)
+    t = np.minimum(np.maximum((rel * ab).sum(axis=2) / np.where(length2 > 0.0, length2, 1.0), 0.0), 1.0)
     gap = rel - t[:, :, None] * ab
     return np.sqrt((gap * gap).sum(axis=2))
 

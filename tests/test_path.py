@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from planner.path import beyond_curve, path_deviation, screw_length, screw_path, screw_positions
+from planner.path import beyond_curve, curve_distance, path_deviation, screw_length, screw_path, screw_positions
 
 
 def _random_pose(rng: np.random.Generator, angle_scale: float = 1.0) -> np.ndarray:
@@ -78,8 +78,9 @@ def test_path_deviation_perpendicular_offset():
     points = np.column_stack([s, offset[:, None] * direction])
     np.testing.assert_allclose(path_deviation(points, Ta, Tb), offset, atol=1e-12)
     # beyond the ends: distance to the end point
-    np.testing.assert_allclose(path_deviation(np.array([[1.3, 0.4, 0.0], [-0.3, 0.0, 0.0]]), Ta, Tb),
-                               [0.5, 0.3], atol=1e-12)
+    np.testing.assert_allclose(
+        path_deviation(np.array([[1.3, 0.4, 0.0], [-0.3, 0.0, 0.0]]), Ta, Tb), [0.5, 0.3], atol=1e-12
+    )
 
 
 def test_path_deviation_many_points_chunked():
@@ -109,6 +110,25 @@ def test_path_deviation_equals_distance_to_every_segment(ref):
             t = np.clip(np.sum((p - a) * ab, axis=1) / np.maximum(np.sum(ab * ab, axis=1), 1e-300), 0, 1)
             expected.append(np.min(np.linalg.norm(p - (a + t[:, None] * ab), axis=1)))
         np.testing.assert_allclose(path_deviation(points, Ta, Tb), expected, rtol=0, atol=1e-12)
+
+
+def test_curve_distance_is_exact_on_folded_uneven_polylines():
+    """Against every segment, on random walks whose segments differ in length by 100x and fold back on
+    themselves (the nearest segment is then often not beside the nearest samples)."""
+    rng = np.random.default_rng(23)
+    for _ in range(40):
+        steps = rng.normal(size=(int(rng.integers(2, 120)), 3)) * rng.choice([1e-3, 1e-2, 1e-1], size=(1, 1))
+        steps *= rng.choice([0.1, 1.0, 10.0], size=(len(steps), 1))
+        curve = np.cumsum(np.vstack((rng.normal(size=(1, 3)), steps)), axis=0)
+        points = curve[rng.integers(0, len(curve), 30)] + rng.normal(scale=rng.choice([1e-4, 1e-2, 1.0]), size=(30, 3))
+        a, ab = curve[:-1], np.diff(curve, axis=0)
+        expected = []
+        for p in points:
+            t = np.clip(np.sum((p - a) * ab, axis=1) / np.maximum(np.sum(ab * ab, axis=1), 1e-300), 0, 1)
+            expected.append(np.min(np.linalg.norm(p - (a + t[:, None] * ab), axis=1)))
+        np.testing.assert_allclose(curve_distance(points, curve), expected, rtol=0, atol=1e-12)
+    single = np.array([[1.0, 2.0, 3.0]])
+    np.testing.assert_allclose(curve_distance(np.array([[1.0, 2.0, 7.0]]), single), [4.0])
 
 
 def test_beyond_curve_agrees_with_the_distance_to_every_segment(ref):
