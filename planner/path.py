@@ -253,9 +253,9 @@ def curve_distance(positions: np.ndarray, curve: np.ndarray) -> np.ndarray:
     reach = np.sqrt(np.maximum(d2.min(axis=1), 0.0) + 1e-12)  # (≥ the nearest sample: d2 rounds)
     half = 0.5 * float(np.sqrt((np.diff(curve, axis=0) ** 2).sum(axis=1).max()))  # (the longest segment's)
     near = d2 <= ((reach + half) ** 2)[:, None]  # (k, samples): the ends of the segments that may be nearest
-    rows, segments = np.nonzero(near[:, :-1] | near[:, 1:])
+    rows, segments = np.divmod(np.flatnonzero(near[:, :-1] | near[:, 1:]), len(curve) - 1)
     out = np.full(len(points), np.inf)
-    np.minimum.at(out, rows, _segment_distances(points[rows], curve, segments[:, None])[:, 0])
+    np.minimum.at(out, rows, _point_segment_distances(points[rows], curve, segments))
     return out
 
 
@@ -286,6 +286,20 @@ def beyond_curve(
     if maybe.any():
         out[maybe] = curve_distance(points[maybe], curve) > limit
     return out
+
+
+def _point_segment_distances(points: np.ndarray, curve: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """Distance (m,) from each point (m, 3) to the curve segment starting at its entry of ``starts`` (m,).
+
+    The arithmetic of :func:`_segment_distances`, one segment a point.
+    """
+    a = curve[starts]
+    ab = curve[starts + 1] - a
+    rel = points - a
+    length2 = (ab * ab).sum(axis=1)
+    t = np.minimum(np.maximum((rel * ab).sum(axis=1) / np.where(length2 > 0.0, length2, 1.0), 0.0), 1.0)
+    gap = rel - t[:, None] * ab
+    return np.sqrt((gap * gap).sum(axis=1))
 
 
 def _segment_distances(points: np.ndarray, curve: np.ndarray, starts: np.ndarray) -> np.ndarray:

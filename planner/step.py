@@ -274,7 +274,8 @@ def _box_step(
     if z is not None:
         x += z
     xs = x.tolist()  # (Python floats: cheaper than numpy's reductions for a handful of numbers)
-    if all(low <= v <= high for v, low, high in zip(xs, room_low.tolist(), room_high.tolist())):
+    lows, highs = room_low.tolist(), room_high.tolist()
+    if all(low <= v <= high for v, low, high in zip(xs, lows, highs)):
         largest = max(map(abs, xs))
         scale = 1.0 if largest <= max_joint_step else max_joint_step / largest
         return StepResult(x * scale if scale < 1.0 else x, np.zeros(n, dtype=bool), math.sqrt(sigma2), scale)
@@ -283,15 +284,16 @@ def _box_step(
     # for what is left of the task.
     free = np.ones(n, dtype=bool)
     fixed = np.zeros(n)  # steps of the clamped joints, zero elsewhere
+    clamped: list[int] = []
     for _ in range(n):
-        over = np.where(free, np.maximum(x - room_high, room_low - x), -np.inf)
-        worst = int(np.argmax(over))
-        if over[worst] <= 0.0:
+        worst = _most_over_limit(xs, clamped, lows, highs)
+        if worst < 0:
             break
-        fixed[worst] = room_high[worst] if x[worst] > room_high[worst] else room_low[worst]
+        fixed[worst] = highs[worst] if xs[worst] > highs[worst] else lows[worst]
         free[worst] = False
+        clamped.append(worst)
         x = fixed.copy()
-        if not free.any():
+        if len(clamped) == n:
             break
         rhs = twist - J @ fixed
         if z is not None:
@@ -299,10 +301,28 @@ def _box_step(
         x[free], sigma2 = _damped_solve(J[:, free], rhs, singular_threshold, max_damping)
         if z is not None:
             x[free] += z[free]
+        xs = x.tolist()
     dq = np.minimum(np.maximum(x, room_low), room_high)
-    largest = float(np.abs(dq).max())
+    largest = max(map(abs, dq.tolist()))
     scale = 1.0 if largest <= max_joint_step else max_joint_step / largest
     return StepResult(dq * scale if scale < 1.0 else dq, ~free, math.sqrt(sigma2), scale)
+
+
+def _most_over_limit(xs: list[float], clamped: list[int], lows: list[float], highs: list[float]) -> int:
+    """The joint not in ``clamped`` whose step in xs crosses its limit the most, -1 when none does.
+
+    numpy's ``argmax`` of ``maximum(x - high, low - x)`` over those joints: the first NaN first.
+    """
+    worst, over_worst = -1, 0.0
+    for i, (v, low, high) in enumerate(zip(xs, lows, highs)):
+        if i in clamped:
+            continue
+        over = max(v - high, low - v)
+        if over != over or (v - high) != (v - high) or (low - v) != (low - v):
+            return i
+        if over > over_worst:
+            worst, over_worst = i, over
+    return worst
 
 
 def _damping(sigma2: float, singular_threshold: float, max_damping: float) -> float:
