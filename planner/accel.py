@@ -32,11 +32,12 @@ calls (what a guard refuses, and the clearance a plan reports, stay coal's numbe
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,6 +56,7 @@ __all__ = [
     "AUTO_AFTER",
     "AUTO_AFTER_COLD",
     "use",
+    "using",
     "choice",
     "for_plan",
     "record",
@@ -166,6 +168,7 @@ _compiled: Ops | None = None  # the kernels, once loaded
 _unavailable = ""  # why the kernels cannot be loaded (auto then stays on numpy), "" while unknown
 _planned = 0.0  # seconds of planning so far in this process (for auto)
 _warm: bool | None = None  # whether numba's cache holds the kernels, once looked at
+_override: Ops | None = None  # set by using(): the implementation every plan takes, whatever the choice
 
 
 def use(name: str | None) -> None:
@@ -193,8 +196,28 @@ def choice() -> str:
     return value
 
 
+@contextlib.contextmanager
+def using(ops: Ops) -> Iterator[Ops]:
+    """Plan with ``ops`` inside the block, whatever the choice, in every thread (for measurements).
+
+    E.g. the numpy loop with one of its functions compiled,
+    ``dataclasses.replace(NUMPY, joint_step=compiled.joint_step)`` (``compiled``: the Ops that
+    :func:`for_plan` gives after ``use("numba")``), to see what that function costs in place
+    (``scripts/benchmark_speed.py``). The loops take the numpy path while ``ops.track_step``
+    (and the other fused kernels) are None.
+    """
+    global _override
+    previous, _override = _override, ops
+    try:
+        yield ops
+    finally:
+        _override = previous
+
+
 def for_plan() -> Ops:
     """The implementation the next plan runs with (loading the kernels when the choice says so)."""
+    if _override is not None:
+        return _override
     which = choice()
     if which == "numpy":
         return NUMPY

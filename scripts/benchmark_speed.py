@@ -12,6 +12,13 @@ arm, panda and UR5, in one process and one run:
   call (``robot.fk_jacobian``, timed between the arms' runs, median), and the success rate
   (status ``converged``).
 
+A second table says where the numpy kinematic plan's time goes: the same cases planned by the
+numpy loop with one group of its functions replaced by the compiled twin (``planner.accel.using``;
+the loop, its glue and Pinocchio's calls stay as they are), and with all of them: the median plan,
+the share of the numpy plans' total time that group saved, and pink's median over it. "all" is
+the numpy loop's floor: no numpy rewrite of those functions can make its plans cheaper than that.
+Each case is planned in every configuration in turn, twice; each case's faster time counts.
+
 Usage: ``PYTHONPATH=. python scripts/benchmark_speed.py [--cases 30] [--seed 0]``. Needs numba
 and pin-pink; the numba kernels are loaded before timing (compiled first if numba's cache is cold).
 """
@@ -19,6 +26,7 @@ and pin-pink; the numba kernels are loaded before timing (compiled first if numb
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import platform
 import sys
@@ -45,10 +53,53 @@ from planner.robot import Robot  # noqa: E402
 
 ARMS = ("baxter", "panda", "ur5")
 KINDS = (("kinematic", False), ("self-coll", True))
+#: The numpy functions of a kinematic plan, in groups, for the table of where its time goes (Ops fields).
+GROUPS = {
+    "none": (),
+    "joint step": ("joint_step",),
+    "target advance": ("advance_target",),
+    "IK iteration": ("ik_iteration",),
+    "screw-curve distances": ("curve_distance", "beyond_curve"),
+    "position task": ("position_task",),
+}
+GROUPS["all"] = tuple(f for fields in GROUPS.values() for f in fields)
 
 
-def run_arm(arm: str, n: int, seed: int) -> list[dict]:
-    """One row per (implementation, kind) for ``arm``, with pink's median beside it."""
+def numpy_shares(robot: Robot, cases: list, pink_ms: float, repeats: int = 2) -> list[dict]:
+    """One row per :data:`GROUPS` entry: the numpy kinematic plans with that group compiled (see the module doc)."""
+    accel.use("numba")
+    compiled = accel.for_plan()
+    tolerances = {"position_tolerance": POSITION_TOLERANCE, "rotation_tolerance": ROTATION_TOLERANCE}
+    mixes = {
+        name: dataclasses.replace(accel.NUMPY, **{f: getattr(compiled, f) for f in fields})
+        for name, fields in GROUPS.items()
+    }
+    cpu = {name: np.full((repeats, len(cases)), np.inf) for name in mixes}
+    for r in range(repeats):
+        for i, case in enumerate(cases):  # (each case in every configuration in turn: a slow spell hits them alike)
+            for name, ops in mixes.items() if (r + i) % 2 == 0 else reversed(mixes.items()):
+                with accel.using(ops):
+                    started = time.thread_time()
+                    try:
+                        plan(robot, case.q_start, case.goal, self_collision=False, **tolerances)
+                    except PlannerError:
+                        pass
+                    cpu[name][r, i] = time.thread_time() - started
+    best = {name: times.min(axis=0) for name, times in cpu.items()}
+    total = float(best["none"].sum())
+    return [
+        dict(
+            group=name,
+            plan_ms=1e3 * float(np.median(times)),
+            saved=1.0 - float(times.sum()) / total,
+            vs_pink=pink_ms / (1e3 * float(np.median(times))),
+        )
+        for name, times in best.items()
+    ]
+
+
+def run_arm(arm: str, n: int, seed: int) -> tuple[list[dict], list[dict]]:
+    """``(rows, shares)``: a row per (implementation, kind) for ``arm`` with pink's median; :func:`numpy_shares`."""
     robot = Robot.from_example(arm)
     cases = make_cases(robot, arm, n, seed, accept=self_collision_free(robot))  # as scripts/benchmark.py
     tolerances = {"position_tolerance": POSITION_TOLERANCE, "rotation_tolerance": ROTATION_TOLERANCE}
@@ -97,7 +148,8 @@ def run_arm(arm: str, n: int, seed: int) -> list[dict]:
     for row in rows:
         row["fkj_us"] = fkj_us
         row["x_fkj"] = row["us_step"] / fkj_us
-    return rows
+    shares = [dict(arm=arm, **row) for row in numpy_shares(robot, cases, pink_ms)]
+    return rows, shares
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -108,7 +160,11 @@ def main(argv: list[str] | None = None) -> int:
     load = accel.warmup()
     load1 = os.getloadavg()[0]
     started = time.perf_counter()
-    rows = [row for arm in ARMS for row in run_arm(arm, args.cases, args.seed)]
+    rows, shares = [], []
+    for arm in ARMS:
+        arm_rows, arm_shares = run_arm(arm, args.cases, args.seed)
+        rows += arm_rows
+        shares += arm_shares
     print(
         f"# {platform.machine()}, {os.cpu_count()} cores, load average {load1:.2f} at start and "
         f"{os.getloadavg()[0]:.2f} at end; numba kernels loaded in {load.seconds:.2f} s; "
@@ -124,6 +180,12 @@ def main(argv: list[str] | None = None) -> int:
             f"| {r['arm']} | {r['kernels']} | {r['kind']} | {r['plan_ms']:.2f} | {r['pink_ms']:.2f} | "
             f"{r['vs_pink']:.1f}x | {r['us_step']:.1f} | {r['fkj_us']:.2f} | {r['x_fkj']:.1f}x | {r['success']:.0%} |"
         )
+    print()
+    print("# where the numpy kinematic plan's time goes: the numpy loop with one group of functions compiled")
+    print("| arm | compiled | median plan ms | time saved | pink / plan |")
+    print("|---|---|---|---|---|")
+    for r in shares:
+        print(f"| {r['arm']} | {r['group']} | {r['plan_ms']:.2f} | {r['saved']:.0%} | {r['vs_pink']:.1f}x |")
     return 0
 
 

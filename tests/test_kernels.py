@@ -430,6 +430,33 @@ def test_kernel_choice_errors(monkeypatch):
         accel.choice()
 
 
+def test_using_plans_with_the_given_mix_and_restores_the_choice(kernels, panda):
+    """accel.using: the numpy loop with the compiled joint step (what benchmark_speed's shares measure) gives
+    numpy's plan; the compiled function is the one called; outside the block the choice decides again."""
+    q0 = panda.neutral()
+    goal = panda.fk(q0 + np.array([0.4, -0.3, 0.2, -0.4, 0.3, 0.5, -0.2]))
+    accel.use("numpy")
+    reference = plan(panda, q0, goal, self_collision=False)
+    calls = []
+
+    def counted(*args):
+        calls.append(1)
+        return kernels.joint_step(*args)
+
+    mix = dataclasses.replace(accel.NUMPY, joint_step=counted)
+    with accel.using(mix):
+        assert accel.for_plan() is mix
+        with accel.using(accel.NUMPY):  # (nested: the inner one, then the outer one again)
+            assert accel.for_plan() is accel.NUMPY
+        assert accel.for_plan() is mix
+        mixed = plan(panda, q0, goal, self_collision=False)
+    assert accel.for_plan() is accel.NUMPY
+    assert len(calls) == mixed.extra["tracking_iterations"] + mixed.extra.get("reconfiguration_iterations", 0) > 0
+    assert mixed.status == reference.status == "converged"
+    assert mixed.path.shape == reference.path.shape
+    np.testing.assert_allclose(mixed.path, reference.path, rtol=0, atol=1e-9)
+
+
 @pytest.mark.parametrize("choice", ["numpy", "auto"])
 def test_one_plan_does_not_import_numba(choice):
     """A one-off plan (numpy forced, or auto) never imports numba: no compile nor cache load for one command."""
