@@ -10,16 +10,18 @@ arm, panda and UR5, in one process and one run:
   and certified), the median plan CPU time, pink's over it, µs per computed step (the loops'
   time over tracking + reconfiguration + IK steps) and that over one Pinocchio FK + Jacobian
   call (``robot.fk_jacobian``, timed between the arms' runs, median), and the success rate
-  (status ``converged``).
+  (status ``converged``). Every case is planned ``--repeats`` times (passes over the cases, pink's
+  too) and its fastest counts: the medians are of those per-case minima, so a spell of the
+  machine's noise in one pass does not move them.
 
 A second table says where the numpy kinematic plan's time goes: the same cases planned by the
 numpy loop with one group of its functions replaced by the compiled twin (``planner.accel.using``;
 the loop, its glue and Pinocchio's calls stay as they are), and with all of them: the median plan,
 the share of the numpy plans' total time that group saved, and pink's median over it. "all" is
 the numpy loop's floor: no numpy rewrite of those functions can make its plans cheaper than that.
-Each case is planned in every configuration in turn, twice; each case's faster time counts.
+Each case is planned in every configuration in turn, ``--repeats`` times.
 
-Usage: ``PYTHONPATH=. python scripts/benchmark_speed.py [--cases 30] [--seed 0]``. Needs numba
+Usage: ``PYTHONPATH=. python scripts/benchmark_speed.py [--cases 30] [--seed 0] [--repeats 3]``. Needs numba
 and pin-pink; the numba kernels are loaded before timing (compiled first if numba's cache is cold).
 """
 
@@ -65,7 +67,7 @@ GROUPS = {
 GROUPS["all"] = tuple(f for fields in GROUPS.values() for f in fields)
 
 
-def numpy_shares(robot: Robot, cases: list, pink_ms: float, repeats: int = 2) -> list[dict]:
+def numpy_shares(robot: Robot, cases: list, pink_ms: float, repeats: int) -> list[dict]:
     """One row per :data:`GROUPS` entry: the numpy kinematic plans with that group compiled (see the module doc)."""
     accel.use("numba")
     compiled = accel.for_plan()
@@ -98,40 +100,44 @@ def numpy_shares(robot: Robot, cases: list, pink_ms: float, repeats: int = 2) ->
     ]
 
 
-def run_arm(arm: str, n: int, seed: int) -> tuple[list[dict], list[dict]]:
+def run_arm(arm: str, n: int, seed: int, repeats: int) -> tuple[list[dict], list[dict]]:
     """``(rows, shares)``: a row per (implementation, kind) for ``arm`` with pink's median; :func:`numpy_shares`."""
     robot = Robot.from_example(arm)
     cases = make_cases(robot, arm, n, seed, accept=self_collision_free(robot))  # as scripts/benchmark.py
     tolerances = {"position_tolerance": POSITION_TOLERANCE, "rotation_tolerance": ROTATION_TOLERANCE}
     driver = PinkDriver(robot, settings_for(arm, **tolerances))
     fkj = [measure_fk_jacobian(robot, seed)]
-    pink = []
-    for case in cases:
-        started = time.thread_time()
-        driver.run(case.q_start, case.goal)
-        pink.append(time.thread_time() - started)
-    pink_ms = 1e3 * float(np.median(pink))
+    pink = np.full((repeats, n), np.inf)
+    for r in range(repeats):
+        for i, case in enumerate(cases):
+            started = time.thread_time()
+            driver.run(case.q_start, case.goal)
+            pink[r, i] = time.thread_time() - started
+    pink_ms = 1e3 * float(np.median(pink.min(axis=0)))
     rows = []
     for kernels in ("numpy", "numba"):
         accel.use(kernels)
         for kind, self_collision in KINDS:
-            cpu, loop, steps, ok = [], 0.0, 0, 0
-            for case in cases:
-                started = time.thread_time()
-                try:
-                    result = plan(robot, case.q_start, case.goal, self_collision=self_collision, **tolerances)
-                except PlannerError:
-                    cpu.append(time.thread_time() - started)
-                    continue
-                cpu.append(time.thread_time() - started)
-                extra = result.extra
-                loop += result.elapsed
-                steps += sum(
-                    extra.get(k, 0) for k in ("tracking_iterations", "reconfiguration_iterations", "ik_iterations")
-                )
-                ok += result.status == "converged"
+            cpu, loop = np.full((repeats, n), np.inf), np.full((repeats, n), np.inf)
+            steps, ok = 0, 0
+            for r in range(repeats):
+                for i, case in enumerate(cases):
+                    started = time.thread_time()
+                    try:
+                        result = plan(robot, case.q_start, case.goal, self_collision=self_collision, **tolerances)
+                    except PlannerError:
+                        cpu[r, i], loop[r, i] = time.thread_time() - started, 0.0
+                        continue
+                    cpu[r, i], loop[r, i] = time.thread_time() - started, result.elapsed
+                    if r == 0:  # (the same plan each time)
+                        extra = result.extra
+                        steps += sum(
+                            extra.get(k, 0)
+                            for k in ("tracking_iterations", "reconfiguration_iterations", "ik_iterations")
+                        )
+                        ok += result.status == "converged"
             fkj.append(measure_fk_jacobian(robot, seed))
-            median_ms = 1e3 * float(np.median(cpu))
+            median_ms = 1e3 * float(np.median(cpu.min(axis=0)))
             rows.append(
                 dict(
                     arm=arm,
@@ -140,7 +146,7 @@ def run_arm(arm: str, n: int, seed: int) -> tuple[list[dict], list[dict]]:
                     plan_ms=median_ms,
                     pink_ms=pink_ms,
                     vs_pink=pink_ms / median_ms,
-                    us_step=1e6 * loop / max(steps, 1),
+                    us_step=1e6 * float(loop.min(axis=0).sum()) / max(steps, 1),
                     success=ok / n,
                 )
             )
@@ -148,7 +154,7 @@ def run_arm(arm: str, n: int, seed: int) -> tuple[list[dict], list[dict]]:
     for row in rows:
         row["fkj_us"] = fkj_us
         row["x_fkj"] = row["us_step"] / fkj_us
-    shares = [dict(arm=arm, **row) for row in numpy_shares(robot, cases, pink_ms)]
+    shares = [dict(arm=arm, **row) for row in numpy_shares(robot, cases, pink_ms, repeats)]
     return rows, shares
 
 
@@ -156,19 +162,23 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", type=int, default=30, help="cases per arm (default 30)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--repeats", type=int, default=3, help="times each case is planned; its fastest counts (3)")
     args = parser.parse_args(argv)
+    if args.cases < 1 or args.repeats < 1:
+        parser.error(f"--cases and --repeats must be at least 1, not {args.cases} and {args.repeats}")
     load = accel.warmup()
     load1 = os.getloadavg()[0]
     started = time.perf_counter()
     rows, shares = [], []
     for arm in ARMS:
-        arm_rows, arm_shares = run_arm(arm, args.cases, args.seed)
+        arm_rows, arm_shares = run_arm(arm, args.cases, args.seed, args.repeats)
         rows += arm_rows
         shares += arm_shares
     print(
         f"# {platform.machine()}, {os.cpu_count()} cores, load average {load1:.2f} at start and "
         f"{os.getloadavg()[0]:.2f} at end; numba kernels loaded in {load.seconds:.2f} s; "
-        f"{args.cases} cases per arm, seed {args.seed}; CPU time of this thread; "
+        f"{args.cases} cases per arm, seed {args.seed}, each planned {args.repeats} times (its fastest counts); "
+        f"CPU time of this thread; "
         f"run {time.perf_counter() - started:.0f} s"
     )
     head = "| arm | kernels | planning | median plan ms | pink ms | pink / plan | µs/step | FK+J µs | step / FK+J | "
