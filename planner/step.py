@@ -303,7 +303,7 @@ def _box_step(
             x[free] += z[free]
         xs = x.tolist()
     dq = np.minimum(np.maximum(x, room_low), room_high)
-    largest = max(map(abs, dq.tolist()))
+    largest = float(np.abs(dq).max())  # (NaN kept, as the compiled step's)
     scale = 1.0 if largest <= max_joint_step else max_joint_step / largest
     return StepResult(dq * scale if scale < 1.0 else dq, ~free, math.sqrt(sigma2), scale)
 
@@ -317,9 +317,10 @@ def _most_over_limit(xs: list[float], clamped: list[int], lows: list[float], hig
     for i, (v, low, high) in enumerate(zip(xs, lows, highs)):
         if i in clamped:
             continue
-        over = max(v - high, low - v)
-        if over != over or (v - high) != (v - high) or (low - v) != (low - v):
+        above, below = v - high, low - v
+        if above != above or below != below:
             return i
+        over = above if above >= below else below
         if over > over_worst:
             worst, over_worst = i, over
     return worst

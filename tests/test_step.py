@@ -277,7 +277,6 @@ def test_limited_step_fewer_than_six_joints():
     np.testing.assert_allclose(res.dq, np.linalg.pinv(J) @ twist, atol=1e-12)
 
 
-
 def _reference_limited_step(J, twist, low, high, bound, z=None, eps=0.04, lam_max=0.04):
     """limited_step's rule written plainly with SVDs and a fresh solve per clamped joint."""
     rows, n = J.shape
@@ -396,7 +395,7 @@ def test_constraints_hold_and_bounds_hold_on_random_cases():
         # Feasible here (Δq = 0 satisfies every row since h ≥ 0); the greedy set holds them unless
         # clamped joints leave a held row without free columns.
         if not res.saturated.any():
-            assert np.all(G @ res.dq <= h + 1e-10), (G @ res.dq - h)
+            assert np.all(G @ res.dq <= h + 1e-10), G @ res.dq - h
     assert binding > 100
 
 
@@ -420,3 +419,32 @@ def test_constraint_comes_before_the_task_with_too_few_joints():
     # σ_min(J N) decides whether the solver damped; here it is well conditioned
     assert np.linalg.svd(J @ N, compute_uv=False).min() > 0.04
     np.testing.assert_allclose(res.dq, xp + N @ y, atol=1e-10)
+
+
+def test_most_over_limit_is_numpys_argmax_of_the_excess():
+    """The saturation's choice on Python floats against the array formula it replaced: argmax of
+    where(free, maximum(x − high, low − x), −inf), clamped only when that excess is > 0 or NaN (NaN first)."""
+    from planner.step import _most_over_limit
+
+    rng = np.random.default_rng(31)
+    special = [np.nan, np.inf, -np.inf, 0.0]
+    checked = nan_cases = 0
+    for _ in range(3000):
+        n = int(rng.integers(1, 8))
+        x = rng.normal(scale=0.1, size=n)
+        low, high = -rng.uniform(0.0, 0.1, n), rng.uniform(0.0, 0.1, n)
+        for values in (x, low, high):
+            hit = rng.random(n) < 0.1
+            values[hit] = rng.choice(special, size=int(hit.sum()))
+        free = rng.random(n) < 0.8
+        clamped = [int(i) for i in np.flatnonzero(~free)]
+        if not free.any():
+            continue
+        with np.errstate(invalid="ignore"):
+            over = np.where(free, np.maximum(x - high, low - x), -np.inf)
+        worst = int(np.argmax(over))
+        expected = worst if (over[worst] > 0.0 or np.isnan(over[worst])) else -1
+        assert _most_over_limit(x.tolist(), clamped, low.tolist(), high.tolist()) == expected, (x, low, high, free)
+        checked += 1
+        nan_cases += bool(np.isnan(over[worst]))
+    assert checked > 2000 and nan_cases > 50
