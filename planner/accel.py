@@ -205,8 +205,13 @@ def using(ops: Ops) -> Iterator[Ops]:
     :func:`for_plan` gives after ``use("numba")``), to see what that function costs in place
     (``scripts/benchmark_speed.py``). The loops take the numpy path while ``ops.track_step``
     (and the other fused kernels) are None.
+
+    Raises:
+        InvalidOptionError: ``ops`` is not an :class:`Ops` (a name such as ``"numba"`` goes to :func:`use`).
     """
     global _override
+    if not isinstance(ops, Ops):
+        raise InvalidOptionError(f"accel.using needs an Ops (e.g. dataclasses.replace(NUMPY, ...)), not {ops!r}")
     previous, _override = _override, ops
     try:
         yield ops

@@ -451,6 +451,10 @@ def test_using_plans_with_the_given_mix_and_restores_the_choice(kernels, panda):
         assert accel.for_plan() is mix
         mixed = plan(panda, q0, goal, self_collision=False)
     assert accel.for_plan() is accel.NUMPY
+    with pytest.raises(InvalidOptionError, match="needs an Ops.*'numba'"):
+        with accel.using("numba"):
+            pass
+    assert accel.for_plan() is accel.NUMPY
     assert len(calls) == mixed.extra["tracking_iterations"] + mixed.extra.get("reconfiguration_iterations", 0) > 0
     assert mixed.status == reference.status == "converged"
     assert mixed.path.shape == reference.path.shape
